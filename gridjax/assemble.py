@@ -1,0 +1,248 @@
+"""Autodiff assembly: total energy, residual and nodal d x d Hessian blocks.
+
+The functional is a sum over simplices of w_s * density(J_s, gbar_s); ``jax.grad``
+and ``jax.hessian`` of that per-simplex energy with respect to its d+1 vertex
+positions, ``vmap``-ed over simplices and scatter-added to nodes
+(``jax.ops.segment_sum``), give R = dI/dx and the nodal blocks dR_n/dx_n of the
+quasi-Newton step (4.13), (7.10) -- in one pass.  The same code serves
+d = 1, 2, 3.
+
+A :class:`Problem` holds the arrays (a pytree, traced), a :class:`Spec` the
+static choices (hashable), so the jitted kernels compile once per mesh shape.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .cells import simplices as _simplices
+from .functionals import Functional
+from .functionals import small
+from .functionals.metric import control_metric
+
+
+class Problem(NamedTuple):
+    """Arrays of a discrete minimisation problem (all jnp, traced)."""
+
+    nodes: Any          # (S, d+1) int32, active simplices, corner first
+    weight: Any         # (S,)
+    cinv: Any           # (S, d, d) inverse reference edge matrices
+    metric_nodes: Any   # (S, r) nodes whose metric is averaged for simplex s
+    deriv_nodes: Any    # (S_all, d+1) all simplices, for nodal derivatives
+    deriv_owners: Any   # (S_all, r') nodes each simplex gives its derivative to
+    movable: Any        # (n,) bool
+    fvals: Any          # (n, q) nodal control values (q = 0 without control)
+    c: Any              # (q,) adaptation factors
+    h: Any              # scalar: mean cell size, makes the residual scale-free
+
+
+@dataclass(frozen=True)
+class Spec:
+    """Static (hashable) part: which density and how the control is given."""
+
+    density: Callable
+    control_fn: Callable | None = None   # callable control of the points
+    has_control: bool = False
+    scale: bool = True
+
+
+def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
+    """Problem arrays for minimising ``functional`` over the movable nodes of ``mesh``."""
+    simp = _simplices(mesh)
+    C = functional.reference(mesh, simp)
+    cinv_all = np.linalg.inv(C)
+    act = simp.active(mesh.fixed)
+    # metric frozen at the corner node (quads, 5.19) or averaged over the
+    # vertices of a triangle/tetrahedron; derivatives go to the same nodes
+    if mesh.cell_type == "quad":
+        owners = simp.nodes[:, :1]
+    else:
+        owners = simp.nodes
+    n = mesh.n_nodes
+    fv = functional.control_values(n)
+    has_control = functional.control is not None
+    if has_control and fv is None:
+        q = functional.n_components(n, mesh.points)
+        fv = np.zeros((n, q))
+    elif fv is None:
+        fv = np.zeros((n, 0))
+    q = fv.shape[1]
+    c = np.broadcast_to(np.asarray(functional.c_a, dtype=np.float64), (q,)).copy()
+    x = mesh.points
+    detA = np.abs(np.asarray(_dets(jnp.asarray(x), jnp.asarray(simp.nodes))))
+    wsum = simp.weight[act].sum() if act.any() else 1.0
+    h = float(np.sqrt(max((simp.weight * detA).sum() / max(wsum, 1e-300), 1e-300)))
+    if not act.any():
+        h = 1.0
+    prob = Problem(
+        nodes=jnp.asarray(simp.nodes[act], dtype=jnp.int32),
+        weight=jnp.asarray(simp.weight[act]),
+        cinv=None if np.allclose(cinv_all, np.eye(cinv_all.shape[-1]), rtol=0, atol=0)
+        else jnp.asarray(cinv_all[act]),
+        metric_nodes=jnp.asarray(owners[act], dtype=jnp.int32),
+        deriv_nodes=jnp.asarray(simp.nodes, dtype=jnp.int32),
+        deriv_owners=jnp.asarray(owners, dtype=jnp.int32),
+        movable=jnp.asarray(mesh.movable),
+        fvals=jnp.asarray(fv),
+        c=jnp.asarray(c),
+        h=jnp.asarray(h),
+    )
+    spec = Spec(functional.density,
+                control_fn=functional.control if callable(functional.control) else None,
+                has_control=has_control, scale=functional.scale)
+    return prob, spec
+
+
+def _dets(x, nodes):
+    from .cells import simplex_jacobians
+    return simplex_jacobians(x, nodes)
+
+
+# -- denominators: barrier, or regularised while untangling (end of 4.5) -----
+def make_denom(mode: str, eps):
+    if mode == "barrier":
+        return lambda D: D
+    if mode == "book":
+        # J~ = max(J, eps) in the values, dJ~/dx = dJ/dx in the derivatives:
+        # the book replaces J_k by J~_k in R and its derivatives, keeping V_x.
+        return lambda D: D + jax.lax.stop_gradient(jnp.maximum(D, eps) - D)
+    if mode == "chi":
+        # Garanzha-Kaporin chi(D, eps) = (D + sqrt(D^2 + eps^2)) / 2
+        return lambda D: 0.5 * (D + jnp.sqrt(D * D + eps * eps))
+    raise ValueError(f"unknown denominator mode {mode!r}")
+
+
+def nodal_metric(x, prob: Problem, spec: Spec):
+    """Per-simplex frozen metric (d, d, S) (entry-major), or None without a control."""
+    if not spec.has_control:
+        return None
+    f = spec.control_fn(x) if spec.control_fn is not None else prob.fvals
+    f = jnp.asarray(f, x.dtype)
+    if f.ndim == 1:
+        f = f[:, None]
+    g = control_metric(x, f, prob.c, prob.deriv_nodes, prob.deriv_owners,
+                       x.shape[0], scale=spec.scale)                 # (n, d, d)
+    gs = jnp.mean(g[prob.metric_nodes], axis=1)                      # (S, d, d)
+    return jnp.moveaxis(gs, 0, -1)
+
+
+def _vertices(x, prob):
+    """Vertex coordinates as nested lists: X[v][i] = x[nodes[:, v], i], each (S,)."""
+    d = x.shape[1]
+    cols = [x[:, i] for i in range(d)]
+    return [[cols[i][prob.nodes[:, v]] for i in range(d)] for v in range(d + 1)]
+
+
+def _entry_major(a):
+    """(S, d, d) per-simplex matrices -> (d, d, S)."""
+    return jnp.moveaxis(a, 0, -1)
+
+
+def _jacobian(X, cinv):
+    """J = A C^{-1} as nested lists; A[i][c] = x_{c+1,i} - x_{0,i} (edges as columns)."""
+    d = len(X[0])
+    A = [[X[c + 1][i] - X[0][i] for c in range(d)] for i in range(d)]
+    return A if cinv is None else small.mm(A, cinv)
+
+
+def _batch_energy(density, denom, cinv, gbar, w):
+    """E(X) = sum_s w_s density(A_s C_s^{-1}, gbar_s) for X (d+1, d, S)."""
+    def E(X):
+        return jnp.sum(w * density(_jacobian(X, cinv), gbar, denom))
+    return E
+
+
+def _context(x, prob, metric):
+    cinv = None if prob.cinv is None else small.as_lists(_entry_major(prob.cinv))
+    gbar = None if metric is None else small.as_lists(jax.lax.stop_gradient(metric))
+    return cinv, gbar
+
+
+def simplex_energies(x, prob: Problem, spec: Spec, metric=None, mode="barrier", eps=0.0):
+    """w_s * density_s for every active simplex, (S,)."""
+    cinv, gbar = _context(x, prob, metric)
+    X = _vertices(x, prob)
+    return prob.weight * spec.density(_jacobian(X, cinv), gbar, make_denom(mode, eps))
+
+
+def energy(x, prob: Problem, spec: Spec, metric=None, mode="barrier", eps=0.0):
+    """Total energy I^h; +inf when an active simplex is folded (barrier)."""
+    return jnp.sum(simplex_energies(x, prob, spec, metric, mode, eps))
+
+
+def energy_residual_blocks(x, prob: Problem, spec: Spec, metric=None,
+                           mode="barrier", eps=0.0):
+    """(I^h, R (n, d), nodal blocks (n, d, d)); rows of fixed nodes are zero / I.
+
+    ``jax.grad`` of the batched per-simplex energy with respect to the vertex
+    coordinates X (d+1, d, S) gives every simplex's gradient; ``jax.linearize``
+    of that gradient, applied to the (d+1) d unit tangents, gives the diagonal
+    d x d blocks dR_n/dx_n of each simplex's Hessian -- the terms dR_x/dx_n,
+    dR_x/dy_n, ... of (4.13) -- all in one pass, then scatter-added to nodes.
+    """
+    n, d = x.shape
+    k = d + 1
+    cinv, gbar = _context(x, prob, metric)
+    E = _batch_energy(spec.density, make_denom(mode, eps), cinv, gbar, prob.weight)
+    X = _vertices(x, prob)
+    ones = jnp.ones_like(X[0][0])
+    per_vertex = []
+    for a in range(k):
+        # gradient with respect to vertex a (the other vertices held fixed) ...
+        def grad_a(*xa, a=a):
+            Xa = [list(r) for r in X]
+            Xa[a] = list(xa)
+            return jax.grad(lambda *z: E([*Xa[:a], list(z), *Xa[a + 1:]]),
+                            argnums=tuple(range(d)))(*xa)
+        # ... and its derivative along each coordinate of vertex a: since the
+        # simplices are independent, a tangent of ones gives every simplex's
+        # d x d diagonal block at once
+        cols = []
+        for j in range(d):
+            def along_j(xj, a=a, j=j):
+                xa = list(X[a])
+                xa[j] = xj
+                return grad_a(*xa)
+            g, col = jax.jvp(along_j, (X[a][j],), (ones,))
+            cols.append(col)
+        per_vertex.append(jnp.stack(list(g) + [cols[j][i] for i in range(d)
+                                               for j in range(d)], axis=1))
+    v = E(X)
+    vals = jnp.concatenate(per_vertex, axis=0)                    # (k*S, d + d*d)
+    idx = prob.nodes.T.reshape(-1)
+    acc = jax.ops.segment_sum(vals, idx, n)                       # (n, d + d*d)
+    R = acc[:, :d]
+    B = acc[:, d:].reshape(n, d, d)
+    mov = prob.movable
+    R = jnp.where(mov[:, None], R, 0.0)
+    B = jnp.where(mov[:, None, None], B, jnp.eye(d))
+    return v, R, B
+
+
+def min_active_jacobian(x, prob: Problem):
+    """Smallest det A over the active simplices (+inf when there are none)."""
+    from .cells import simplex_jacobians
+    if prob.nodes.shape[0] == 0:
+        return jnp.inf
+    return jnp.min(simplex_jacobians(x, prob.nodes))
+
+
+# -- public conveniences (numpy in, numpy out) ------------------------------
+def assemble(mesh, functional: Functional, points=None):
+    """Energy, residual (n, d) and nodal blocks (n, d, d) of ``functional`` on ``mesh``.
+
+    The metric of an adaptive functional is evaluated at ``points`` and frozen,
+    as in one step of the book's algorithm (5.3.3).
+    """
+    prob, spec = build(mesh, functional)
+    x = jnp.asarray(mesh.points if points is None else points)
+    metric = nodal_metric(x, prob, spec)
+    E, R, B = _erb_jit(x, prob, spec, metric)
+    return float(E), np.asarray(R), np.asarray(B)
+
+
+_erb_jit = jax.jit(energy_residual_blocks, static_argnames=("spec", "mode"))

@@ -1,0 +1,160 @@
+"""Simplex decompositions of cells and the discrete Jacobian positivity test.
+
+Every element is split into simplices whose local Jacobians are what the
+functionals see (DESIGN.md):
+
+* quadrilateral: the four corner triangles (k, k+1, k-1), weight 1/4 each; the
+  doubled area J_k of corner k is the discrete Jacobian of (3.9)/(3.10),
+  J_k = (x_{k+1} - x_k) x (x_{k-1} - x_k) in our counter-clockwise order
+  (the book's (x_{k-1}-x_k)(y_{k+1}-y_k) - ... in its clockwise order);
+* triangle: itself, mapped from the equilateral reference (Introduction, 9.2);
+* tetrahedron: itself, mapped from the regular tetrahedron;
+* segment (d = 1): itself.
+
+A simplex is stored as its vertex ids with the *corner* vertex first; the local
+Jacobian is the matrix A whose columns are the edges from the corner,
+A = [x_1 - x_0, ..., x_d - x_0], and det A > 0 is the positivity condition.
+The bilinear map of a quad is one-to-one iff all four J_k > 0 (Theorem 3.8).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+import numpy as np
+
+from .mesh import Mesh
+
+#: corner triangles of a quad in local numbering: (k, k+1, k-1)
+QUAD_CORNERS = np.array([[0, 1, 3], [1, 2, 0], [2, 3, 1], [3, 0, 2]])
+
+#: reference edge matrices (columns = edges from the corner vertex)
+REFERENCE = {
+    "quad": np.eye(2),
+    "triangle": np.array([[1.0, 0.5], [0.0, np.sqrt(3.0) / 2.0]]),
+    "tetra": np.array([[1.0, 0.5, 0.5],
+                       [0.0, np.sqrt(3.0) / 2.0, np.sqrt(3.0) / 6.0],
+                       [0.0, 0.0, np.sqrt(2.0 / 3.0)]]),
+    "line": np.eye(1),
+}
+
+
+@dataclass(frozen=True)
+class Simplices:
+    """The simplex decomposition of a mesh, the only thing the assembly sees.
+
+    nodes:     (S, d+1) node ids, corner vertex first
+    cell:      (S,) id of the cell each simplex came from (for messages)
+    weight:    (S,) quadrature weight (1/4 for quad corners, 1 otherwise)
+    reference: (S, d, d) reference edge matrix C (target shape); the local
+               Jacobian of the map reference -> physical is A C^{-1}
+    """
+
+    nodes: np.ndarray
+    cell: np.ndarray
+    weight: np.ndarray
+    reference: np.ndarray
+
+    @property
+    def dim(self) -> int:
+        return self.nodes.shape[1] - 1
+
+    def __len__(self):
+        return self.nodes.shape[0]
+
+    def active(self, fixed: np.ndarray) -> np.ndarray:
+        """Simplices with at least one movable vertex.
+
+        Terms that depend on no movable node are dropped (end of 4.5): a cell
+        whose boundary corner angle is >= pi cannot be repaired, and must not
+        block the solver.
+        """
+        return (~np.asarray(fixed))[self.nodes].any(axis=1)
+
+    def subset(self, keep: np.ndarray) -> "Simplices":
+        keep = np.asarray(keep)
+        return Simplices(self.nodes[keep], self.cell[keep], self.weight[keep],
+                         self.reference[keep])
+
+
+def corner_triangles(cells: np.ndarray) -> np.ndarray:
+    """(m, 4, 3) node ids of the corner triangles (k, k+1, k-1) of each quad."""
+    return np.asarray(cells)[:, QUAD_CORNERS]
+
+
+def simplices(mesh: Mesh) -> Simplices:
+    """Decompose ``mesh`` into weighted simplices with their reference shapes."""
+    cells = mesh.cells
+    m = cells.shape[0]
+    if mesh.cell_type == "quad":
+        nodes = corner_triangles(cells).reshape(-1, 3)
+        cell = np.repeat(np.arange(m), 4)
+        weight = np.full(nodes.shape[0], 0.25)
+    else:
+        nodes = cells.copy()
+        cell = np.arange(m)
+        weight = np.ones(m)
+    ref = np.broadcast_to(REFERENCE[mesh.cell_type], (nodes.shape[0],) +
+                          REFERENCE[mesh.cell_type].shape)
+    return Simplices(nodes, cell, weight, ref)
+
+
+def edge_matrices(x, nodes):
+    """A = [x_1 - x_0, ..., x_d - x_0] for every simplex: (S, d, d), edges as columns."""
+    xs = x[nodes]                       # (S, d+1, d)
+    return jnp.swapaxes(xs[:, 1:] - xs[:, :1], 1, 2)
+
+
+def simplex_jacobians(x, nodes):
+    """det A of every simplex (doubled area J_k in 2D, 6x volume in 3D)."""
+    xs = jnp.asarray(x)[nodes]
+    e = xs[:, 1:] - xs[:, :1]
+    d = e.shape[-1]
+    if d == 1:
+        return e[:, 0, 0]
+    if d == 2:
+        return e[:, 0, 0] * e[:, 1, 1] - e[:, 0, 1] * e[:, 1, 0]
+    return jnp.linalg.det(e)
+
+
+def _jacobians_np(mesh: Mesh):
+    s = simplices(mesh)
+    return s, np.asarray(simplex_jacobians(jnp.asarray(mesh.points), s.nodes))
+
+
+def corner_jacobians(mesh: Mesh) -> np.ndarray:
+    """Per cell, the discrete Jacobians of its simplices: (m, 4) J_k for quads
+    (3.9)/(3.10), (m, 1) for triangles and tetrahedra."""
+    s, j = _jacobians_np(mesh)
+    return j.reshape(mesh.n_cells, -1)
+
+
+def min_jacobian(mesh: Mesh, *, active_only: bool = False) -> float:
+    """Smallest J_k over the simplex decomposition.
+
+    ``active_only`` ignores simplices with no movable vertex (they cannot
+    change, see :meth:`Simplices.active`).
+    """
+    s, j = _jacobians_np(mesh)
+    if active_only:
+        a = s.active(mesh.fixed)
+        j = j[a] if a.any() else j
+    return float(j.min())
+
+
+def count_folded(mesh: Mesh, *, active_only: bool = False) -> int:
+    """Number of simplices with J_k <= 0."""
+    s, j = _jacobians_np(mesh)
+    if active_only:
+        j = j[s.active(mesh.fixed)]
+    return int((j <= 0).sum())
+
+
+def folded_cells(mesh: Mesh) -> np.ndarray:
+    """Ids of cells having at least one simplex with J_k <= 0."""
+    return np.flatnonzero((corner_jacobians(mesh) <= 0).any(axis=1))
+
+
+def is_unfolded(mesh: Mesh, *, active_only: bool = False) -> bool:
+    """True iff every simplex of the decomposition has J_k > 0 (3.10)."""
+    return count_folded(mesh, active_only=active_only) == 0

@@ -1,0 +1,295 @@
+"""Mesh types: points, cells, and which nodes may move.
+
+A mesh is the data every later layer reads: ``points`` (n, d) float64,
+``cells`` (m, k) int in the VTK/meshio order (counter-clockwise in 2D, so a valid
+cell has positive Jacobian), and ``fixed`` (n,) bool.  Structured grids keep their
+shape (i*, j*) and use the book's numbering (3.4):
+
+    n(i, j) = i + (j - 1) i*,        N(i, j) = i + (j - 1)(i* - 1),
+
+with 1-based i, j; in the arrays the index is ``n(i, j) - 1``.  The book numbers
+the vertices of cell N(i, j) clockwise, n(i, j), n(i, j+1), n(i+1, j+1),
+n(i+1, j); we store them counter-clockwise, n(i, j), n(i+1, j), n(i+1, j+1),
+n(i, j+1), so that the book's J_k (3.9) is our positive corner area.
+
+Meshes are immutable: constructors copy their inputs and the arrays are
+read-only, so no solver can modify a user's data in place.
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+
+from .errors import (CellIndexError, EmptyMeshError, NonFiniteError,
+                     ShapeError)
+
+
+def node_number(i, j, shape):
+    """The book's 1-based node number n(i, j) = i + (j - 1) i* (3.4)."""
+    istar, _ = shape
+    return i + (np.asarray(j) - 1) * istar
+
+
+def cell_number(i, j, shape):
+    """The book's 1-based cell number N(i, j) = i + (j - 1)(i* - 1) (3.4)."""
+    istar, _ = shape
+    return i + (np.asarray(j) - 1) * (istar - 1)
+
+
+def structured_cells(shape) -> np.ndarray:
+    """Counter-clockwise quad cells of an (i*, j*) structured grid, 0-based.
+
+    Row ``N(i, j) - 1`` holds the nodes n(i,j), n(i+1,j), n(i+1,j+1), n(i,j+1)
+    (minus one): the book's cell N(i, j) with its vertex order reversed.
+    """
+    istar, jstar = _check_shape(shape)
+    i, j = np.meshgrid(np.arange(1, istar), np.arange(1, jstar), indexing="ij")
+    i, j = i.ravel(order="F"), j.ravel(order="F")  # cell N(i,j) at row N-1
+    n = lambda a, b: node_number(a, b, shape) - 1  # noqa: E731
+    return np.stack([n(i, j), n(i + 1, j), n(i + 1, j + 1), n(i, j + 1)],
+                    axis=1).astype(np.int64)
+
+
+def grid_to_points(grid) -> np.ndarray:
+    """(i*, j*, d) array indexed [i-1, j-1] -> (i* j*, d) points in n(i, j) order."""
+    grid = np.asarray(grid)
+    return np.ascontiguousarray(grid.transpose(1, 0, 2).reshape(-1, grid.shape[-1]))
+
+
+def points_to_grid(points, shape) -> np.ndarray:
+    """Inverse of :func:`grid_to_points`."""
+    istar, jstar = shape
+    points = np.asarray(points)
+    return points.reshape(jstar, istar, points.shape[-1]).transpose(1, 0, 2)
+
+
+def _check_shape(shape):
+    try:
+        istar, jstar = (int(s) for s in shape)
+    except Exception as exc:  # noqa: BLE001
+        raise ShapeError(f"structured shape must be (i*, j*), got {shape!r}") from exc
+    if istar < 2 or jstar < 2:
+        raise ShapeError(f"structured shape needs i*, j* >= 2, got {(istar, jstar)}")
+    return istar, jstar
+
+
+def _as_points(points, dim: int) -> np.ndarray:
+    arr = np.asarray(points)
+    if arr.dtype == object or not (np.issubdtype(arr.dtype, np.floating)
+                                   or np.issubdtype(arr.dtype, np.integer)):
+        raise ShapeError(f"points must be real numbers (float64), got dtype {arr.dtype}")
+    if arr.ndim != 2 or arr.shape[1] != dim:
+        raise ShapeError(f"points must have shape (n, {dim}), got {arr.shape}")
+    if arr.shape[0] == 0:
+        raise EmptyMeshError("mesh has no nodes")
+    arr = np.array(arr, dtype=np.float64)  # copy: never alias user data
+    bad = ~np.isfinite(arr).all(axis=1)
+    if bad.any():
+        idx = np.flatnonzero(bad)
+        raise NonFiniteError(
+            f"node {idx[0]} has non-finite coordinates {arr[idx[0]].tolist()}"
+            + (f" ({idx.size} such nodes)" if idx.size > 1 else ""))
+    return arr
+
+
+def _as_cells(cells, k: int, n_nodes: int) -> np.ndarray:
+    arr = np.asarray(cells)
+    if arr.size == 0:
+        raise EmptyMeshError("mesh has no cells")
+    if not np.issubdtype(arr.dtype, np.integer):
+        raise ShapeError(f"cells must be an integer array, got dtype {arr.dtype}")
+    if arr.ndim != 2 or arr.shape[1] != k:
+        raise ShapeError(f"cells must have shape (m, {k}), got {arr.shape}")
+    arr = np.array(arr, dtype=np.int64)
+    bad = (arr < 0) | (arr >= n_nodes)
+    if bad.any():
+        c, v = np.argwhere(bad)[0]
+        raise CellIndexError(
+            f"cell {c} references node {arr[c, v]}, but the mesh has nodes "
+            f"0..{n_nodes - 1}")
+    srt = np.sort(arr, axis=1)
+    dup = (srt[:, 1:] == srt[:, :-1]).any(axis=1)
+    if dup.any():
+        c = np.flatnonzero(dup)[0]
+        raise CellIndexError(f"cell {c} repeats a node: {arr[c].tolist()}")
+    return arr
+
+
+def boundary_edges(cells: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Facets (rows of node ids) that belong to exactly one cell.
+
+    ``faces`` lists, per facet of the reference cell, its local vertex ids.
+    """
+    f = cells[:, faces].reshape(-1, faces.shape[1])
+    key = np.sort(f, axis=1)
+    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    return f[cnt[inv.ravel()] == 1]
+
+
+@dataclass(frozen=True, eq=False)
+class Mesh:
+    """Base class; use :class:`QuadMesh`, :class:`TriMesh` or :class:`TetMesh`."""
+
+    points: np.ndarray
+    cells: np.ndarray
+    fixed: np.ndarray = None
+    shape: tuple | None = None  # (i*, j*) when the mesh came from a structured grid
+    reorient: bool = field(default=True, repr=False)
+
+    dim: ClassVar[int] = 2
+    nodes_per_cell: ClassVar[int] = 4
+    facets: ClassVar[np.ndarray] = np.array([[0, 1], [1, 2], [2, 3], [3, 0]])
+    cell_type: ClassVar[str] = "quad"
+
+    def __post_init__(self):
+        pts = _as_points(self.points, self.dim)
+        cells = _as_cells(self.cells, self.nodes_per_cell, pts.shape[0])
+        used = np.zeros(pts.shape[0], bool)
+        used[cells.ravel()] = True
+        if self.reorient:
+            cells = self._orient(pts, cells)
+        if self.fixed is None:
+            fixed = np.zeros(pts.shape[0], bool)
+            fixed[boundary_edges(cells, self.facets).ravel()] = True
+            fixed |= ~used  # isolated nodes never move
+        else:
+            fixed = np.asarray(self.fixed)
+            if fixed.dtype != np.bool_:
+                raise ShapeError(f"fixed must be a boolean mask, got dtype {fixed.dtype}")
+            if fixed.shape != (pts.shape[0],):
+                raise ShapeError(
+                    f"fixed must have shape ({pts.shape[0]},), got {fixed.shape}")
+            fixed = fixed.copy()
+        shape = self.shape
+        if shape is not None:
+            shape = _check_shape(shape)
+            if shape[0] * shape[1] != pts.shape[0]:
+                raise ShapeError(f"structured shape {shape} does not match "
+                                 f"{pts.shape[0]} nodes")
+        for a in (pts, cells, fixed):
+            a.setflags(write=False)
+        object.__setattr__(self, "points", pts)
+        object.__setattr__(self, "cells", cells)
+        object.__setattr__(self, "fixed", fixed)
+        object.__setattr__(self, "shape", shape)
+
+    # -- orientation -------------------------------------------------------
+    @classmethod
+    def _signed_measure(cls, pts, cells):
+        """Signed area (2D) of each cell by the shoelace formula."""
+        x, y = pts[cells, 0], pts[cells, 1]
+        return 0.5 * (x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y).sum(1)
+
+    @classmethod
+    def _reverse(cls, cells):
+        return cells[:, ::-1].copy()
+
+    def _orient(self, pts, cells):
+        # The signed areas of the cells sum to the signed area the boundary
+        # encloses even when some cells are folded, so a negative total means
+        # the whole mesh is numbered clockwise (e.g. the book's convention).
+        if self._signed_measure(pts, cells).sum() < 0:
+            warnings.warn(f"{type(self).__name__}: cells are ordered clockwise "
+                          "throughout; reversed to counter-clockwise", stacklevel=4)
+            return self._reverse(cells)
+        return cells
+
+    # -- conveniences ------------------------------------------------------
+    @property
+    def n_nodes(self) -> int:
+        return self.points.shape[0]
+
+    @property
+    def n_cells(self) -> int:
+        return self.cells.shape[0]
+
+    @property
+    def movable(self) -> np.ndarray:
+        return ~self.fixed
+
+    def with_points(self, points) -> "Mesh":
+        """Same topology and mask, new coordinates (validated, copied)."""
+        return type(self)(np.asarray(points), self.cells, fixed=self.fixed,
+                          shape=self.shape, reorient=False)
+
+    def with_fixed(self, fixed) -> "Mesh":
+        return type(self)(self.points, self.cells, fixed=np.asarray(fixed),
+                          shape=self.shape, reorient=False)
+
+    def boundary_nodes(self) -> np.ndarray:
+        """Sorted ids of nodes on facets that belong to one cell only."""
+        return np.unique(boundary_edges(self.cells, self.facets))
+
+    def grid(self) -> np.ndarray:
+        """Points as an (i*, j*, d) array indexed [i-1, j-1] (structured only)."""
+        if self.shape is None:
+            raise ShapeError("mesh is not structured (no shape)")
+        return points_to_grid(self.points, self.shape)
+
+    def __repr__(self):
+        s = f", shape={self.shape}" if self.shape else ""
+        return (f"{type(self).__name__}(n_nodes={self.n_nodes}, n_cells={self.n_cells}, "
+                f"movable={int(self.movable.sum())}{s})")
+
+
+class QuadMesh(Mesh):
+    """Quadrilateral mesh in 2D; cells (m, 4) counter-clockwise."""
+
+    @classmethod
+    def structured(cls, grid, fixed=None) -> "QuadMesh":
+        """From an (i*, j*, 2) array of node coordinates indexed [i-1, j-1].
+
+        By default the boundary nodes (i = 1, i*, j = 1, j*) are fixed.
+        """
+        grid = np.asarray(grid)
+        if grid.ndim != 3 or grid.shape[2] != 2:
+            raise ShapeError(f"structured grid must have shape (i*, j*, 2), got {grid.shape}")
+        shape = _check_shape(grid.shape[:2])
+        return cls(grid_to_points(grid), structured_cells(shape), fixed=fixed, shape=shape)
+
+
+class TriMesh(Mesh):
+    """Triangle mesh in 2D; cells (m, 3) counter-clockwise."""
+
+    nodes_per_cell = 3
+    facets = np.array([[0, 1], [1, 2], [2, 0]])
+    cell_type = "triangle"
+
+    @classmethod
+    def from_quads(cls, mesh: QuadMesh) -> "TriMesh":
+        """Split each quad along its diagonal 0-2 (keeps the fixed mask)."""
+        c = mesh.cells
+        tris = np.concatenate([c[:, [0, 1, 2]], c[:, [0, 2, 3]]])
+        return cls(mesh.points, tris, fixed=mesh.fixed, reorient=False)
+
+
+class TetMesh(Mesh):
+    """Tetrahedral mesh in 3D; cells (m, 4) in VTK order (positive volume)."""
+
+    dim = 3
+    nodes_per_cell = 4
+    facets = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+    cell_type = "tetra"
+
+    @classmethod
+    def _signed_measure(cls, pts, cells):
+        x = pts[cells]
+        return np.linalg.det(np.stack([x[:, 1] - x[:, 0], x[:, 2] - x[:, 0],
+                                       x[:, 3] - x[:, 0]], axis=-1)) / 6.0
+
+    @classmethod
+    def _reverse(cls, cells):
+        return cells[:, [0, 2, 1, 3]].copy()
+
+    def _orient(self, pts, cells):
+        # volumes of a tangled tet mesh need not sum to anything: only flip
+        # when every tetrahedron is negative
+        vol = self._signed_measure(pts, cells)
+        if (vol < 0).all():
+            warnings.warn("TetMesh: every tetrahedron has negative volume; "
+                          "reordered to VTK orientation", stacklevel=4)
+            return self._reverse(cells)
+        return cells

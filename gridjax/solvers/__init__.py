@@ -1,0 +1,53 @@
+"""Solvers behind one call: ``gj.optimize(mesh, functional, solver=...)``.
+
+Every solver keeps each accepted iterate unfolded (barrier step halving) and
+never modifies its input mesh.  ``gj.untangle`` first unfolds a folded grid by
+the regularisation of 4.5 (then, if that stalls, by Garanzha-Kaporin's
+smooth regularisation) and finishes with the barrier stage.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ..mesh import Mesh
+from ..errors import FoldedMeshError, GridError
+from .result import OptimizeResult
+from .block_jacobi import COLUMNS
+from .drive import optimize_block_jacobi
+from .untangle import untangle
+
+_SOLVERS = {"block_jacobi": optimize_block_jacobi}
+
+
+def names() -> list[str]:
+    """Names of the installed solvers."""
+    return sorted(_SOLVERS)
+
+
+def optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
+             tol: float = 1e-8, max_iter: int = 10_000, **options) -> OptimizeResult:
+    """Minimise ``functional`` (default: harmonic (4.12)) over the movable nodes.
+
+    The start must be unfolded (every active J_k > 0); a folded start raises
+    :class:`gridjax.errors.FoldedMeshError` -- use :func:`untangle`.
+    Convergence: the scale-free residual max_n |B_n^{-1} R_n| / h (the nodal
+    quasi-Newton step measured in mean cell sizes h) falls below ``tol``.
+    Options of ``block_jacobi``: ``accept`` ("energy" | "barrier"),
+    ``tau_max`` (1.0), ``chunk`` (iterations per jitted call), ``progress``
+    (callable receiving a dict after each chunk).
+    """
+    from .. import functionals as F
+    if not isinstance(mesh, Mesh):
+        raise GridError(f"optimize needs a gridjax Mesh, got {type(mesh).__name__}")
+    if solver not in _SOLVERS:
+        raise GridError(f"unknown solver {solver!r}; installed: {names()}")
+    functional = F.harmonic() if functional is None else functional
+    return _SOLVERS[solver](mesh, functional, tol=tol, max_iter=max_iter, **options)
+
+
+__all__ = ["optimize", "untangle", "names", "OptimizeResult", "COLUMNS",
+           "FoldedMeshError"]

@@ -1,0 +1,130 @@
+"""The book's quasi-Newton nodal iteration with barrier step halving.
+
+Every movable node n solves its own d x d system (4.13)
+    tau R_n + (dR/dx_n) (x_n^{l+1} - x_n^l) = 0,
+i.e. (4.14)/(5.20) in 2D and (7.10) in 3D, all nodes at once with a global
+tau.  After a trial step tau is halved (0.5, 0.25, ... as in 5.3.3) until every
+active simplex has J > 0, so an unfolded start never gives a folded iterate;
+with ``accept="energy"`` the step must also not raise the energy.
+
+tau policy (our choice, not the book's): each iteration starts from
+min(tau_max, 2 tau_prev).  With every node moving at once, a fixed tau = 1
+can lock into a period-2 oscillation on bent domains; energy acceptance rules
+that out (the energy decreases monotonically) and doubling lets tau recover to 1
+once the iteration is in the quadratic-model regime.
+
+One jitted kernel runs ``chunk`` iterations in a ``lax.while_loop`` and returns
+their history; the Python driver only loops over chunks (for progress output),
+so nothing recompiles across iterations or for a new mesh of the same shape.
+"""
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+
+from .. import assemble as asm
+from ..cells import simplex_jacobians
+
+#: history columns
+COLUMNS = ("energy", "residual", "max_residual", "min_jacobian", "tau", "folded", "eps")
+MAX_HALVINGS = 52
+
+
+def solve_blocks(B, R):
+    """delta_n = -B_n^{-1} R_n for all nodes; falls back to a scaled gradient
+    step where a block is not positive definite (the step must descend)."""
+    d = R.shape[1]
+    if d == 2:
+        det = B[:, 0, 0] * B[:, 1, 1] - B[:, 0, 1] * B[:, 1, 0]
+        sdet = jnp.where(det == 0, 1.0, det)
+        dx = -(R[:, 0] * B[:, 1, 1] - R[:, 1] * B[:, 0, 1]) / sdet   # (4.14)
+        dy = -(R[:, 1] * B[:, 0, 0] - R[:, 0] * B[:, 1, 0]) / sdet
+        delta = jnp.stack([dx, dy], axis=1)
+        pd = (det > 0) & (B[:, 0, 0] > 0)
+    else:
+        delta = -jnp.linalg.solve(B, R[..., None])[..., 0]
+        pd = jnp.all(jnp.isfinite(delta), axis=1)
+    pd = pd & (jnp.sum(R * delta, axis=1) <= 0)
+    scale = jnp.trace(jnp.abs(B), axis1=1, axis2=2) / d
+    grad_step = -R / jnp.where(scale > 0, scale, 1.0)[:, None]
+    return jnp.where(pd[:, None], delta, grad_step)
+
+
+def _book_eps(J, alpha, eps1):
+    """eps = max(alpha S_neg / (N_neg + 0.01), eps1) (end of 4.5)."""
+    neg = J <= 0
+    s_neg = jnp.sum(jnp.where(neg, -J, 0.0))
+    n_neg = jnp.sum(neg)
+    return jnp.maximum(alpha * s_neg / (n_neg + 0.01), eps1)
+
+
+@partial(jax.jit, static_argnames=("spec", "chunk", "accept", "mode", "eps_rule"))
+def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
+              *, chunk, accept="energy", mode="barrier", eps_rule="fixed"):
+    """Up to ``min(chunk, n_iter)`` block-Jacobi iterations.
+
+    Returns (x, tau, eps, iterations done, converged, stalled, history (chunk, 7)).
+    ``mode`` picks the denominator (barrier / book / chi, see assemble.make_denom);
+    ``accept``: "energy" (barrier + no energy rise), "barrier" (J > 0 only) or
+    "book" (energy if possible, else the smallest step: untangling).
+    """
+    barrier = mode == "barrier"
+    hist0 = jnp.full((chunk, len(COLUMNS)), jnp.nan)
+
+    def cond(s):
+        it, x, tau, eps, hist, conv, stall = s
+        return (it < jnp.minimum(n_iter, chunk)) & ~conv & ~stall
+
+    def body(s):
+        it, x, tau, eps, hist, conv, stall = s
+        J = simplex_jacobians(x, prob.nodes)
+        if eps_rule == "book":
+            eps = _book_eps(J, alpha, eps1)
+        metric = asm.nodal_metric(x, prob, spec)
+        E, R, B = asm.energy_residual_blocks(x, prob, spec, metric, mode, eps)
+        delta = solve_blocks(B, R)
+        rel = jnp.max(jnp.linalg.norm(delta, axis=1)) / prob.h
+        folded = jnp.sum(J <= 0)
+        conv = (rel < tol) & (folded == 0) if barrier else folded == 0
+        noise = 1e-13 * jnp.abs(E)
+
+        def trial(t):
+            xt = x + t * delta
+            Et = asm.energy(xt, prob, spec, metric, mode, eps)
+            jmin = jnp.min(simplex_jacobians(xt, prob.nodes))
+            ok = jnp.isfinite(Et)
+            if barrier:
+                ok = ok & (jmin > 0)
+            if accept in ("energy", "book"):
+                ok = ok & (Et <= E + noise)
+            return ok
+
+        def ls_cond(c):
+            t, k, ok = c
+            return ~ok & (k < MAX_HALVINGS)
+
+        def ls_body(c):
+            t, k, ok = c
+            t = jnp.where(k > 0, 0.5 * t, t)
+            return t, k + 1, trial(t)
+
+        t0 = jnp.minimum(tau_max, 2.0 * tau)
+        t, _, ok = jax.lax.while_loop(ls_cond, ls_body, (t0, jnp.array(0), jnp.array(False)))
+        if accept == "book":
+            # the book's untangling step takes the step whatever the energy does
+            t = jnp.where(ok, t, t0 * 0.5 ** 12)
+            ok = jnp.array(True)
+        t = jnp.where(ok & ~conv, t, 0.0)
+        x_new = x + t * delta
+        maxr = jnp.max(jnp.linalg.norm(R, axis=1))
+        row = jnp.stack([E, rel, maxr, jnp.min(J), t, folded.astype(x.dtype), eps])
+        hist = hist.at[it].set(row)
+        stall = ~ok & ~conv
+        tau_next = jnp.where(t > 0, t, tau)
+        return it + 1, x_new, tau_next, eps, hist, conv, stall
+
+    it, x, tau, eps, hist, conv, stall = jax.lax.while_loop(
+        cond, body, (jnp.array(0), x, tau, eps, hist0, jnp.array(False), jnp.array(False)))
+    return x, tau, eps, it, conv, stall, hist

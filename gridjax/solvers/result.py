@@ -1,0 +1,41 @@
+"""The result object shared by all solvers."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..mesh import Mesh
+
+
+@dataclass
+class OptimizeResult:
+    """mesh: the optimised mesh (a new object); converged; iterations;
+    history: dict of per-iteration arrays -- ``energy``, ``residual``
+    (scale-free), ``max_residual`` (max |R_n|), ``min_jacobian``, ``tau``,
+    ``folded`` (simplices with J <= 0), ``eps`` (regularisation, untangling),
+    ``stage`` (0 book untangling, 1 Garanzha-Kaporin, 2 barrier)."""
+
+    mesh: Mesh
+    converged: bool
+    iterations: int
+    history: dict = field(default_factory=dict)
+    message: str = ""
+    solver: str = ""
+    seconds: float = 0.0
+
+    def __repr__(self):
+        return (f"OptimizeResult(solver={self.solver!r}, converged={self.converged}, "
+                f"iterations={self.iterations}, message={self.message!r}, mesh={self.mesh!r})")
+
+
+def concat_history(parts: list[dict]) -> dict:
+    keys = []
+    for p in parts:
+        keys += [k for k in p if k not in keys]
+    out = {}
+    for k in keys:
+        arrs = [np.asarray(p[k]) if k in p else np.full(len(next(iter(p.values()))), np.nan)
+                for p in parts if p]
+        out[k] = np.concatenate(arrs) if arrs else np.zeros(0)
+    return out

@@ -1,0 +1,131 @@
+"""Untangling: from a folded grid to an unfolded one (end of 4.5), then the barrier.
+
+Stage 0, the book's rule: in R and its derivatives J_k is replaced by
+J~_k = max(J_k, eps) (the derivatives of J_k themselves are kept), with
+eps = max(alpha S_neg / (N_neg + 0.01), eps_1) recomputed every iteration,
+S_neg the doubled absolute area of the folded triangles and N_neg their number.
+
+Stage 1, when stage 0 stalls (the number of folded simplices has not dropped
+for ``patience`` iterations): Garanzha-Kaporin's smooth regularisation
+chi(J, eps) = (J + sqrt(J^2 + eps^2)) / 2 in the denominator with an area term,
+eps driven to 0 by their rule (Garanzha et al., "Foldover-free maps in 50 lines
+of code", 2021), in coordinates scaled to unit mean simplex area.
+
+Stage 2: the pure barrier minimisation of the requested functional.
+"""
+from __future__ import annotations
+
+import time
+from functools import lru_cache
+
+import jax.numpy as jnp
+import numpy as np
+
+from .. import assemble as asm
+from ..cells import simplex_jacobians
+from ..errors import GridError
+from ..mesh import Mesh
+from .drive import iterate
+from .result import OptimizeResult, concat_history
+
+
+@lru_cache(maxsize=None)
+def gk_density(base, theta):
+    """(1 - theta) base(J) + theta (det J^2 + 1) / chi(det J): hashable per base."""
+    from ..functionals.densities import det_small
+
+    def density(J, gbar, denom):
+        dj = det_small(J)
+        return (1.0 - theta) * base(J, gbar, denom) + theta * (dj * dj + 1.0) / denom(dj)
+    density.__name__ = f"gk_{getattr(base, '__name__', 'density')}"
+    return density
+
+
+def _chi(D, eps):
+    return 0.5 * (D + np.sqrt(D * D + eps * eps))
+
+
+def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | None = None,
+             max_iter: int = 5000, patience: int = 300, gk_outer: int = 200,
+             gk_inner: int = 40, theta: float = 1.0 / 128, optimize: bool = True,
+             tol: float = 1e-8, barrier_iter: int = 10_000, progress=None) -> OptimizeResult:
+    """Unfold ``mesh`` and (``optimize=True``) finish with the barrier solver.
+
+    The history holds every iteration of every stage, with ``folded`` (active
+    simplices with J <= 0) and ``stage`` (0 book, 1 Garanzha-Kaporin, 2 barrier).
+    ``converged`` is True when the final grid is unfolded and (if optimised) the
+    barrier stage converged.
+    """
+    from .. import functionals as F
+    from . import optimize as _optimize
+    if not isinstance(mesh, Mesh):
+        raise GridError(f"untangle needs a gridjax Mesh, got {type(mesh).__name__}")
+    if not 0.3 <= alpha <= 0.7:
+        raise ValueError(f"alpha must be in [0.3, 0.7] (4.5), got {alpha}")
+    functional = F.harmonic() if functional is None else functional
+    t0 = time.perf_counter()
+    prob, spec = asm.build(mesh, functional)
+    x = jnp.asarray(mesh.points)
+    J0 = np.asarray(simplex_jacobians(x, prob.nodes))
+    scale = float(np.mean(np.abs(J0))) if J0.size else 1.0
+    eps1 = 1e-3 * scale if eps1 is None else eps1
+    parts = []
+
+    # -- stage 0: the book's regularisation ---------------------------------
+    def stalled(h):
+        f = h[:, 5]
+        if f.size <= patience:
+            return False
+        return f[-patience:].min() >= f[:-patience].min()
+
+    x, _, _, n0, unfolded, _, h0 = iterate(
+        x, prob, spec, max_iter=max_iter, tol=0.0, accept="book", mode="book",
+        eps_rule="book", alpha=alpha, eps1=eps1, tau=0.5, tau_max=1.0,
+        progress=progress, stage=0, stop=stalled)
+    parts.append(h0)
+    unfolded = float(np.min(simplex_jacobians(x, prob.nodes))) > 0 if prob.nodes.shape[0] else True
+
+    # -- stage 1: Garanzha-Kaporin, if the book's rule stalled ----------------
+    if not unfolded:
+        s = np.sqrt(scale)                   # unit mean |J| in scaled coordinates
+        xs = x / s
+        gk_spec = asm.Spec(gk_density(spec.density, theta), spec.control_fn,
+                           spec.has_control, spec.scale)
+        gk_prob = prob._replace(h=prob.h / s)
+        J = np.asarray(simplex_jacobians(xs, prob.nodes))
+        eps = float(np.sqrt(1e-12 + 0.04 * min(J.min(), 0.0) ** 2))
+        E_prev = float(asm.energy(xs, gk_prob, gk_spec, None, "chi", eps)) \
+            if not spec.has_control else None
+        for _ in range(gk_outer):
+            xs, _, _, n1, ok, _, h1 = iterate(
+                xs, gk_prob, gk_spec, max_iter=gk_inner, tol=0.0, accept="energy",
+                mode="chi", eps=eps, tau=0.5, tau_max=1.0, stage=1)
+            h1["eps"] = h1["eps"] * 0 + eps
+            parts.append(h1)
+            J = np.asarray(simplex_jacobians(xs, prob.nodes))
+            if J.min() > 0:
+                break
+            metric = asm.nodal_metric(xs, gk_prob, gk_spec)
+            E = float(asm.energy(xs, gk_prob, gk_spec, metric, "chi", eps))
+            E_prev = E if E_prev is None else E_prev
+            sigma = max(1.0 - E / E_prev, 0.1)
+            mu = (1.0 - sigma) * _chi(J.min(), eps)
+            eps = 2.0 * np.sqrt(mu * (mu - J.min())) if J.min() < mu else 1e-10
+            E_prev = E
+        x = xs * s
+        unfolded = float(np.min(simplex_jacobians(x, prob.nodes))) > 0
+
+    hist = concat_history(parts)
+    out = mesh.with_points(np.asarray(x))
+    n = len(hist["energy"])
+    if not unfolded:
+        return OptimizeResult(out, False, n, hist, "could not unfold the grid",
+                              "untangle", time.perf_counter() - t0)
+    if not optimize:
+        return OptimizeResult(out, True, n, hist, "unfolded", "untangle",
+                              time.perf_counter() - t0)
+    res = _optimize(out, functional, tol=tol, max_iter=barrier_iter, progress=progress)
+    hist = concat_history(parts + [res.history])
+    return OptimizeResult(res.mesh, res.converged, n + res.iterations, hist,
+                          "unfolded, then " + res.message, "untangle",
+                          time.perf_counter() - t0)
