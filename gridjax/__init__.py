@@ -7,7 +7,7 @@ import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
 
-from . import cells, domains, errors, functionals  # noqa: E402
+from . import assemble, cells, domains, errors, functionals  # noqa: E402
 from .cells import (corner_jacobians, corner_triangles, count_folded,  # noqa: E402
                     folded_cells, is_unfolded, min_jacobian, simplices)
 from .errors import GridError  # noqa: E402
@@ -21,5 +21,5 @@ __all__ = [
     "GridError", "Mesh", "QuadMesh", "TriMesh", "TetMesh", "node_number", "cell_number",
     "simplices", "corner_triangles", "corner_jacobians", "min_jacobian", "is_unfolded",
     "count_folded", "folded_cells", "optimize", "untangle", "OptimizeResult",
-    "cells", "domains", "errors", "functionals", "solvers",
+    "assemble", "cells", "domains", "errors", "functionals", "solvers",
 ]

@@ -48,13 +48,15 @@ def _chi(D, eps):
 def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | None = None,
              max_iter: int = 5000, patience: int = 300, gk_outer: int = 200,
              gk_inner: int = 40, theta: float = 1.0 / 128, optimize: bool = True,
-             tol: float = 1e-8, barrier_iter: int = 10_000, progress=None) -> OptimizeResult:
+             tol: float = 1e-8, barrier_iter: int = 10_000, method: str = "auto",
+             progress=None) -> OptimizeResult:
     """Unfold ``mesh`` and (``optimize=True``) finish with the barrier solver.
 
     The history holds every iteration of every stage, with ``folded`` (active
     simplices with J <= 0) and ``stage`` (0 book, 1 Garanzha-Kaporin, 2 barrier).
     ``converged`` is True when the final grid is unfolded and (if optimised) the
-    barrier stage converged.
+    barrier stage converged.  ``method``: "auto" (book, then Garanzha-Kaporin if
+    the book's rule stalls), "book" or "gk" (one stage only).
     """
     from .. import functionals as F
     from . import optimize as _optimize
@@ -62,6 +64,8 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
         raise GridError(f"untangle needs a gridjax Mesh, got {type(mesh).__name__}")
     if not 0.3 <= alpha <= 0.7:
         raise ValueError(f"alpha must be in [0.3, 0.7] (4.5), got {alpha}")
+    if method not in ("auto", "book", "gk"):
+        raise ValueError(f"method must be 'auto', 'book' or 'gk', got {method!r}")
     functional = F.harmonic() if functional is None else functional
     t0 = time.perf_counter()
     prob, spec = asm.build(mesh, functional)
@@ -78,15 +82,16 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
             return False
         return f[-patience:].min() >= f[:-patience].min()
 
-    x, _, _, n0, unfolded, _, h0 = iterate(
-        x, prob, spec, max_iter=max_iter, tol=0.0, accept="book", mode="book",
-        eps_rule="book", alpha=alpha, eps1=eps1, tau=0.5, tau_max=1.0,
-        progress=progress, stage=0, stop=stalled)
-    parts.append(h0)
+    if method != "gk":
+        x, _, _, n0, unfolded, _, h0 = iterate(
+            x, prob, spec, max_iter=max_iter, tol=0.0, accept="book", mode="book",
+            eps_rule="book", alpha=alpha, eps1=eps1, tau=0.5, tau_max=1.0,
+            progress=progress, stage=0, stop=stalled)
+        parts.append(h0)
     unfolded = float(np.min(simplex_jacobians(x, prob.nodes))) > 0 if prob.nodes.shape[0] else True
 
     # -- stage 1: Garanzha-Kaporin, if the book's rule stalled ----------------
-    if not unfolded:
+    if not unfolded and method != "book":
         s = np.sqrt(scale)                   # unit mean |J| in scaled coordinates
         xs = x / s
         gk_spec = asm.Spec(gk_density(spec.density, theta), spec.control_fn,

@@ -1,0 +1,240 @@
+"""Pictures of meshes and of solver histories (matplotlib, headless).
+
+Nothing here touches matplotlib's global state: figures are
+:class:`matplotlib.figure.Figure` objects with an Agg canvas attached, so PNGs
+are written without a display and without changing the pyplot backend.
+
+Cell edges are drawn as one :class:`~matplotlib.collections.LineCollection`
+(each edge once), so meshes of 10^5 cells and more draw in a second or so.
+Folded cells, those with a corner Jacobian J_k <= 0 (3.9, 3.10; the test of
+:func:`gridjax.cells.folded_cells`), are filled in red.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .cells import folded_cells
+from .errors import ShapeError
+from .mesh import Mesh
+
+__all__ = ["plot_mesh", "compare", "plot_history", "FOLDED_GID"]
+
+#: gid of the collection holding the folded cells (one patch per folded cell
+#: in 2D; the four faces of each folded tetrahedron in 3D)
+FOLDED_GID = "gridjax-folded"
+#: gid of the edge collection
+EDGES_GID = "gridjax-edges"
+
+_TET_FACES = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+
+
+def _new_figure(figsize):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _edges(mesh: Mesh) -> np.ndarray:
+    """Unique undirected edges (E, 2) of all cells."""
+    c = mesh.cells
+    k = c.shape[1]
+    if mesh.cell_type == "tetra":
+        pairs = np.array([[0, 1], [1, 2], [2, 0], [0, 3], [1, 3], [2, 3]])
+    else:
+        pairs = np.stack([np.arange(k), (np.arange(k) + 1) % k], axis=1)
+    e = c[:, pairs].reshape(-1, 2)
+    e = np.sort(e, axis=1)
+    key = np.unique(e[:, 0] * np.int64(mesh.n_nodes) + e[:, 1])
+    return np.stack([key // mesh.n_nodes, key % mesh.n_nodes], axis=1)
+
+
+def plot_mesh(mesh: Mesh, ax=None, *, folded: bool = True, color="k", linewidth=None,
+              folded_color="red", title=None):
+    """Draw the cell edges of ``mesh`` and fill its folded cells.
+
+    Parameters
+    ----------
+    mesh:
+        a QuadMesh or TriMesh (drawn in the plane) or a TetMesh (drawn on a 3D
+        axes: edges, and the faces of folded tetrahedra).
+    ax:
+        matplotlib axes to draw on; by default a new headless figure is made
+        (``ax.figure.savefig(...)`` writes it).
+    folded:
+        fill the cells with a non-positive corner Jacobian (3.10) in
+        ``folded_color``; the collection has gid :data:`FOLDED_GID` and one
+        polygon per folded cell (four per folded tetrahedron).
+    color, linewidth:
+        edge colour and width (the width defaults to a value that keeps large
+        meshes readable).
+    title:
+        axes title.
+
+    Returns the axes.
+    """
+    if not isinstance(mesh, Mesh):
+        raise ShapeError(f"plot_mesh expects a gridjax Mesh, got {type(mesh).__name__}")
+    three_d = mesh.dim == 3
+    if ax is None:
+        fig = _new_figure((6, 6))
+        ax = fig.add_subplot(projection="3d" if three_d else None)
+    if three_d and not hasattr(ax, "get_zlim"):
+        raise ShapeError("a TetMesh needs a 3D axes (projection='3d')")
+    if linewidth is None:
+        linewidth = 0.8 if mesh.n_cells <= 2_000 else 0.4 if mesh.n_cells <= 50_000 else 0.15
+    pts = mesh.points
+    segs = pts[_edges(mesh)]                                   # (E, 2, d)
+    if three_d:
+        from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
+        lc = Line3DCollection(segs, colors=color, linewidths=linewidth)
+    else:
+        from matplotlib.collections import LineCollection, PolyCollection
+        lc = LineCollection(segs, colors=color, linewidths=linewidth)
+    lc.set_gid(EDGES_GID)
+    if folded:
+        bad = folded_cells(mesh)
+        if three_d:
+            polys = pts[mesh.cells[bad][:, _TET_FACES].reshape(-1, 3)]
+            pc = Poly3DCollection(polys, facecolors=folded_color, edgecolors=folded_color,
+                                  alpha=0.5)
+        else:
+            polys = pts[mesh.cells[bad]]                       # (k, nodes, 2)
+            # drawn above the edges with a thick outline: folded cells are often
+            # slivers that a fill alone would not show
+            pc = PolyCollection(polys, facecolors=folded_color, edgecolors=folded_color,
+                                linewidths=2.5 * linewidth + 0.5, alpha=0.8, zorder=3)
+        pc.set_gid(FOLDED_GID)
+        pc.set_label(f"folded cells ({bad.size})")
+        if three_d:
+            ax.add_collection3d(pc)
+        else:
+            ax.add_collection(pc)
+    if three_d:
+        ax.add_collection3d(lc)
+        lo, hi = pts.min(0), pts.max(0)
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_zlim(lo[2], hi[2])
+        try:
+            ax.set_box_aspect(hi - lo + (hi == lo))
+        except Exception:  # noqa: BLE001 - older matplotlib
+            pass
+    else:
+        lc.set_zorder(2)
+        ax.add_collection(lc)
+        lo, hi = pts.min(0), pts.max(0)
+        pad = 0.02 * float(max((hi - lo).max(), 1e-300))
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[1] - pad, hi[1] + pad)
+        ax.set_aspect("equal")
+    if title is not None:
+        ax.set_title(title)
+    return ax
+
+
+def compare(before: Mesh, after: Mesh, path, titles=("before", "after"), suptitle=None,
+            *, dpi=150, figsize=None):
+    """Write a side-by-side PNG of two meshes (e.g. a start grid and the result).
+
+    Each panel shows its mesh with the folded cells (3.10) in red, titled
+    ``titles[k]`` followed by the number of cells and of folded cells.
+    Returns ``path``.
+    """
+    meshes = (before, after)
+    for m in meshes:
+        if not isinstance(m, Mesh):
+            raise ShapeError(f"compare expects gridjax Meshes, got {type(m).__name__}")
+    three_d = before.dim == 3 or after.dim == 3
+    if figsize is None:
+        figsize = (12.0, 6.0)
+        if not three_d:   # fit the panels to the meshes' aspect ratio
+            pts = np.concatenate([before.points, after.points])
+            w, h = np.ptp(pts, axis=0)
+            if w > 0 and h > 0:
+                figsize = (12.0, float(np.clip(6.0 * h / w + 1.2, 3.0, 12.0)))
+    fig = _new_figure(figsize)
+    for k, (m, t) in enumerate(zip(meshes, titles)):
+        ax = fig.add_subplot(1, 2, k + 1, projection="3d" if three_d else None)
+        n_bad = folded_cells(m).size
+        plot_mesh(m, ax, title=f"{t}\n{m.n_cells} cells, {n_bad} folded")
+    if not three_d:   # common limits so the panels are comparable
+        axes = fig.axes
+        xl = [min(a.get_xlim()[0] for a in axes), max(a.get_xlim()[1] for a in axes)]
+        yl = [min(a.get_ylim()[0] for a in axes), max(a.get_ylim()[1] for a in axes)]
+        for a in axes:
+            a.set_xlim(xl)
+            a.set_ylim(yl)
+    if suptitle is not None:
+        fig.suptitle(suptitle)
+    fig.savefig(path, dpi=dpi)
+    return path
+
+
+#: history series plotted by :func:`plot_history`: (label, accepted keys, y scale)
+_SERIES = (
+    ("energy", ("energy", "E"), "log"),
+    ("residual", ("residual", "res", "grad_norm"), "log"),
+    ("min J", ("min_J", "min_jacobian", "minJ", "min J", "jmin"), "symlog"),
+    ("tau", ("tau", "step"), "log"),
+    ("folded", ("folded", "n_folded"), "count"),
+)
+
+
+def plot_history(history: dict, path, *, title=None, dpi=120):
+    """Plot solver history against the iteration number into a PNG.
+
+    ``history`` is a dict of 1D arrays (e.g. ``OptimizeResult.history`` or
+    :attr:`gridjax.fd.FDResult.history`); the series energy, residual, min J,
+    tau and folded are plotted when present (missing keys are skipped).
+    Energy, residual and tau use a log scale when they are positive; min J a
+    symmetric log scale when it changes sign; the fold count a linear scale
+    (symmetric log above 100).  Non-finite entries are left out.  An
+    ``iteration`` entry, when present, gives the x values.  Returns ``path``.
+    """
+    if not isinstance(history, dict):
+        raise ShapeError(f"history must be a dict of arrays, got {type(history).__name__}")
+    series = []
+    for label, keys, scale in _SERIES:
+        for key in keys:
+            if key in history and history[key] is not None:
+                y = np.asarray(history[key], dtype=np.float64).reshape(-1)
+                if y.size and np.isfinite(y).any():
+                    series.append((label, y, scale))
+                break
+    if not series:
+        raise ValueError("plot_history: none of the keys energy, residual, min_J, tau, "
+                         f"folded holds data (got keys {sorted(history)})")
+    xs_all = history.get("iteration")
+    fig = _new_figure((7, 1.9 * len(series) + 0.6))
+    axes = fig.subplots(len(series), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, (label, y, scale) in zip(axes, series):
+        x = (np.asarray(xs_all, dtype=np.float64).reshape(-1)
+             if xs_all is not None and len(xs_all) == y.size else np.arange(1, y.size + 1))
+        ok = np.isfinite(y)
+        x, y = x[ok], y[ok]
+        if scale == "count":
+            ax.step(x, y, where="post")
+            if y.max() > 100:
+                ax.set_yscale("symlog", linthresh=1.0)
+        else:
+            ax.plot(x, y, lw=1.2)
+            if scale == "log" and (y > 0).all():
+                ax.set_yscale("log")
+            elif scale == "symlog":
+                if (y > 0).all() and y.max() / y.min() > 100:
+                    ax.set_yscale("log")
+                elif (y <= 0).any() and (y > 0).any():
+                    ax.axhline(0.0, color="r", lw=0.6)
+                    nz = np.abs(y[y != 0])
+                    lt = float(nz.min()) if nz.size else 1.0
+                    ax.set_yscale("symlog", linthresh=max(lt, 1e-300))
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[-1].set_xlabel("iteration")
+    if title is not None:
+        fig.suptitle(title)
+    fig.savefig(path, dpi=dpi)
+    return path

@@ -1,0 +1,155 @@
+"""The book's block-Jacobi barrier solver (4.14), untangling (4.5)."""
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import gridjax as gj
+from gridjax.solvers.block_jacobi import run_chunk
+
+from conftest import tangle, unit_grid
+
+
+def test_uniform_square_is_a_fixed_point(square11):
+    E, R, B = gj.assemble.assemble(square11, gj.functionals.harmonic())
+    assert np.abs(R).max() < 1e-12
+    res = gj.optimize(square11)
+    assert res.converged and res.iterations == 1
+    assert np.abs(res.mesh.points - square11.points).max() < 1e-14
+
+
+def test_perturbed_square_returns_to_uniform(square11):
+    rng = np.random.default_rng(3)
+    p = square11.points.copy()
+    p[square11.movable] += rng.uniform(-0.3, 0.3, (square11.movable.sum(), 2)) / 10
+    start = square11.with_points(p)
+    res = gj.optimize(start, tol=1e-10)
+    assert res.converged
+    assert np.abs(res.mesh.points - square11.points).max() < 1e-9
+    np.testing.assert_array_equal(start.points, p)          # input never mutated
+    h = res.history
+    assert (h["min_jacobian"] > 0).all()
+    assert (np.diff(h["energy"]) <= 1e-13 * np.abs(h["energy"][:-1])).all()
+    assert h["residual"][-1] < 1e-10 <= h["residual"][-2]
+
+
+def test_history_and_result_fields(square11):
+    res = gj.optimize(square11.with_points(square11.points), max_iter=3)
+    assert set(res.history) >= {"energy", "residual", "max_residual", "min_jacobian", "tau"}
+    assert res.mesh is not square11 and isinstance(res.mesh, gj.QuadMesh)
+
+
+def test_no_recompilation_for_new_mesh_of_same_shape():
+    a = gj.domains.structured("quarter_annulus", (13, 13))
+    gj.optimize(a, max_iter=40)
+    size = run_chunk._cache_size()
+    b = gj.QuadMesh.structured(1.5 * a.grid() + 0.1)     # same shape, new coordinates
+    gj.optimize(b, max_iter=70)
+    assert run_chunk._cache_size() == size
+
+
+UNFOLDED_DOMAINS = ["square", "quarter_annulus", "swan", "horseshoe", "dome", "shell"]
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(name=st.sampled_from(UNFOLDED_DOMAINS), n=st.integers(5, 14),
+       seed=st.integers(0, 2**31 - 1), amp=st.floats(0.05, 0.45),
+       accept=st.sampled_from(["energy", "barrier"]))
+def test_barrier_property(name, n, seed, amp, accept):
+    """Random unfolded starts never give a folded iterate; energy never rises."""
+    base = gj.domains.structured(name, (n, n))
+    rng = np.random.default_rng(seed)
+    h = np.sqrt(np.abs(gj.corner_jacobians(base)).min())
+    p = base.points.copy()
+    p[base.movable] += amp * h * rng.uniform(-1, 1, (base.movable.sum(), 2))
+    start = base.with_points(p)
+    if not gj.is_unfolded(start, active_only=True):
+        start = base
+    res = gj.optimize(start, max_iter=60, accept=accept)
+    hist = res.history
+    assert (hist["min_jacobian"] > 0).all()
+    assert gj.is_unfolded(res.mesh, active_only=True)
+    if accept == "energy":
+        assert (np.diff(hist["energy"]) <= 1e-13 * np.abs(hist["energy"][:-1])).all()
+
+
+@pytest.mark.parametrize("shape", [(21, 21), (41, 41)])
+def test_untangle_every_folding_domain(shape):
+    folding = []
+    for name in gj.domains.names():
+        m = gj.domains.structured(name, shape)
+        if gj.is_unfolded(m, active_only=True):
+            continue
+        folding.append(name)
+        res = gj.untangle(m, barrier_iter=100)
+        assert gj.is_unfolded(res.mesh, active_only=True), name
+        f = res.history["folded"]
+        assert f[0] > 0 and f[-1] == 0
+    assert {"swan3", "tie", "prokopov"} <= set(folding)
+
+
+@pytest.mark.parametrize("name", ["square", "horseshoe", "swan"])
+@pytest.mark.parametrize("kind", ["quad", "tri"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_untangle_random_tangles(name, kind, seed):
+    base = gj.domains.structured(name, (21, 21))
+    base = base if kind == "quad" else gj.TriMesh.from_quads(base)
+    m = tangle(base, seed, frac=0.05, amp=1.5)
+    assert gj.count_folded(m, active_only=True) > 0
+    res = gj.untangle(m, barrier_iter=50)
+    assert gj.is_unfolded(res.mesh, active_only=True)
+    assert (res.history["min_jacobian"][res.history["stage"] == 2] > 0).all()
+
+
+@pytest.mark.parametrize("method", ["book", "gk"])
+def test_each_untangling_stage_alone(method):
+    base = gj.TriMesh.from_quads(gj.domains.structured("square", (15, 15)))
+    m = tangle(base, 7, frac=0.2, amp=3.0)
+    res = gj.untangle(m, method=method, optimize=False)
+    assert res.converged and gj.is_unfolded(res.mesh, active_only=True)
+    assert set(np.unique(res.history["stage"])) == {0 if method == "book" else 1}
+
+
+def test_book_rule_stalls_and_smooth_regularisation_finishes():
+    """A tangle the book's eps rule leaves with folded triangles (seen: 7 left
+    after hundreds of iterations); Garanzha-Kaporin's chi unfolds it."""
+    base = gj.TriMesh.from_quads(gj.domains.structured("horseshoe", (21, 21)))
+    m = tangle(base, 1, frac=0.05, amp=8.0)
+    book = gj.untangle(m, method="book", optimize=False, max_iter=1500)
+    assert gj.count_folded(book.mesh, active_only=True) > 0
+    res = gj.untangle(m, optimize=False)
+    st = res.history["stage"]
+    assert (st == 0).any() and (st == 1).any()
+    assert gj.is_unfolded(res.mesh, active_only=True)
+
+
+def test_prokopov_barrier_gives_unfolded_grid():
+    """(4.1): the square's image folds under the Laplace map; the barrier method
+    from the same boundary gives an unfolded grid."""
+    m = gj.domains.structured("prokopov", (21, 21))
+    assert gj.count_folded(m) > 0
+    res = gj.untangle(m, barrier_iter=20_000)
+    assert res.converged and gj.is_unfolded(res.mesh)
+    np.testing.assert_array_equal(res.mesh.points[m.fixed], m.points[m.fixed])
+
+
+def test_tetra_mesh_d3_path():
+    """d = 3 through the same assembly and solver: centre of an octahedron."""
+    pts = np.array([[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0],
+                    [0, 0, 1], [0, 0, -1.0]])
+    tets = []
+    for a, b in [(1, 3), (3, 2), (2, 4), (4, 1)]:
+        for c in (5, 6):
+            t = [0, a, b, c]
+            v = np.linalg.det(np.stack([pts[t[1]] - pts[t[0]], pts[t[2]] - pts[t[0]],
+                                        pts[t[3]] - pts[t[0]]], 1))
+            tets.append(t if v > 0 else [0, b, a, c])
+    fixed = np.ones(7, bool)
+    fixed[0] = False
+    p = pts.copy()
+    p[0] = [0.2, -0.15, 0.1]
+    m = gj.TetMesh(p, np.array(tets), fixed=fixed)
+    for fn in (gj.functionals.harmonic(), gj.functionals.energy_density()):
+        res = gj.optimize(m, fn, tol=1e-10)
+        assert res.converged
+        assert np.abs(res.mesh.points[0]).max() < 1e-8
