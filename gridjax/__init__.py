@@ -7,19 +7,19 @@ import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
 
-from . import assemble, cells, domains, errors, functionals  # noqa: E402
+from . import assemble, cells, domains, errors, fd, functionals, io, plot  # noqa: E402
 from .cells import (corner_jacobians, corner_triangles, count_folded,  # noqa: E402
                     folded_cells, is_unfolded, min_jacobian, simplices)
 from .errors import GridError  # noqa: E402
-from .mesh import Mesh, QuadMesh, TetMesh, TriMesh, cell_number, node_number  # noqa: E402
+from .mesh import LineMesh, Mesh, QuadMesh, TetMesh, TriMesh, cell_number, node_number  # noqa: E402
 from .solvers import OptimizeResult, optimize, untangle  # noqa: E402
 from . import solvers  # noqa: E402
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "GridError", "Mesh", "QuadMesh", "TriMesh", "TetMesh", "node_number", "cell_number",
+    "GridError", "Mesh", "LineMesh", "QuadMesh", "TriMesh", "TetMesh", "node_number", "cell_number",
     "simplices", "corner_triangles", "corner_jacobians", "min_jacobian", "is_unfolded",
     "count_folded", "folded_cells", "optimize", "untangle", "OptimizeResult",
-    "assemble", "cells", "domains", "errors", "functionals", "solvers",
+    "assemble", "cells", "domains", "errors", "fd", "functionals", "io", "plot", "solvers",
 ]

@@ -36,3 +36,12 @@ class FoldedMeshError(GridError):
 
 class OrientationError(GridError):
     """Cells have mixed orientation that cannot be repaired by reordering."""
+
+
+class MeshFileError(GridError):
+    """A mesh file could not be parsed (corrupt, truncated or the wrong format)."""
+
+
+class UnsupportedMeshError(GridError):
+    """A mesh file holds something gridjax does not support (yet): mixed cell
+    types, higher-order or polyhedral cells, or a 2D cell type in 3D space."""

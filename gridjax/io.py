@@ -27,19 +27,15 @@ import warnings
 
 import numpy as np
 
-from .errors import EmptyMeshError, GridError, ShapeError
+from .errors import (EmptyMeshError, GridError, MeshFileError, ShapeError,  # noqa: F401
+                     UnsupportedMeshError)
 from .mesh import Mesh, QuadMesh, TetMesh, TriMesh
 
 __all__ = ["write", "read", "MeshFileError", "UnsupportedMeshError"]
 
 
-class MeshFileError(GridError):
-    """A mesh file could not be parsed (corrupt, truncated or the wrong format)."""
 
 
-class UnsupportedMeshError(GridError):
-    """A mesh file holds something gridjax does not support (yet): mixed cell
-    types, higher-order or polyhedral cells, or a 2D cell type in 3D space."""
 
 
 _RESERVED = ("fixed", "i", "j")

@@ -293,3 +293,26 @@ class TetMesh(Mesh):
                           "reordered to VTK orientation", stacklevel=4)
             return self._reverse(cells)
         return cells
+
+
+class LineMesh(Mesh):
+    """1D grid: points (n, 1), cells (m, 2) segments oriented left to right."""
+
+    dim = 1
+    nodes_per_cell = 2
+    facets = np.array([[0], [1]])
+    cell_type = "line"
+
+    @classmethod
+    def _signed_measure(cls, pts, cells):
+        return pts[cells[:, 1], 0] - pts[cells[:, 0], 0]
+
+    @classmethod
+    def _reverse(cls, cells):
+        return cells[:, ::-1].copy()
+
+    @classmethod
+    def uniform(cls, a: float, b: float, n: int) -> "LineMesh":
+        """n nodes on [a, b], ends fixed."""
+        x = np.linspace(a, b, n)[:, None]
+        return cls(x, np.stack([np.arange(n - 1), np.arange(1, n)], 1))

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cells import folded_cells
+from .cells import count_folded, folded_cells
 from .errors import ShapeError
 from .mesh import Mesh
 
@@ -29,8 +29,11 @@ _TET_FACES = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
 
 
 def _new_figure(figsize):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError("gridjax.plot needs matplotlib: pip install gridjax[plot]") from exc
 
     fig = Figure(figsize=figsize, layout="constrained")
     FigureCanvasAgg(fig)
@@ -140,7 +143,8 @@ def compare(before: Mesh, after: Mesh, path, titles=("before", "after"), suptitl
     """Write a side-by-side PNG of two meshes (e.g. a start grid and the result).
 
     Each panel shows its mesh with the folded cells (3.10) in red, titled
-    ``titles[k]`` followed by the number of cells and of folded cells.
+    ``titles[k]`` followed by the number of cells, of folded cells and of
+    simplices (corner triangles for quads) with J <= 0.
     Returns ``path``.
     """
     meshes = (before, after)
@@ -159,7 +163,9 @@ def compare(before: Mesh, after: Mesh, path, titles=("before", "after"), suptitl
     for k, (m, t) in enumerate(zip(meshes, titles)):
         ax = fig.add_subplot(1, 2, k + 1, projection="3d" if three_d else None)
         n_bad = folded_cells(m).size
-        plot_mesh(m, ax, title=f"{t}\n{m.n_cells} cells, {n_bad} folded")
+        n_tri = count_folded(m)
+        plot_mesh(m, ax, title=f"{t}\n{m.n_cells} cells, {n_bad} folded cells "
+                               f"({n_tri} simplices with J <= 0)")
     if not three_d:   # common limits so the panels are comparable
         axes = fig.axes
         xl = [min(a.get_xlim()[0] for a in axes), max(a.get_xlim()[1] for a in axes)]
@@ -179,6 +185,7 @@ _SERIES = (
     ("residual", ("residual", "res", "grad_norm"), "log"),
     ("min J", ("min_J", "min_jacobian", "minJ", "min J", "jmin"), "symlog"),
     ("tau", ("tau", "step"), "log"),
+    ("eps", ("eps",), "log"),
     ("folded", ("folded", "n_folded"), "count"),
 )
 
@@ -188,7 +195,9 @@ def plot_history(history: dict, path, *, title=None, dpi=120):
 
     ``history`` is a dict of 1D arrays (e.g. ``OptimizeResult.history`` or
     :attr:`gridjax.fd.FDResult.history`); the series energy, residual, min J,
-    tau and folded are plotted when present (missing keys are skipped).
+    tau, eps (the untangling regularisation) and folded are plotted when
+    present (missing keys are skipped; ``min_jacobian`` and ``min_J`` both name
+    min J).
     Energy, residual and tau use a log scale when they are positive; min J a
     symmetric log scale when it changes sign; the fold count a linear scale
     (symmetric log above 100).  Non-finite entries are left out.  An

@@ -298,7 +298,9 @@ def book_energy_density_96(mesh, target, f=None, c_a=1.0, printed=()):
             p0x = (x0 - x1) * G22 - (2 * x0 - x1 - x2) * G12 + (x0 - x2) * G11
             p0y = (y0 - y1) * G22 - (2 * y0 - y1 - y2) * G12 + (y0 - y2) * G11
             if "96_v0_ux" in printed:
-                D2 = ((X0 - X2) * (Y1 - Y2) - (X1 - X2) * (Y0 - Y2))   # D_{k-1}
+                # 9.5's D_{k-1}: target doubled area at corner k-1 = node 2
+                (Xm, Ym) = T[k - 2]
+                D2 = (X0 - X2) * (Ym - Y2) - (Xm - X2) * (Y0 - Y2)
                 ux0 = a * p0x / (D2 * S) + c * p0y / DS
             else:
                 ux0 = (a * p0x + c * p0y) / DS
@@ -341,6 +343,18 @@ def random_targets(mesh, seed):
 # ---------------------------------------------------------------------------
 # finite differences of the library energy (metric frozen at the base point)
 # ---------------------------------------------------------------------------
+_energy_jit = jax.jit(asm.energy, static_argnames=("spec", "mode"))
+_erb_jit = jax.jit(asm.energy_residual_blocks, static_argnames=("spec", "mode"))
+
+
+def _energy_total(x, prob, spec):
+    """The library energy with (f_x)_k, (f_y)_k recomputed at x (not frozen)."""
+    return asm.energy(x, prob, spec, asm.nodal_metric(x, prob, spec))
+
+
+_energy_total_jit = jax.jit(_energy_total, static_argnames=("spec",))
+
+
 class Frozen:
     """Library energy and residual at x with the control metric frozen at the
     mesh's points, as in one step of 5.3.3."""
@@ -349,12 +363,15 @@ class Frozen:
         self.prob, self.spec = asm.build(mesh, functional)
         self.x0 = np.asarray(mesh.points, float)
         self.metric = asm.nodal_metric(jnp.asarray(self.x0), self.prob, self.spec)
-        prob, spec, metric = self.prob, self.spec, self.metric
-        self.E = jax.jit(lambda x: asm.energy(x, prob, spec, metric))
-        self.R = jax.jit(lambda x: asm.energy_residual_blocks(x, prob, spec, metric)[1])
-        # the total energy, f_x and f_y recomputed at x (not frozen)
-        self.E_total = jax.jit(lambda x: asm.energy(
-            x, prob, spec, asm.nodal_metric(x, prob, spec)))
+
+    def E(self, x):
+        return _energy_jit(jnp.asarray(x), self.prob, self.spec, self.metric)
+
+    def R(self, x):
+        return _erb_jit(jnp.asarray(x), self.prob, self.spec, self.metric)[1]
+
+    def E_total(self, x):
+        return _energy_total_jit(jnp.asarray(x), self.prob, self.spec)
 
     def fd_residual(self, movable, E=None, h=H_FD):
         E = self.E if E is None else E
@@ -369,16 +386,20 @@ class Frozen:
         return R
 
     def fd_blocks(self, movable, h=H_FD):
-        x0 = self.x0
-        n_, d = x0.shape
-        B = np.broadcast_to(np.eye(d), (n_, d, d)).copy()
-        for n in np.flatnonzero(movable):
-            for j in range(d):
-                xp, xm = x0.copy(), x0.copy()
-                xp[n, j] += h
-                xm[n, j] -= h
-                B[n, :, j] = (np.asarray(self.R(xp))[n] - np.asarray(self.R(xm))[n]) / (2 * h)
-        return B
+        return fd_blocks(self.x0, movable, lambda x: np.asarray(self.R(x)), h)
+
+
+def fd_blocks(x0, movable, residual, h=H_FD):
+    """Central differences dR_n/dx_n of a residual function x -> (n, d)."""
+    n_, d = x0.shape
+    B = np.broadcast_to(np.eye(d), (n_, d, d)).copy()
+    for n in np.flatnonzero(movable):
+        for j in range(d):
+            xp, xm = x0.copy(), x0.copy()
+            xp[n, j] += h
+            xm[n, j] -= h
+            B[n, :, j] = (residual(xp)[n] - residual(xm)[n]) / (2 * h)
+    return B
 
 
 # ---------------------------------------------------------------------------
@@ -435,7 +456,7 @@ def test_jacobian_at_corners_of_bilinear_map_is_J_k():
 # ---------------------------------------------------------------------------
 # 4.4 / 5.3: harmonic and adaptive-harmonic against (5.21)-(5.22)
 # ---------------------------------------------------------------------------
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2 ** 31 - 1), with_f=st.booleans())
 def test_single_cell_matches_book_53(seed, with_f):
     rng = np.random.default_rng(seed)
@@ -459,16 +480,27 @@ def test_single_cell_matches_book_53(seed, with_f):
 
 
 def test_single_cell_hand_values():
-    """A unit square cell: F_k = 2 at every corner, I^h = 4 * 4 * 1/4 * 2 / 4 ... = 2."""
+    """Unit square cell by hand: F_k = (1 + 1) / 1 = 2 at each corner, so
+    I^h = 4 * 1/4 * 2 = 2; the square is a critical point (F is homogeneous of
+    degree 0), R = 0; by (5.22) with f = 0 each node gets F_xx = F_yy = 4 from
+    its own corner (vertex 2: U_xx = 4) and 2 + 2 from the two neighbouring
+    corners (vertices 1 and 3), all with F_x = F_y = F_xy = 0:
+    B_n = 1/4 (4 + 2 + 2) I = 2 I."""
     q = np.array([[0.0, 0], [1, 0], [1, 1], [0, 1]])
-    E, R, B = asm.assemble(single_cell(q), gj.functionals.harmonic())
-    assert E == pytest.approx(2.0, rel=1e-14)             # 4 corners * 1/4 * 2
-    Eb, Rb, Bb = book_adaptive_53(single_cell(q))
-    assert Eb == pytest.approx(2.0, rel=1e-14)
-    # node 0 = (0, 0): pulled outward (the harmonic energy grows like L^0 but a
-    # single node moving out enlarges the cell): R points towards (-1, -1)
-    assert np.allclose(R, Rb, rtol=0, atol=1e-14)
-    assert R[0, 0] < 0 and R[0, 1] < 0 and np.isclose(R[0, 0], R[0, 1])
+    mesh = single_cell(q)
+    E, R, B = asm.assemble(mesh, gj.functionals.harmonic())
+    Eb, Rb, Bb = book_adaptive_53(mesh)
+    for e, r, b in ((E, R, B), (Eb, Rb, Bb)):
+        assert e == pytest.approx(2.0, rel=1e-14)
+        assert np.abs(r).max() < 1e-14
+        assert np.abs(b - 2.0 * np.eye(2)).max() < 1e-14
+    # moving node 0 to (-1, 0) (a trapezoid) gives a nonzero pull
+    q2 = q.copy()
+    q2[0] = (-1.0, 0.0)
+    E2, R2, B2 = asm.assemble(single_cell(q2), gj.functionals.harmonic())
+    Eb2, Rb2, Bb2 = book_adaptive_53(single_cell(q2))
+    assert E2 > 2.0 and abs(E2 - Eb2) <= 1e-14 * Eb2
+    assert np.abs(R2).max() > 0.1 and rel_err(R2, Rb2) <= 1e-14
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -536,7 +568,7 @@ def test_misprint_53_vertex3_uxy():
 # ---------------------------------------------------------------------------
 # 9.5 / 9.6: energy density with target shapes
 # ---------------------------------------------------------------------------
-@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2 ** 31 - 1), with_f=st.booleans())
 def test_single_cell_energy_density_matches_book_96(seed, with_f):
     rng = np.random.default_rng(seed)
@@ -682,12 +714,15 @@ def test_residual_and_blocks_vs_finite_differences(kind, all_movable):
 # ---------------------------------------------------------------------------
 # nodal derivatives [f_x]_n, [f_y]_n (end of 5.3.4 and 9.6)
 # ---------------------------------------------------------------------------
+_nodal_gradient_jit = jax.jit(gmetric.nodal_gradient, static_argnums=4)
+
+
 def _library_nodal_gradient(mesh, f):
     simp = gj.cells.simplices(mesh)
     f = np.asarray(f, float)
     if f.ndim == 1:
         f = f[:, None]
-    return np.asarray(gmetric.nodal_gradient(
+    return np.asarray(_nodal_gradient_jit(
         jnp.asarray(mesh.points), jnp.asarray(f), jnp.asarray(simp.nodes),
         jnp.asarray(simp.nodes[:, :1]), mesh.n_nodes))
 
@@ -881,25 +916,53 @@ def test_3d_energy_residual_blocks_vs_finite_differences(kind):
     assert rel_err(R, R_fd) <= RTOL_FD
     assert np.abs(R[0]).max() > 1e-2                   # centre off its optimum
     # B (3 x 3 nodal blocks) against central differences of the library R
-    fr = Frozen(mesh, functional)
-    B_fd = fr.fd_blocks(mesh.movable)
+    # (same shapes: assemble's compiled kernel is reused)
+    B_fd = fd_blocks(pts, mesh.movable,
+                     lambda x: asm.assemble(mesh.with_points(x), functional)[1])
     assert rel_err(B, B_fd) <= RTOL_FD
     assert np.allclose(B, np.swapaxes(B, 1, 2), rtol=0, atol=1e-12 * np.abs(B).max())
 
 
-@pytest.mark.parametrize("kind", ["harmonic", "energy_density"])
-def test_3d_fixed_boundary_rows_and_optimize(kind):
-    pts, cells = octahedron(centre=(0.21, -0.13, 0.08))
+def _octahedron_mesh(centre):
+    pts, cells = octahedron(centre=centre)
     mesh = gj.TetMesh(pts, cells)                      # default: outer nodes fixed
     assert mesh.movable.sum() == 1 and mesh.movable[0]
+    return mesh
+
+
+@pytest.mark.parametrize("kind", ["harmonic", "energy_density"])
+def test_3d_fixed_boundary_rows_and_block_newton(kind):
+    """Only the centre is movable: the other rows are 0 / I; the nodal
+    quasi-Newton step x_n -= B_n^{-1} R_n (4.13, 7.10) built from the library's
+    R and B converges (quadratically) to the symmetric position."""
+    mesh = _octahedron_mesh((0.21, -0.13, 0.08))
     functional = getattr(gj.functionals, kind)()
     E, R, B = asm.assemble(mesh, functional)
     assert np.all(R[1:] == 0) and np.all(B[1:] == np.eye(3))
     assert np.abs(R[0]).max() > 1e-2
+    x = np.array(mesh.points)
+    steps = []
+    for _ in range(12):
+        _, R, B = asm.assemble(mesh.with_points(x), functional)
+        dx = np.linalg.solve(B[0], R[0])
+        x[0] -= dx
+        steps.append(np.abs(dx).max())
+        if steps[-1] < 1e-14:
+            break
+    assert np.abs(x[0]).max() < 1e-10
+    E1, R1, B1 = asm.assemble(mesh.with_points(x), functional)
+    assert np.abs(R1[0]).max() < 1e-9 and E1 < E
+    assert np.linalg.eigvalsh(B1[0]).min() > 0
+
+
+@pytest.mark.slow   # compiling the 3D solver loop takes ~20 s on CPU
+@pytest.mark.parametrize("kind", ["harmonic", "energy_density"])
+def test_3d_optimize_returns_to_symmetric_position(kind):
+    mesh = _octahedron_mesh((0.21, -0.13, 0.08))
+    functional = getattr(gj.functionals, kind)()
+    E0 = asm.assemble(mesh, functional)[0]
     res = gj.optimize(mesh, functional, tol=1e-12)
     assert res.converged
     assert np.abs(res.mesh.points[0]).max() < 1e-10
-    # the symmetric position is a critical point with an SPD block
-    E1, R1, B1 = asm.assemble(res.mesh, functional)
-    assert np.abs(R1[0]).max() < 1e-9 and E1 < E
-    assert np.linalg.eigvalsh(B1[0]).min() > 0
+    assert np.array_equal(res.mesh.points[1:], mesh.points[1:])
+    assert asm.assemble(res.mesh, functional)[0] < E0

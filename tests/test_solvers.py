@@ -153,3 +153,32 @@ def test_tetra_mesh_d3_path():
         res = gj.optimize(m, fn, tol=1e-10)
         assert res.converged
         assert np.abs(res.mesh.points[0]).max() < 1e-8
+
+
+def test_line_mesh_d1_path():
+    """d = 1 through the same assembly and solver: the barrier form of (2.9)."""
+    import jax.numpy as jnp
+    m = gj.LineMesh.uniform(0.0, 1.0, 11)
+    p = m.points.copy()
+    p[1:-1, 0] += np.random.default_rng(0).uniform(-0.03, 0.03, 9)
+    res = gj.optimize(m.with_points(p), tol=1e-12)
+    assert res.converged and np.abs(res.mesh.points - m.points).max() < 1e-11
+    # frozen metric w = sqrt(1 + f_x^2): sum 1/(dx w) with fixed total length is
+    # minimal for dx ~ w^(-1/2); f_x = 4 on the right half gives a ratio 17^(1/4)
+    f = lambda x: jnp.where(x[:, 0] < 0.5, 0.0, 4 * (x[:, 0] - 0.5))  # noqa: E731
+    res = gj.optimize(m, gj.functionals.adaptive(f, c_a=1.0, scale=False), tol=1e-12)
+    dx = np.diff(res.mesh.points[:, 0])
+    assert res.converged
+    assert np.isclose(dx[0] / dx[-1], 17 ** 0.25, rtol=1e-8)
+
+
+def test_demo_cli_writes_files(tmp_path):
+    from gridjax.cli import main
+    rc = main(["demo", "--domain", "tie", "--shape", "15", "15", "--out", str(tmp_path),
+               "--max-iter", "300"])
+    assert rc == 0
+    names = {p.name for p in tmp_path.iterdir()}
+    assert {"tie.png", "tie.vtu", "summary.json", "tie_history.png"} <= names
+    import json
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["folded_before"] > 0 and s["folded_after"] == 0

@@ -8,10 +8,16 @@ active simplex has J > 0, so an unfolded start never gives a folded iterate;
 with ``accept="energy"`` the step must also not raise the energy.
 
 tau policy (our choice, not the book's): each iteration starts from
-min(tau_max, 2 tau_prev).  With every node moving at once, a fixed tau = 1
-can lock into a period-2 oscillation on bent domains; energy acceptance rules
-that out (the energy decreases monotonically) and doubling lets tau recover to 1
-once the iteration is in the quadratic-model regime.
+min(tau_cap, 2 tau_prev) and ``accept="energy"`` (the default) also requires the
+energy not to rise.  With every node moving at once, tau = 1 can lock into a
+period-2 oscillation on bent domains: the Jacobi sweep x <- x - tau B^{-1} R
+amplifies the mode of B^{-1} H with eigenvalue lambda_max when tau lambda_max > 2
+(seen on swan3 at 41x41: lambda_max ~ 2.1).  Energy acceptance alone does not
+see it while smooth modes still decrease the energy, nor once the energy change
+is below rounding, so the residual creeps up for thousands of iterations until a
+halving kills it.  Each chunk therefore estimates lambda_max by a few power
+iterations with autodiff Hessian-vector products and caps
+tau_cap = min(tau_max, 1.8 / lambda_max).
 
 One jitted kernel runs ``chunk`` iterations in a ``lax.while_loop`` and returns
 their history; the Python driver only loops over chunks (for progress output),
@@ -28,8 +34,51 @@ from .. import assemble as asm
 from ..cells import simplex_jacobians
 
 #: history columns
-COLUMNS = ("energy", "residual", "max_residual", "min_jacobian", "tau", "folded", "eps")
+COLUMNS = ("energy", "residual", "max_residual", "min_jacobian", "tau", "folded", "eps",
+           "tau_cap")
 MAX_HALVINGS = 52
+POWER_STEPS = 8
+
+
+def jacobi_spectral_radius(x, delta, prob, spec, metric, B, mode, eps):
+    """Estimate lambda_max(B^{-1} H) by power iteration from the current step.
+
+    H v is an autodiff Hessian-vector product.  Starting from delta, the power
+    iteration locks onto the mode that makes a fixed-tau Jacobi sweep grow when
+    tau lambda_max > 2 -- the slow period-2 oscillation seen on bent domains.
+    """
+    mov = prob.movable[:, None]
+
+    def grad(y):
+        g = jax.grad(asm.energy)(y, prob, spec, metric, mode, eps)
+        return jnp.where(mov, g, 0.0)
+
+    def apply(v):
+        hv = jax.jvp(grad, (x,), (v,))[1]
+        return _block_solve(B, hv)
+
+    def body(_, c):
+        v, lam = c
+        w = apply(v)
+        nv = jnp.sqrt(jnp.sum(v * v))
+        lam = jnp.sum(v * w) / jnp.where(nv > 0, nv * nv, 1.0)
+        nw = jnp.sqrt(jnp.sum(w * w))
+        return w / jnp.where(nw > 0, nw, 1.0), lam
+
+    v0 = delta / jnp.maximum(jnp.sqrt(jnp.sum(delta * delta)), 1e-300)
+    _, lam = jax.lax.fori_loop(0, POWER_STEPS, body, (v0, jnp.zeros((), x.dtype)))
+    return lam
+
+
+def _block_solve(B, r):
+    """B_n^{-1} r_n for all nodes (plain solve, for the power iteration)."""
+    d = r.shape[1]
+    if d == 2:
+        det = B[:, 0, 0] * B[:, 1, 1] - B[:, 0, 1] * B[:, 1, 0]
+        det = jnp.where(det == 0, 1.0, det)
+        return jnp.stack([(r[:, 0] * B[:, 1, 1] - r[:, 1] * B[:, 0, 1]) / det,
+                          (r[:, 1] * B[:, 0, 0] - r[:, 0] * B[:, 1, 0]) / det], axis=1)
+    return jnp.linalg.solve(B, r[..., None])[..., 0]
 
 
 def solve_blocks(B, R):
@@ -72,6 +121,16 @@ def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
     """
     barrier = mode == "barrier"
     hist0 = jnp.full((chunk, len(COLUMNS)), jnp.nan)
+    if mode != "book":
+        # cap tau so that tau lambda_max(B^-1 H) <= 1.8: a fixed-tau Jacobi sweep
+        # is stable for tau lambda_max < 2 (see module docstring)
+        metric0 = asm.nodal_metric(x, prob, spec)
+        _, R0, B0 = asm.energy_residual_blocks(x, prob, spec, metric0, mode, eps)
+        lam = jacobi_spectral_radius(x, solve_blocks(B0, R0), prob, spec, metric0, B0,
+                                     mode, eps)
+        tau_cap = jnp.clip(1.8 / jnp.where(lam > 0, lam, 1.0), 1e-3, tau_max)
+    else:
+        tau_cap = tau_max
 
     def cond(s):
         it, x, tau, eps, hist, conv, stall = s
@@ -110,7 +169,7 @@ def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
             t = jnp.where(k > 0, 0.5 * t, t)
             return t, k + 1, trial(t)
 
-        t0 = jnp.minimum(tau_max, 2.0 * tau)
+        t0 = jnp.minimum(tau_cap, 2.0 * tau)
         t, _, ok = jax.lax.while_loop(ls_cond, ls_body, (t0, jnp.array(0), jnp.array(False)))
         if accept == "book":
             # the book's untangling step takes the step whatever the energy does
@@ -119,7 +178,8 @@ def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
         t = jnp.where(ok & ~conv, t, 0.0)
         x_new = x + t * delta
         maxr = jnp.max(jnp.linalg.norm(R, axis=1))
-        row = jnp.stack([E, rel, maxr, jnp.min(J), t, folded.astype(x.dtype), eps])
+        row = jnp.stack([E, rel, maxr, jnp.min(J), t, folded.astype(x.dtype), eps,
+                         jnp.asarray(tau_cap, x.dtype)])
         hist = hist.at[it].set(row)
         stall = ~ok & ~conv
         tau_next = jnp.where(t > 0, t, tau)

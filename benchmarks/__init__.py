@@ -1,0 +1,1 @@
+"""Benchmarks of gridjax (not part of the installed package)."""

@@ -1,0 +1,414 @@
+"""Finite-difference Winslow and adaptive-harmonic grid generation (4.2, 5.15-5.17).
+
+This is the classical baseline the variational barrier method is compared with.
+The inverse-harmonic (Winslow) equations (4.2),
+
+    alpha x_xixi - 2 beta x_xieta + gamma x_etaeta = 0     (and the same for y),
+    alpha = x_eta^2 + y_eta^2,  beta = x_xi x_eta + y_xi y_eta,  gamma = x_xi^2 + y_xi^2  (4.3),
+
+and their adaptive-harmonic extension (5.15) for the graph surface z = c_a f(x, y),
+
+    L(x) = alpha x_xixi - 2 beta x_xieta + gamma x_etaeta
+           - J^2 D [ d/dx((1 + f_y^2)/D) - d/dy(f_x f_y / D) ] = 0,
+    L(y) = alpha y_xixi - 2 beta y_xieta + gamma y_etaeta
+           - J^2 D [ d/dx(-f_x f_y / D) + d/dy((1 + f_x^2)/D) ] = 0,
+    D = sqrt(1 + f_x^2 + f_y^2),  J = x_xi y_eta - x_eta y_xi,
+    alpha = x_eta^2 + y_eta^2 + f_eta^2, beta = ..., gamma = ...,
+
+are discretised on the unit-spaced computational grid by the centred
+differences (5.16) and solved by the explicit (Jacobi) iteration (5.17)
+
+    x_ij^{l+1} = x_ij^l + tau [L(x)]_ij / (2[alpha]_ij + 2[gamma]_ij),   0 < tau < 1.
+
+Derivatives of a function g of (x, y) at a node (needed for f_x, f_y and for
+d/dx, d/dy of the coefficients in (5.15)) are the book's chain-rule centred
+differences of 5.2.2,
+
+    [g_x]_ij = (g_xi y_eta - g_eta y_xi) / (x_xi y_eta - x_eta y_xi),
+    [g_y]_ij = -(g_xi x_eta - g_eta x_xi) / (x_xi y_eta - x_eta y_xi),
+
+with every index that leaves the grid replaced by the nearest boundary index
+(at j = 1, (i, j-1) -> (i, j)); see :func:`nodal_derivatives`.  When f = 0 all
+the f terms vanish exactly and the iteration is Winslow's.
+
+Unlike the barrier method, nothing here keeps the grid unfolded.  On Prokopov's
+example (4.1) it is the *direct* Laplace generator (:func:`laplace`) that folds
+next to eta = 0, 1/3 < xi < 2/3 (the map is harmonic, and the five-point
+Laplacian reproduces it exactly); FD Winslow untangles that grid and converges
+to an unfolded one (checked at 11^2 to 81^2 nodes).  FD Winslow itself folds on
+strongly non-convex domains: on the horseshoe (half circle r = 1 inside the half
+ellipse with semi-axes 2 and 8, equal-angle boundary nodes) the converged 21 x 21
+grid has 612 corner triangles with J <= 0 and 151 interior nodes pushed across
+the inner arc, out of the domain.
+The arrays are (i*, j*) grids indexed [i-1, j-1] (i along xi, j along eta), as
+returned by :meth:`gridjax.mesh.Mesh.grid`.
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from functools import partial
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .cells import corner_triangles, simplex_jacobians
+from .errors import GridError, NonFiniteError, ShapeError
+from .mesh import Mesh, QuadMesh, grid_to_points, points_to_grid, structured_cells
+
+__all__ = ["FDResult", "winslow", "laplace", "nodal_derivatives", "winslow_step"]
+
+
+@dataclass(frozen=True)
+class FDResult:
+    """Outcome of :func:`winslow` and :func:`laplace`.
+
+    mesh:       the new QuadMesh (same cells, shape and fixed mask as the input)
+    iterations: number of iterations (5.17) performed
+    converged:  True when the scaled update fell below ``tol``
+    history:    dict of numpy arrays, one entry per iteration:
+                ``residual`` max |x^{l+1} - x^l| over the nodes divided by the
+                mean cell size, ``folded`` number of corner triangles with
+                J_k <= 0 (3.9) after the step, ``min_jacobian`` the smallest J_k
+                (doubled corner-triangle area) after the step.
+    """
+
+    mesh: QuadMesh
+    iterations: int
+    converged: bool
+    history: dict = field(default_factory=dict)
+
+
+# -- centred differences (5.16) with the boundary rule of 5.2.2 --------------
+def _pad(a):
+    """Repeat the edge values: an index leaving the grid becomes the nearest one."""
+    width = ((1, 1), (1, 1)) + ((0, 0),) * (a.ndim - 2)
+    return jnp.pad(a, width, mode="edge")
+
+
+def _d_xi(p):
+    """[a_xi]_ij = 0.5 (a_{i+1,j} - a_{i-1,j}) on an edge-padded array."""
+    return 0.5 * (p[2:, 1:-1] - p[:-2, 1:-1])
+
+
+def _d_eta(p):
+    """[a_eta]_ij = 0.5 (a_{i,j+1} - a_{i,j-1}) on an edge-padded array."""
+    return 0.5 * (p[1:-1, 2:] - p[1:-1, :-2])
+
+
+def _safe_div(num, den):
+    ok = den != 0
+    return jnp.where(ok, num / jnp.where(ok, den, 1.0), 0.0)
+
+
+def _chain(g, xs, xe, ys, ye):
+    """[g_x], [g_y] of 5.2.2 from the grid derivatives xs = [x_xi], xe = [x_eta]...
+
+    Where the denominator (4 J) vanishes the derivative is set to 0.
+    """
+    p = _pad(g)
+    gs, ge = _d_xi(p), _d_eta(p)
+    den = xs * ye - xe * ys
+    return _safe_div(gs * ye - ge * ys, den), _safe_div(-(gs * xe - ge * xs), den)
+
+
+def nodal_derivatives(grid, values):
+    """Centred chain-rule derivatives [f_x]_ij, [f_y]_ij of nodal values (5.2.2).
+
+    ``grid`` is an (i*, j*, 2) array of node coordinates indexed [i-1, j-1],
+    ``values`` an (i*, j*) array of f_ij.  Indices leaving the grid are replaced
+    by the nearest boundary index, as the book prescribes.  The formulas are
+    exact for a linear f on any grid where the denominator does not vanish.
+    Returns the pair (f_x, f_y) of (i*, j*) arrays.
+    """
+    grid = jnp.asarray(grid, dtype=jnp.float64)
+    values = jnp.asarray(values, dtype=jnp.float64)
+    if grid.ndim != 3 or grid.shape[2] != 2 or grid.shape[0] < 2 or grid.shape[1] < 2:
+        raise ShapeError(f"grid must have shape (i*, j*, 2), got {grid.shape}")
+    if values.shape != grid.shape[:2]:
+        raise ShapeError(f"values must have shape {grid.shape[:2]}, got {values.shape}")
+    p = _pad(grid)
+    xs, xe = _d_xi(p), _d_eta(p)
+    return _chain(values, xs[..., 0], xe[..., 0], xs[..., 1], xe[..., 1])
+
+
+def _update(grid, f, movable, tau, direct=False):
+    """The increment tau [L]/(2 alpha + 2 gamma) of (5.17) at every movable node.
+
+    ``f`` is None (Winslow, 4.2) or the (i*, j*) array of c_a f_ij (5.15).
+    ``direct`` replaces L by the direct Laplace operator x_xixi + x_etaeta of 4.1
+    (alpha = gamma = 1, beta = 0).
+    """
+    p = _pad(grid)
+    xss = p[2:, 1:-1] - 2.0 * grid + p[:-2, 1:-1]
+    xee = p[1:-1, 2:] - 2.0 * grid + p[1:-1, :-2]
+    if direct:
+        return jnp.where(movable[..., None], 0.25 * tau * (xss + xee), 0.0)
+    xs, xe = _d_xi(p), _d_eta(p)                              # (i*, j*, 2)
+    xse = 0.25 * (p[2:, 2:] - p[2:, :-2] - p[:-2, 2:] + p[:-2, :-2])
+    alpha = (xe * xe).sum(-1)
+    beta = (xs * xe).sum(-1)
+    gamma = (xs * xs).sum(-1)
+    lap = alpha[..., None] * xss - 2.0 * beta[..., None] * xse + gamma[..., None] * xee
+    if f is not None:
+        pf = _pad(f)
+        fs, fe = _d_xi(pf), _d_eta(pf)
+        alpha = alpha + fe * fe
+        beta = beta + fs * fe
+        gamma = gamma + fs * fs
+        lap = alpha[..., None] * xss - 2.0 * beta[..., None] * xse + gamma[..., None] * xee
+        dx = (xs[..., 0], xe[..., 0], xs[..., 1], xe[..., 1])
+        fx, fy = _chain(f, *dx)
+        d = jnp.sqrt(1.0 + fx * fx + fy * fy)
+        g11 = (1.0 + fy * fy) / d
+        g12 = fx * fy / d
+        g22 = (1.0 + fx * fx) / d
+        g11x, _ = _chain(g11, *dx)
+        g12x, g12y = _chain(g12, *dx)
+        _, g22y = _chain(g22, *dx)
+        jac = dx[0] * dx[3] - dx[1] * dx[2]
+        w = jac * jac * d
+        src = jnp.stack([w * (g11x - g12y), w * (-g12x + g22y)], axis=-1)
+        lap = lap - src
+    den = 2.0 * alpha + 2.0 * gamma
+    step = tau * _safe_div(lap, den[..., None])
+    return jnp.where(movable[..., None], step, 0.0)
+
+
+def _nodal_f(grid, control, values, c_a):
+    """c_a f_ij on the current grid: a callable of (n, 2) points or fixed values."""
+    if control is None:
+        if values is None:
+            return None
+        return c_a * values
+    istar, jstar = grid.shape[:2]
+    pts = jnp.transpose(grid, (1, 0, 2)).reshape(-1, 2)       # n(i, j) order
+    fv = jnp.asarray(control(pts), dtype=jnp.float64)
+    if fv.shape != (istar * jstar,):
+        raise ShapeError(f"control function must map (n, 2) points to (n,) values, "
+                         f"got output shape {fv.shape} for n = {istar * jstar}")
+    return c_a * fv.reshape(jstar, istar).T
+
+
+def winslow_step(grid, movable, *, tau=0.5, control=None, values=None, c_a=1.0):
+    """One Jacobi step (5.17) on an (i*, j*, 2) array; returns the new array.
+
+    ``movable`` is an (i*, j*) boolean array; ``control`` a JAX callable of
+    (n, 2) points in n(i, j) order or None; ``values`` fixed nodal f_ij as an
+    (i*, j*) array (used when ``control`` is None).
+    """
+    grid = jnp.asarray(grid, dtype=jnp.float64)
+    f = _nodal_f(grid, control, values, c_a)
+    return grid + _update(grid, f, jnp.asarray(movable, bool), tau)
+
+
+def _grid_corner_jacobians(g, sign):
+    """The four doubled corner-triangle areas J_k (3.9) of every cell, by slicing.
+
+    Cell N(i, j) has the counter-clockwise corners n(i,j), n(i+1,j), n(i+1,j+1),
+    n(i,j+1); J_k = (x_{k+1} - x_k) x (x_{k-1} - x_k).  ``sign`` = -1 when the
+    mesh stores the cells in the reversed (clockwise-in-(i, j)) order.
+    """
+    c = [g[:-1, :-1], g[1:, :-1], g[1:, 1:], g[:-1, 1:]]
+
+    def cross(a, b):
+        return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+    return sign * jnp.stack([cross(c[(k + 1) % 4] - c[k], c[k - 1] - c[k])
+                             for k in range(4)])
+
+
+#: iterations per compiled chunk; the Python loop over chunks keeps max_iter
+#: out of the compiled code (one compilation per grid shape and control)
+_CHUNK = 512
+
+
+@partial(jax.jit, static_argnames=("control", "use_values", "direct", "sign"))
+def _run(grid, movable, corners, values, tau, c_a, tol, scale, n_steps, *, control,
+         use_values, direct, sign):
+    """Up to ``n_steps`` (<= _CHUNK) steps of (5.17) in a ``lax.while_loop``."""
+    def jk(g):
+        if sign:
+            return _grid_corner_jacobians(g, sign).ravel()
+        pts = jnp.transpose(g, (1, 0, 2)).reshape(-1, 2)
+        return simplex_jacobians(pts, corners)
+
+    def body(carry):
+        k, g, _, res, fold, minj = carry
+        f = None if direct else _nodal_f(g, control, values if use_values else None, c_a)
+        dg = _update(g, f, movable, tau, direct)
+        r = jnp.max(jnp.abs(dg)) / scale
+        g_new = g + dg
+        ok = jnp.isfinite(r) & jnp.all(jnp.isfinite(g_new))
+        g = jnp.where(ok, g_new, g)
+        j = jk(g)
+        res = res.at[k].set(r)
+        fold = fold.at[k].set(jnp.sum(j <= 0))
+        minj = minj.at[k].set(jnp.min(j))
+        stop = (r < tol) | ~ok
+        return k + 1, g, stop, res, fold, minj
+
+    def cond(carry):
+        k, _, stop, *_ = carry
+        return (k < n_steps) & ~stop
+
+    init = (jnp.asarray(0), grid, jnp.asarray(False),
+            jnp.full(_CHUNK, jnp.nan), jnp.zeros(_CHUNK, jnp.int64),
+            jnp.full(_CHUNK, jnp.nan))
+    return jax.lax.while_loop(cond, body, init)
+
+
+def _mean_cell_size(mesh: Mesh) -> float:
+    area = abs(float(mesh._signed_measure(mesh.points, mesh.cells).sum()))
+    if area > 0:
+        return float(np.sqrt(area / mesh.n_cells))
+    e = mesh.points[mesh.cells[:, [1, 2, 3, 0]]] - mesh.points[mesh.cells]
+    h = float(np.linalg.norm(e, axis=-1).mean())
+    return h if h > 0 else 1.0
+
+
+def _check_mesh(mesh, name):
+    if not isinstance(mesh, QuadMesh):
+        raise ShapeError(f"{name} needs a structured QuadMesh, got {type(mesh).__name__}")
+    if mesh.shape is None:
+        raise ShapeError(f"{name} needs a structured QuadMesh (mesh.shape is None); "
+                         "build it with QuadMesh.structured(grid)")
+
+
+def _control_values(mesh, control):
+    """(callable or None, (i*, j*) nodal values or None) from ``control``."""
+    if control is None:
+        return None, None
+    if callable(control):
+        try:
+            hash(control)
+        except TypeError:   # jit needs a hashable static argument
+            fn = control
+            return (lambda p: fn(p)), None
+        return control, None
+    v = np.asarray(control)
+    if v.dtype == object or not (np.issubdtype(v.dtype, np.floating)
+                                 or np.issubdtype(v.dtype, np.integer)):
+        raise ShapeError(f"control values must be real numbers, got dtype {v.dtype}")
+    if v.shape != (mesh.n_nodes,):
+        raise ShapeError(f"control values must have shape ({mesh.n_nodes},), got {v.shape}")
+    v = v.astype(np.float64)
+    bad = ~np.isfinite(v)
+    if bad.any():
+        raise NonFiniteError(f"control value at node {int(np.flatnonzero(bad)[0])} "
+                             f"is not finite ({int(bad.sum())} such nodes)")
+    return None, points_to_grid(v[:, None], mesh.shape)[..., 0]
+
+
+def _iterate(mesh, *, tau, max_iter, tol, control, c_a, direct, name):
+    _check_mesh(mesh, name)
+    try:
+        tau = float(tau)
+    except Exception as exc:  # noqa: BLE001
+        raise GridError(f"tau must be a number, got {tau!r}") from exc
+    if not 0.0 < tau <= 1.0:
+        raise GridError(f"tau must lie in (0, 1] (5.17), got {tau}")
+    max_iter = int(max_iter)
+    if max_iter < 0:
+        raise GridError(f"max_iter must be >= 0, got {max_iter}")
+    shape = mesh.shape
+    grid = mesh.grid()
+    movable = points_to_grid(mesh.movable[:, None], shape)[..., 0]
+    edge = np.zeros(shape, bool)
+    edge[[0, -1], :] = True
+    edge[:, [0, -1]] = True
+    if (movable & edge).any():
+        warnings.warn(f"{name}: some nodes on the boundary of the structured grid are "
+                      "movable; they are updated with the clamped stencil of 5.2.2 and "
+                      "will leave the boundary curve", stacklevel=3)
+    fn, values = _control_values(mesh, control)
+    cells = structured_cells(shape)
+    if np.array_equal(mesh.cells, cells):
+        sign = 1
+    elif np.array_equal(mesh.cells, cells[:, ::-1]):
+        sign = -1
+    else:
+        sign = 0  # general cell list: gather its corner triangles
+    corners = corner_triangles(mesh.cells).reshape(-1, 3)
+    empty = {"residual": np.zeros(0), "folded": np.zeros(0, np.int64),
+             "min_jacobian": np.zeros(0)}
+    if max_iter == 0:
+        return FDResult(mesh.with_points(mesh.points), 0, False, empty)
+    args = (jnp.asarray(movable), jnp.asarray(corners),
+            jnp.asarray(values if values is not None else np.zeros(shape)),
+            jnp.float64(tau), jnp.float64(c_a), jnp.float64(tol),
+            jnp.float64(_mean_cell_size(mesh)))
+    static = dict(control=fn, use_values=values is not None, direct=direct, sign=sign)
+    g = jnp.asarray(grid)
+    done, parts = 0, []
+    while done < max_iter:
+        n = min(_CHUNK, max_iter - done)
+        k, g, stop, res, fold, minj = _run(g, *args, jnp.asarray(n), **static)
+        k = int(k)
+        parts.append((np.asarray(res)[:k], np.asarray(fold)[:k], np.asarray(minj)[:k]))
+        done += k
+        if bool(stop):
+            break
+    k = done
+    res, fold, minj = (np.concatenate(a) for a in zip(*parts))
+    converged = bool(k > 0 and np.isfinite(res[-1]) and res[-1] < tol)
+    history = {"residual": res, "folded": fold, "min_jacobian": minj}
+    return FDResult(mesh.with_points(grid_to_points(np.asarray(g))), k, converged, history)
+
+
+def winslow(mesh: QuadMesh, *, tau: float = 0.5, max_iter: int = 2000,
+            tol: float = 1e-10, control: Callable | np.ndarray | None = None,
+            c_a: float = 1.0) -> FDResult:
+    """Winslow's (4.2) / adaptive-harmonic (5.15) grid by the iteration (5.17).
+
+    Parameters
+    ----------
+    mesh:
+        a structured :class:`~gridjax.QuadMesh` (``mesh.shape`` set); its current
+        nodes are the initial guess.  Only the movable nodes (``~mesh.fixed``)
+        are updated; nodes on the grid boundary that are movable are updated
+        with the book's clamped-index stencil, which does not keep them on the
+        boundary curve (a warning is issued).
+    tau:
+        iteration parameter of (5.17), 0 < tau <= 1 (the book: 0 < tau < 1,
+        usually 0.5).
+    max_iter, tol:
+        stop after ``max_iter`` Jacobi steps, or as soon as the largest nodal
+        update divided by the mean cell size drops below ``tol``.  This measures
+        the update, not the error: with tau = 0.5 the Jacobi iteration contracts
+        slowly (about 1 - tau pi^2 / (2 (i*-1)^2) per step on a square), so a
+        41 x 41 grid needs of order 10^4 steps for tol = 1e-12.
+    control:
+        None (Winslow, f = 0); a JAX-traceable callable mapping (n, 2) points, in
+        the mesh's node order, to (n,) values of f, re-evaluated at the moving
+        nodes every step (step 1 of the algorithm of 5.2.2); or (n,) nodal values
+        f_ij, attached to the nodes and held fixed while they move.
+    c_a:
+        the surface is z = c_a f (end of 5.2.2); a larger c_a puts more nodes
+        into layers of high gradient of f.
+
+    Returns
+    -------
+    :class:`FDResult`; the input mesh is not modified.  If a step produces
+    non-finite coordinates the iteration stops at the last finite grid with
+    ``converged = False``.  Nothing prevents folding: check
+    ``history['folded']`` or :func:`gridjax.is_unfolded`.
+    """
+    return _iterate(mesh, tau=tau, max_iter=max_iter, tol=tol, control=control,
+                    c_a=c_a, direct=False, name="winslow")
+
+
+def laplace(mesh: QuadMesh, *, tau: float = 0.5, max_iter: int = 2000,
+            tol: float = 1e-10) -> FDResult:
+    """The direct Laplace generator x_xixi + x_etaeta = 0, y_xixi + y_etaeta = 0 (4.1).
+
+    The same Jacobi iteration (5.17) with alpha = gamma = 1, beta = 0.  This is the
+    generator of section 4.1 that folds on Prokopov's example: the map
+    x = (xi^2 - eta^2)/2 - 2 xi/3, y = xi eta + xi/2 - eta/3 is harmonic (and the
+    five-point Laplacian is exact for it), and its Jacobian is negative near
+    eta = 0, 1/3 < xi < 2/3.  Arguments and result as for :func:`winslow`.
+    """
+    return _iterate(mesh, tau=tau, max_iter=max_iter, tol=tol, control=None,
+                    c_a=1.0, direct=True, name="laplace")
