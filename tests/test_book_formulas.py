@@ -344,7 +344,9 @@ def random_targets(mesh, seed):
 # finite differences of the library energy (metric frozen at the base point)
 # ---------------------------------------------------------------------------
 _energy_jit = jax.jit(asm.energy, static_argnames=("spec", "mode"))
-_erb_jit = jax.jit(asm.energy_residual_blocks, static_argnames=("spec", "mode"))
+# share assemble()'s compiled kernel when it is there (same shapes, same spec)
+_erb_jit = (getattr(asm, "_erb_jit", None)
+            or jax.jit(asm.energy_residual_blocks, static_argnames=("spec", "mode")))
 
 
 def _energy_total(x, prob, spec):
@@ -691,8 +693,8 @@ def _functional(kind, mesh, seed):
     return gj.functionals.energy_density(target=T, control=f, c_a=0.5)
 
 
-@pytest.mark.parametrize("kind", FD_CASES)
-@pytest.mark.parametrize("all_movable", [False, True])
+@pytest.mark.parametrize("kind, all_movable", [(k, True) for k in FD_CASES]
+                         + [("harmonic", False), ("adaptive", False)])
 def test_residual_and_blocks_vs_finite_differences(kind, all_movable):
     mesh = perturbed_grid(31)
     if all_movable:

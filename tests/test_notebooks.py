@@ -1,0 +1,19 @@
+"""The notebooks run (at a small size in the default run)."""
+import json
+import pathlib
+
+import matplotlib
+import pytest
+
+matplotlib.use("Agg")
+NB = pathlib.Path(__file__).resolve().parent.parent / "notebooks"
+
+
+@pytest.mark.parametrize("path", sorted(NB.glob("*.ipynb")), ids=lambda p: p.name)
+def test_notebook_runs(path):
+    nb = json.loads(path.read_text())
+    env = {}
+    for cell in nb["cells"]:
+        if cell["cell_type"] == "code":
+            src = "".join(cell["source"]).replace("shape=(41, 41)", "shape=(13, 13)")
+            exec(compile(src, f"{path.name}", "exec"), env)
