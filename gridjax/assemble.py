@@ -13,6 +13,7 @@ static choices (hashable), so the jitted kernels compile once per mesh shape.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -240,9 +241,10 @@ def assemble(mesh, functional: Functional, points=None):
     """
     prob, spec = build(mesh, functional)
     x = jnp.asarray(mesh.points if points is None else points)
-    metric = nodal_metric(x, prob, spec)
-    E, R, B = _erb_jit(x, prob, spec, metric)
+    E, R, B = _assemble_jit(x, prob, spec)
     return float(E), np.asarray(R), np.asarray(B)
 
 
-_erb_jit = jax.jit(energy_residual_blocks, static_argnames=("spec", "mode"))
+@partial(jax.jit, static_argnames=("spec",))
+def _assemble_jit(x, prob, spec):
+    return energy_residual_blocks(x, prob, spec, nodal_metric(x, prob, spec))

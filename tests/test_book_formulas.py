@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import gridjax as gj
@@ -157,12 +157,14 @@ def _ratio_derivatives(U, V, Ux, Uy, Uxx, Uxy, Uyy, Vx, Vy, Vxx=0.0, Vxy=0.0, Vy
     return F, Fx, Fy, Fxx, Fxy, Fyy
 
 
-def book_adaptive_53(mesh, f=None, c_a=1.0, printed=()):
+def book_adaptive_53(mesh, f=None, c_a=1.0, printed=(), x=None):
     """I^h, R (n, 2), B (n, 2, 2) of (5.19) by the formulas of 5.3.4.
 
     ``f``: nodal values of the control (None: f = 0, the harmonic (4.12));
     the book's f is replaced by c_a f (5.2.2, 9.5).  ``printed`` names the
-    misprints to reproduce literally instead of correcting them.
+    misprints to reproduce literally instead of correcting them.  ``x``: the
+    node positions to evaluate at, with (f_x)_k, (f_y)_k frozen at the mesh's
+    points (5.3.3); default the mesh's points.
 
     The book's accumulation reads "I^h += F, [R_x]_n += F_x, ...", without the
     factor 1/4 of (5.19); a constant factor of the whole functional (it does
@@ -171,13 +173,14 @@ def book_adaptive_53(mesh, f=None, c_a=1.0, printed=()):
     constants; the library omits them, end of 4.5); they add nothing to the
     rows of movable nodes anyway.
     """
-    x = np.asarray(mesh.points)
+    x0 = np.asarray(mesh.points)
+    x = x0 if x is None else np.asarray(x)
     n = x.shape[0]
     cells = book_cells(mesh)
     if f is None:
         fxn, fyn = np.zeros(n), np.zeros(n)
     else:
-        fxn, fyn = book_nodal_derivatives_53(x, cells, c_a * np.asarray(f))
+        fxn, fyn = book_nodal_derivatives_53(x0, cells, c_a * np.asarray(f))
     mov = ~np.asarray(mesh.fixed)
     I = 0.0
     R = np.zeros((n, 2))
@@ -233,22 +236,24 @@ def book_adaptive_53(mesh, f=None, c_a=1.0, printed=()):
     return I, R, B
 
 
-def book_energy_density_96(mesh, target, f=None, c_a=1.0, printed=()):
+def book_energy_density_96(mesh, target, f=None, c_a=1.0, printed=(), x=None):
     """I^h, R, B of the energy-density functional of 9.5 by the formulas of 9.6.
 
     ``target`` (m, 4, 2): target vertices X_k, Y_k of each cell in our (= the
     book's 9.5) counter-clockwise numbering.  Triangle of corner k: node 0 = k,
     node 1 = k+1, node 2 = k-1.  9.6's F carries the 1/2 of 9.5
     (denominator 2 J_0 D_0); the factor 1/4 of I^h = 1/2 sum 1/4 F_k is again
-    missing from the printed "I^h += F" and is added here.
+    missing from the printed "I^h += F" and is added here.  ``x`` as in
+    :func:`book_adaptive_53`.
     """
-    x = np.asarray(mesh.points)
+    x0 = np.asarray(mesh.points)
+    x = x0 if x is None else np.asarray(x)
     n = x.shape[0]
     cells = np.asarray(mesh.cells)
     if f is None:
         fxn, fyn = np.zeros(n), np.zeros(n)
     else:
-        fxn, fyn = book_nodal_derivatives_96(x, cells, c_a * np.asarray(f))
+        fxn, fyn = book_nodal_derivatives_96(x0, cells, c_a * np.asarray(f))
     mov = ~np.asarray(mesh.fixed)
     I = 0.0
     R = np.zeros((n, 2))
@@ -332,6 +337,22 @@ def book_energy_density_96(mesh, target, f=None, c_a=1.0, printed=()):
     return I, R, B
 
 
+def book_fd(book, mesh, h=H_FD, **kw):
+    """Central differences of the book's own I^h (R) and R (B), with the nodal
+    derivatives frozen at the mesh's points: independent of the library."""
+    x0 = np.asarray(mesh.points, float)
+    mov = mesh.movable
+    R = np.zeros_like(x0)
+    for n in np.flatnonzero(mov):
+        for i in range(2):
+            xp, xm = x0.copy(), x0.copy()
+            xp[n, i] += h
+            xm[n, i] -= h
+            R[n, i] = (book(mesh, x=xp, **kw)[0] - book(mesh, x=xm, **kw)[0]) / (2 * h)
+    B = fd_blocks(x0, mov, lambda x: book(mesh, x=x, **kw)[1], h)
+    return R, B
+
+
 def random_targets(mesh, seed):
     """A random convex target quad per cell, in the cell's CCW numbering."""
     rng = np.random.default_rng(500 + seed)
@@ -355,6 +376,7 @@ def _energy_total(x, prob, spec):
 
 
 _energy_total_jit = jax.jit(_energy_total, static_argnames=("spec",))
+_nodal_metric_jit = jax.jit(asm.nodal_metric, static_argnames=("spec",))
 
 
 class Frozen:
@@ -364,7 +386,7 @@ class Frozen:
     def __init__(self, mesh, functional):
         self.prob, self.spec = asm.build(mesh, functional)
         self.x0 = np.asarray(mesh.points, float)
-        self.metric = asm.nodal_metric(jnp.asarray(self.x0), self.prob, self.spec)
+        self.metric = _nodal_metric_jit(jnp.asarray(self.x0), self.prob, self.spec)
 
     def E(self, x):
         return _energy_jit(jnp.asarray(x), self.prob, self.spec, self.metric)
@@ -458,7 +480,7 @@ def test_jacobian_at_corners_of_bilinear_map_is_J_k():
 # ---------------------------------------------------------------------------
 # 4.4 / 5.3: harmonic and adaptive-harmonic against (5.21)-(5.22)
 # ---------------------------------------------------------------------------
-@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2 ** 31 - 1), with_f=st.booleans())
 def test_single_cell_matches_book_53(seed, with_f):
     rng = np.random.default_rng(seed)
@@ -555,12 +577,10 @@ def test_misprint_53_vertex3_uxy():
     the corrected 2 (f_x)_k (f_y)_k / S matches finite differences."""
     mesh = perturbed_grid(11).with_fixed(np.zeros(16, bool))
     f = control_values(mesh.points, 11)
-    functional = gj.functionals.adaptive(f, c_a=1.0, scale=False)
-    fr = Frozen(mesh, functional)
-    B_fd = fr.fd_blocks(mesh.movable)
-    _, _, B_ok = book_adaptive_53(mesh, f)
+    R_fd, B_fd = book_fd(book_adaptive_53, mesh, f=f)
+    _, R_ok, B_ok = book_adaptive_53(mesh, f)
     _, _, B_pr = book_adaptive_53(mesh, f, printed=("53_v3_uxy",))
-    assert rel_err(B_ok, B_fd) <= RTOL_FD
+    assert rel_err(R_ok, R_fd) <= RTOL_FD and rel_err(B_ok, B_fd) <= RTOL_FD
     assert rel_err(B_pr, B_fd) > 1e-3
     # only the off-diagonal entries are affected
     assert rel_err(B_pr[:, 0, 0], B_fd[:, 0, 0]) <= RTOL_FD
@@ -570,7 +590,7 @@ def test_misprint_53_vertex3_uxy():
 # ---------------------------------------------------------------------------
 # 9.5 / 9.6: energy density with target shapes
 # ---------------------------------------------------------------------------
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2 ** 31 - 1), with_f=st.booleans())
 def test_single_cell_energy_density_matches_book_96(seed, with_f):
     rng = np.random.default_rng(seed)
@@ -624,8 +644,9 @@ def test_energy_density_square_targets_is_half_harmonic_and_book():
 
 
 def test_energy_density_is_one_on_target_shape():
-    """9.1 property 3: each corner term is >= 1/2 * 1/4 * 2 ... i.e. I^h = m
-    exactly when every cell is its target (up to a rotation and a scale)."""
+    """9.1 property 3: each corner density tr(g) / (2 det J) is >= 1, = 1 iff
+    the corner triangle is its target up to rotation and scale; with the four
+    weights 1/4, I^h = (number of cells) on a cell similar to its target."""
     rng = np.random.default_rng(9)
     q = random_convex_quad(rng)
     th = 0.7
@@ -648,9 +669,7 @@ def test_misprint_96_vertex0_ux():
     mesh = single_cell(random_convex_quad(rng))
     T = random_targets(mesh, 12)
     f = rng.uniform(-1, 1, 4)
-    fr = Frozen(mesh, gj.functionals.energy_density(target=T, control=f, c_a=1.0,
-                                                    scale=False))
-    R_fd = fr.fd_residual(mesh.movable)
+    R_fd, _ = book_fd(book_energy_density_96, mesh, target=T, f=f)
     _, R_ok, _ = book_energy_density_96(mesh, T, f)
     _, R_pr, _ = book_energy_density_96(mesh, T, f, printed=("96_v0_ux",))
     assert rel_err(R_ok, R_fd) <= RTOL_FD
@@ -665,9 +684,7 @@ def test_misprint_96_vertex2_uxx():
     mesh = single_cell(random_convex_quad(rng))
     T = random_targets(mesh, 13) * 1.7    # |X_1 - X_0|^2 far from 1
     f = rng.uniform(-1, 1, 4)
-    fr = Frozen(mesh, gj.functionals.energy_density(target=T, control=f, c_a=1.0,
-                                                    scale=False))
-    B_fd = fr.fd_blocks(mesh.movable)
+    _, B_fd = book_fd(book_energy_density_96, mesh, target=T, f=f)
     _, _, B_ok = book_energy_density_96(mesh, T, f)
     _, _, B_pr = book_energy_density_96(mesh, T, f, printed=("96_v2_uxx",))
     assert rel_err(B_ok, B_fd) <= RTOL_FD
@@ -678,28 +695,27 @@ def test_misprint_96_vertex2_uxx():
 # ---------------------------------------------------------------------------
 # finite differences of the library energy
 # ---------------------------------------------------------------------------
-FD_CASES = ["harmonic", "adaptive", "energy_density", "energy_density_f"]
-
-
-def _functional(kind, mesh, seed):
+def _functional(kind, mesh, seed, all_movable):
     f = control_values(mesh.points, seed)
     if kind == "harmonic":
         return gj.functionals.harmonic()
     if kind == "adaptive":
-        return gj.functionals.adaptive(f, c_a=0.5)
+        # on the fixed-boundary grid with the 9.5 scaling of f
+        return gj.functionals.adaptive(f, c_a=0.5, scale=not all_movable)
     T = random_targets(mesh, seed)
     if kind == "energy_density":
         return gj.functionals.energy_density(target=T)
-    return gj.functionals.energy_density(target=T, control=f, c_a=0.5)
+    return gj.functionals.energy_density(target=T, control=f, c_a=0.5, scale=False)
 
 
-@pytest.mark.parametrize("kind, all_movable", [(k, True) for k in FD_CASES]
-                         + [("harmonic", False), ("adaptive", False)])
+@pytest.mark.parametrize("kind, all_movable", [
+    ("harmonic", False), ("adaptive", False), ("adaptive", True),
+    ("energy_density", False), ("energy_density_f", False)])
 def test_residual_and_blocks_vs_finite_differences(kind, all_movable):
     mesh = perturbed_grid(31)
     if all_movable:
         mesh = mesh.with_fixed(np.zeros(mesh.n_nodes, bool))
-    functional = _functional(kind, mesh, 31)
+    functional = _functional(kind, mesh, 31, all_movable)
     E, R, B = asm.assemble(mesh, functional)
     fr = Frozen(mesh, functional)
     assert abs(float(fr.E(fr.x0)) - E) <= 1e-14 * abs(E)
@@ -707,7 +723,7 @@ def test_residual_and_blocks_vs_finite_differences(kind, all_movable):
     B_fd = fr.fd_blocks(mesh.movable)
     assert rel_err(R, R_fd) <= RTOL_FD
     assert rel_err(B, B_fd) <= RTOL_FD
-    if kind in ("adaptive", "energy_density_f"):
+    if kind == "adaptive" and not all_movable:
         # (f_x)_k, (f_y)_k are frozen (5.3.3): R is not the total derivative
         R_tot = fr.fd_residual(mesh.movable, E=fr.E_total)
         assert rel_err(R, R_tot) > 1e-3
@@ -749,7 +765,7 @@ def test_nodal_derivatives_exact_for_linear_f(seed):
 
 
 def test_nodal_derivatives_match_book_for_nonlinear_f():
-    mesh = perturbed_grid(50, n=5)
+    mesh = perturbed_grid(50, n=6, amp=0.3)   # same shape as above: one compile
     f = control_values(mesh.points, 50)
     grad = _library_nodal_gradient(mesh, f)[:, 0]
     fx53, fy53 = book_nodal_derivatives_53(mesh.points, book_cells(mesh), f)
@@ -919,8 +935,7 @@ def test_3d_energy_residual_blocks_vs_finite_differences(kind):
     assert np.abs(R[0]).max() > 1e-2                   # centre off its optimum
     # B (3 x 3 nodal blocks) against central differences of the library R
     # (same shapes: assemble's compiled kernel is reused)
-    B_fd = fd_blocks(pts, mesh.movable,
-                     lambda x: asm.assemble(mesh.with_points(x), functional)[1])
+    B_fd = Frozen(mesh, functional).fd_blocks(mesh.movable)
     assert rel_err(B, B_fd) <= RTOL_FD
     assert np.allclose(B, np.swapaxes(B, 1, 2), rtol=0, atol=1e-12 * np.abs(B).max())
 

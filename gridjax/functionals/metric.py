@@ -26,7 +26,7 @@ def nodal_gradient(x, f, nodes, owners, n_nodes):
     nodes each simplex contributes to (its corner for quad corner triangles).
     """
     X = x.T[:, nodes.T]                             # (d, d+1, S)
-    A = jnp.swapaxes(X[:, 1:] - X[:, :1], 0, 1)     # (d, d, S): A[i, c] = x_{c+1,i} - x_{0,i}
+    A = X[:, 1:] - X[:, :1]                         # (d, d, S): A[i, c] = x_{c+1,i} - x_{0,i}
     F = f.T[:, nodes.T]                             # (q, d+1, S)
     df = F[:, 1:] - F[:, :1]                        # (q, d, S)
     Al = small.as_lists(A)

@@ -1,0 +1,125 @@
+"""Smoke test of benchmarks/: the hand-written kernels agree with the library.
+
+Correctness only (no timing assertions): the closed-form JAX kernel of the
+book's (5.21)-(5.22) and the NumPy iteration must reproduce the library's
+autodiff E, R, B (1e-10 relative) and its block-Jacobi iterates (1e-9); the
+benchmark script runs end to end at toy size and writes its JSON.
+"""
+import json
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import gridjax as gj
+from gridjax import assemble as asm
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from benchmarks import bench_block_jacobi as bench  # noqa: E402
+from benchmarks import closed_form as cf  # noqa: E402
+from benchmarks import numpy_block_jacobi as nbj  # noqa: E402
+
+RTOL = 1e-10
+
+
+def rel(a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    return np.max(np.abs(a - b)) / max(np.max(np.abs(a)), 1e-300)
+
+
+def meshes():
+    yield "square", bench.perturbed_square(13, seed=2)
+    yield "quarter_annulus", gj.domains.structured("quarter_annulus", (11, 9))
+    yield "horseshoe", gj.domains.structured("horseshoe", (12, 12))
+
+
+@pytest.mark.parametrize("name,mesh", list(meshes()), ids=lambda v: v if isinstance(v, str) else "")
+def test_closed_form_kernel_matches_autodiff(name, mesh):
+    prob, spec = asm.build(mesh, gj.functionals.harmonic())
+    x = jnp.asarray(mesh.points)
+    ad = jax.jit(lambda x: asm.energy_residual_blocks(x, prob, spec))(x)
+    closed = jax.jit(lambda x: cf.energy_residual_blocks(x, prob))(x)
+    for u, v in zip(ad, closed):
+        assert rel(u, v) <= RTOL
+    assert float(cf.energy(x, prob)) == pytest.approx(float(ad[0]), rel=RTOL)
+    # fixed rows: zero residual, identity block
+    fixed = mesh.fixed
+    assert np.all(np.asarray(closed[1])[fixed] == 0)
+    assert np.all(np.asarray(closed[2])[fixed] == np.eye(2))
+
+
+def test_closed_form_adaptive_metric_matches_autodiff():
+    """The general (5.21)-(5.22) with f != 0: frozen metric at the corner node."""
+    mesh = bench.perturbed_square(11, seed=4)
+    f = lambda p: jnp.tanh(8 * (p[:, 0] - 0.4)) + 0.3 * p[:, 1] ** 2  # noqa: E731
+    prob, spec = asm.build(mesh, gj.functionals.adaptive(f, c_a=0.5))
+    x = jnp.asarray(mesh.points)
+    metric = asm.nodal_metric(x, prob, spec)
+    ad = asm.energy_residual_blocks(x, prob, spec, metric)
+    closed = cf.energy_residual_blocks(x, prob, metric)
+    for u, v in zip(ad, closed):
+        assert rel(u, v) <= RTOL
+
+
+def test_folded_simplex_gives_inf_energy_and_zero_terms():
+    mesh = bench.perturbed_square(7, seed=0)
+    p = mesh.points.copy()
+    k = np.flatnonzero(mesh.movable)[0]
+    p[k] += 0.9 / 6 * np.array([1.5, 1.5])             # folds some corner triangles
+    bad = mesh.with_points(p)
+    prob, spec = asm.build(bad, gj.functionals.harmonic())
+    x = jnp.asarray(bad.points)
+    ad = asm.energy_residual_blocks(x, prob, spec)
+    closed = cf.energy_residual_blocks(x, prob)
+    assert not np.isfinite(float(ad[0])) and not np.isfinite(float(closed[0]))
+    for u, v in zip(ad[1:], closed[1:]):
+        assert rel(u, v) <= RTOL
+
+
+def test_numpy_kernel_and_iterates_match_library():
+    mesh = bench.perturbed_square(17, seed=1)
+    prob, spec = asm.build(mesh, gj.functionals.harmonic())
+    p = nbj.NumpyProblem(prob)
+    E, R, B = asm.assemble(mesh, gj.functionals.harmonic())
+    En, Rn, Bn = nbj.energy_residual_blocks(mesh.points, p)
+    assert En == pytest.approx(E, rel=RTOL)
+    assert rel(R, Rn) <= RTOL and rel(B, Bn) <= RTOL
+    # Hessian-vector product behind the tau cap
+    v = np.random.default_rng(0).normal(size=mesh.points.shape)
+    v[mesh.fixed] = 0.0
+    x = jnp.asarray(mesh.points)
+    g = lambda y: jnp.where(prob.movable[:, None], jax.grad(asm.energy)(y, prob, spec), 0.0)  # noqa: E731
+    hv = jax.jvp(g, (x,), (jnp.asarray(v),))[1]
+    assert rel(hv, nbj.hessian_vector(mesh.points, v, p)) <= RTOL
+    # the same iterates after a few iterations of one chunk
+    C = 5
+    out = bench.make_chunk(prob, spec)(x, C)
+    it = int(out[3])
+    xn, _, hist = nbj.iterate(mesh.points, p, C, cap="tau_cap" in bench.COLUMNS)
+    assert it == len(hist) == C
+    assert np.max(np.abs(np.asarray(out[0]) - xn)) <= 1e-9
+    np.testing.assert_allclose(bench.history_column(out[6], "tau", it),
+                               [h["tau"] for h in hist], rtol=0, atol=1e-12)
+
+
+def test_benchmark_script_runs_tiny(tmp_path, capsys):
+    path = tmp_path / "bench.json"
+    out = bench.main(["--tiny", "--json", str(path)])
+    data = json.loads(path.read_text())
+    assert data["mode"] == "tiny" and data["machine"]["jax"] == jax.__version__
+    assert all(c["ok"] for c in data["checks"]) and len(data["checks"]) >= 11
+    metrics = {(r["case"], r["metric"]) for r in data["records"]}
+    assert ("iteration", "ms_per_iteration") in metrics
+    assert ("iteration", "exponent_p") in metrics
+    assert {r["case"] for r in data["ratios"]} >= {"autodiff_over_closed_form",
+                                                   "numpy_over_gridjax"}
+    for r in data["records"]:
+        assert set(r) == {"case", "size", "metric", "value", "unit"}
+    assert out["records"] == data["records"]
+    assert "ratios:" in capsys.readouterr().out
