@@ -39,6 +39,7 @@ class Problem(NamedTuple):
     fvals: Any          # (n, q) nodal control values (q = 0 without control)
     c: Any              # (q,) adaptation factors
     h: Any              # scalar: mean cell size, makes the residual scale-free
+    mov_idx: Any = None  # (m,) int32 ids of the movable nodes
 
 
 @dataclass(frozen=True)
@@ -91,6 +92,7 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
         fvals=jnp.asarray(fv),
         c=jnp.asarray(c),
         h=jnp.asarray(h),
+        mov_idx=jnp.asarray(np.flatnonzero(mesh.movable), dtype=jnp.int32),
     )
     spec = Spec(functional.density,
                 control_fn=functional.control if callable(functional.control) else None,

@@ -20,7 +20,28 @@ from .block_jacobi import COLUMNS
 from .drive import optimize_block_jacobi
 from .untangle import untangle
 
-_SOLVERS = {"block_jacobi": optimize_block_jacobi}
+from .gradient_based import (optimize_jaxopt_lbfgs, optimize_newton,  # noqa: E402
+                             optimize_optimistix)
+
+_SOLVERS = {
+    "block_jacobi": optimize_block_jacobi,
+    "bfgs": optimize_optimistix("bfgs"),
+    "lbfgs_optx": optimize_optimistix("lbfgs_optx"),
+    "ncg": optimize_optimistix("ncg"),
+    "newton": optimize_newton,
+}
+
+
+def _jaxopt_available() -> bool:
+    try:
+        import jaxopt  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+if _jaxopt_available():
+    _SOLVERS["lbfgs"] = optimize_jaxopt_lbfgs
 
 
 def names() -> list[str]:

@@ -1,0 +1,376 @@
+"""optimistix / jaxopt minimisers and a Newton-Krylov method behind ``gj.optimize``.
+
+All work in scaled coordinates of the movable nodes, z_n = L_n^T x_n with
+B_n = L_n L_n^T the autodiff nodal Hessian block at the start of a chunk, so
+that the Hessian in z has identity diagonal blocks: identity-initialised
+quasi-Newton methods start from the book's block-Jacobi step, and plain CG in z
+is CG preconditioned with the nodal blocks.
+
+Barrier: the energy is +inf on any folded grid, so each backtracking line search
+first halves the step until every active J_k > 0 (an infinite energy fails any
+decrease test) and then applies its own sufficient-decrease condition; an
+accepted iterate is never folded.  Every chunk ends with the same scale-free
+residual as block-Jacobi (max_n |B_n^{-1} R_n| / h), so all solvers stop at the
+same tolerance on the same minimiser.
+
+* ``bfgs`` -- optimistix.BFGS (dense inverse Hessian: small meshes only);
+* ``lbfgs_optx`` -- optimistix.LBFGS;
+* ``ncg`` -- optimistix.NonlinearCG (Polak-Ribiere, Armijo backtracking);
+* ``lbfgs`` -- jaxopt.LBFGS (optional, jaxopt is archived upstream);
+* ``newton`` -- Newton-Krylov: lineax CG on the matrix-free autodiff Hessian,
+  preconditioned by the nodal blocks (truncated at negative curvature), with the
+  barrier step halving and an Armijo test.  Written here because optimistix
+  (0.1) cannot express it: its NewtonDescent passes no preconditioner to the
+  lineax solve, its minimisers obtain a Hessian only through quasi-Newton
+  updates, and lineax's CG has no negative-curvature exit and an elementwise
+  stopping test that divides by the zero residual rows of fixed nodes.
+"""
+from __future__ import annotations
+
+import time
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import assemble as asm
+from ..cells import simplex_jacobians
+from .block_jacobi import COLUMNS, solve_blocks
+from .drive import check_unfolded_start
+from .result import OptimizeResult
+
+CHUNK = 100
+
+
+class Scaled:
+    """x <-> z maps for the movable nodes, z_n = L_n^T x_n (static per chunk)."""
+
+    def __init__(self, x, prob, B):
+        self.x0 = x
+        self.mov = prob.mov_idx
+        Bm = B[self.mov]
+        Bm = 0.5 * (Bm + jnp.swapaxes(Bm, 1, 2))
+        # make every block safely positive definite before factorising
+        w, V = jnp.linalg.eigh(Bm)
+        w = jnp.maximum(w, 1e-8 * jnp.max(w, axis=1, keepdims=True))
+        self.L = V * jnp.sqrt(w)[:, None, :]           # B = L L^T with L = V sqrt(w)
+        self.Linv_T = V / jnp.sqrt(w)[:, None, :]      # x = L^{-T} z = V w^{-1/2} z
+
+    def to_x(self, z):
+        d = self.x0.shape[1]
+        zn = z.reshape(-1, d)
+        xn = jnp.einsum("nij,nj->ni", self.Linv_T, zn)
+        return self.x0.at[self.mov].set(xn)
+
+    def to_z(self, x):
+        return jnp.einsum("nji,nj->ni", self.L, x[self.mov]).reshape(-1)
+
+
+def _scaled_tree(x, prob, B):
+    s = Scaled(x, prob, B)
+    return s.x0, s.mov, s.L, s.Linv_T
+
+
+def _to_x(z, x0, mov, Linv_T):
+    d = x0.shape[1]
+    return x0.at[mov].set(jnp.einsum("nij,nj->ni", Linv_T, z.reshape(-1, d)))
+
+
+def _to_z(x, mov, L):
+    return jnp.einsum("nji,nj->ni", L, x[mov]).reshape(-1)
+
+
+def _energy_z(z, args):
+    x0, mov, Linv_T, prob, spec, metric = args
+    return asm.energy(_to_x(z, x0, mov, Linv_T), prob, spec, metric)
+
+
+def _residual_row(x, prob, spec, metric):
+    """[energy, scale-free residual, max |R|, min J] at x, and (R, B)."""
+    E, R, B = asm.energy_residual_blocks(x, prob, spec, metric)
+    delta = solve_blocks(B, R)
+    rel = jnp.max(jnp.linalg.norm(delta, axis=1)) / prob.h
+    J = simplex_jacobians(x, prob.nodes)
+    return E, rel, jnp.max(jnp.linalg.norm(R, axis=1)), jnp.min(J), jnp.sum(J <= 0), B
+
+
+def _hist_row(E, rel, maxr, jmin, folded, tau, x):
+    return jnp.stack([E, rel, maxr, jmin, tau, folded.astype(x.dtype),
+                      jnp.zeros((), x.dtype), jnp.ones((), x.dtype)])
+
+
+# ---------------------------------------------------------------------------
+# optimistix minimisers
+# ---------------------------------------------------------------------------
+def _optx_solver(name, atol):
+    import optimistix as optx
+    if name == "bfgs":
+        return optx.BFGS(rtol=0.0, atol=atol)
+    if name == "lbfgs_optx":
+        return optx.LBFGS(rtol=0.0, atol=atol)
+    if name == "ncg":
+        return optx.NonlinearCG(rtol=0.0, atol=atol)
+    raise ValueError(name)
+
+
+@partial(jax.jit, static_argnames=("spec", "solver_name", "chunk"))
+def _optx_chunk(x, prob, spec, n_iter, tol, *, solver_name, chunk):
+    """Up to ``chunk`` steps of an optimistix minimiser from x (fresh scaling)."""
+    metric = asm.nodal_metric(x, prob, spec)
+    E0, rel0, maxr0, jmin0, f0, B = _residual_row(x, prob, spec, metric)
+    x0, mov, L, Linv_T = _scaled_tree(x, prob, B)
+    args = (x0, mov, Linv_T, prob, spec, metric)
+    solver = _optx_solver(solver_name, atol=1e-14)
+    z0 = _to_z(x, mov, L)
+    f_struct = jax.ShapeDtypeStruct((), x.dtype)
+    fn = lambda z, a: (_energy_z(z, a), None)  # noqa: E731
+    import equinox as eqx
+    state = solver.init(fn, z0, args, {}, f_struct, None, frozenset())
+    # the solver state holds closures (linear operators): carry only its arrays
+    dyn0, static = eqx.partition(state, eqx.is_array)
+    hist0 = jnp.full((chunk, len(COLUMNS)), jnp.nan)
+    hist0 = hist0.at[0].set(_hist_row(E0, rel0, maxr0, jmin0, f0, jnp.zeros(()), x))
+
+    def cond(c):
+        k, z, dyn, hist, done = c
+        return (k < jnp.minimum(chunk, n_iter)) & ~done
+
+    def body(c):
+        k, z, dyn, hist, done = c
+        state = eqx.combine(dyn, static)
+        z_new, state, _ = solver.step(fn, z, args, {}, state, frozenset())
+        xn = _to_x(z_new, x0, mov, Linv_T)
+        En = asm.energy(xn, prob, spec, metric)
+        J = simplex_jacobians(xn, prob.nodes)
+        moved = jnp.max(jnp.abs(z_new - z))
+        row = jnp.stack([En, jnp.nan, jnp.nan, jnp.min(J), moved,
+                         jnp.sum(J <= 0).astype(x.dtype), 0.0, 1.0])
+        hist = hist.at[k].set(jnp.where(k > 0, row, hist[0]))
+        term, _ = solver.terminate(fn, z_new, args, {}, state, frozenset())
+        return k + 1, z_new, eqx.partition(state, eqx.is_array)[0], hist, term
+
+    k, z, _, hist, _ = jax.lax.while_loop(
+        cond, body, (jnp.array(0), z0, dyn0, hist0, rel0 < tol))
+    return _to_x(z, x0, mov, Linv_T), k, hist, rel0
+
+
+def _run(mesh, functional, chunk_fn, name, *, tol, max_iter, progress, chunk=CHUNK,
+         **kw):
+    prob, spec = asm.build(mesh, functional)
+    check_unfolded_start(mesh, prob)
+    t0 = time.perf_counter()
+    x = jnp.asarray(mesh.points)
+    done, parts, conv = 0, [], False
+    while done < max_iter:
+        x_new, k, hist, rel0 = chunk_fn(x, prob, spec, jnp.asarray(max_iter - done),
+                                        jnp.asarray(tol, x.dtype), chunk=chunk, **kw)
+        k = int(k)
+        if float(rel0) < tol:          # x already converged: record it and stop
+            parts.append(np.asarray(hist)[:1])
+            conv = True
+            break
+        h = np.asarray(hist)[:max(k, 1)]
+        parts.append(h)
+        if k == 0 or not np.isfinite(np.asarray(x_new)).all():
+            break
+        x = x_new
+        done += k
+        if progress is not None:
+            progress({"iteration": done, "max_iter": max_iter, "stage": 2,
+                      "energy": h[-1, 0], "residual": float(rel0),
+                      "min_jacobian": h[-1, 3], "folded": int(h[-1, 5]),
+                      "seconds": time.perf_counter() - t0, "converged": False})
+    hist = np.concatenate(parts) if parts else np.zeros((0, len(COLUMNS)))
+    history = {c: hist[:, i] for i, c in enumerate(COLUMNS)}
+    history["stage"] = np.full(hist.shape[0], 2)
+    msg = "converged" if conv else "max_iter reached"
+    return OptimizeResult(mesh.with_points(np.asarray(x)), conv, done, history, msg, name,
+                          time.perf_counter() - t0)
+
+
+def optimize_optimistix(name):
+    def run(mesh, functional, *, tol=1e-8, max_iter=10_000, progress=None, chunk=CHUNK):
+        if name == "bfgs" and 2 * int(mesh.movable.sum()) > 20_000:
+            from ..errors import GridError
+            raise GridError("solver 'bfgs' keeps a dense inverse Hessian; use 'lbfgs_optx', "
+                            "'lbfgs' or 'newton' for meshes with more than 10,000 movable nodes")
+        return _run(mesh, functional, _optx_chunk, name, tol=tol, max_iter=max_iter,
+                    progress=progress, chunk=chunk, solver_name=name)
+    return run
+
+
+# ---------------------------------------------------------------------------
+# jaxopt LBFGS (optional backend)
+# ---------------------------------------------------------------------------
+@partial(jax.jit, static_argnames=("spec", "chunk"))
+def _jaxopt_chunk(x, prob, spec, n_iter, tol, *, chunk):
+    import jaxopt
+    metric = asm.nodal_metric(x, prob, spec)
+    E0, rel0, maxr0, jmin0, f0, B = _residual_row(x, prob, spec, metric)
+    x0, mov, L, Linv_T = _scaled_tree(x, prob, B)
+    args = (x0, mov, Linv_T, prob, spec, metric)
+    fun = lambda z: _energy_z(z, args)  # noqa: E731
+    # backtracking: an infinite (folded) trial energy fails the Armijo test, so
+    # the step is halved until the grid is unfolded, then Armijo applies
+    solver = jaxopt.LBFGS(fun=fun, maxiter=chunk, tol=0.0, linesearch="backtracking",
+                          linesearch_init="max", decrease_factor=0.5,
+                          max_stepsize=1.0, maxls=60, jit=True)
+    z0 = _to_z(x, mov, L)
+    state = solver.init_state(z0)
+    hist0 = jnp.full((chunk, len(COLUMNS)), jnp.nan)
+    hist0 = hist0.at[0].set(_hist_row(E0, rel0, maxr0, jmin0, f0, jnp.zeros(()), x))
+
+    def cond(c):
+        k, z, state, hist = c
+        return (k < jnp.minimum(chunk, n_iter)) & (rel0 >= tol)
+
+    def body(c):
+        k, z, state, hist = c
+        z_new, state = solver.update(z, state)
+        ok = jnp.isfinite(state.value)
+        z_new = jnp.where(ok, z_new, z)
+        xn = _to_x(z_new, x0, mov, Linv_T)
+        J = simplex_jacobians(xn, prob.nodes)
+        row = jnp.stack([asm.energy(xn, prob, spec, metric), jnp.nan, jnp.nan, jnp.min(J),
+                         state.stepsize, jnp.sum(J <= 0).astype(x.dtype), 0.0, 1.0])
+        hist = hist.at[k].set(jnp.where(k > 0, row, hist[0]))
+        return k + 1, z_new, state, hist
+
+    k, z, state, hist = jax.lax.while_loop(cond, body, (jnp.array(0), z0, state, hist0))
+    return _to_x(z, x0, mov, Linv_T), k, hist, rel0
+
+
+def optimize_jaxopt_lbfgs(mesh, functional, *, tol=1e-8, max_iter=10_000, progress=None,
+                          chunk=CHUNK):
+    return _run(mesh, functional, _jaxopt_chunk, "lbfgs", tol=tol, max_iter=max_iter,
+                progress=progress, chunk=chunk)
+
+
+# ---------------------------------------------------------------------------
+# Newton-Krylov
+# ---------------------------------------------------------------------------
+def truncated_pcg(A, Minv, b, *, rtol, max_steps):
+    """Preconditioned CG for A p = b, truncated at negative curvature (Steihaug).
+
+    Stops when |r|_{M^-1} <= rtol |b|_{M^-1}, after ``max_steps``, or when a search
+    direction has d^T A d <= 0 (then the iterate so far -- or, on the first
+    step, the preconditioned steepest-descent direction -- is returned, which
+    is still a descent direction for the energy).
+    """
+    z = Minv(b)
+    rz0 = jnp.sum(b * z)
+
+    def cond(c):
+        y, r, z, d, rz, k, stop = c
+        return ~stop & (k < max_steps) & (rz > rtol ** 2 * rz0)
+
+    def body(c):
+        y, r, z, d, rz, k, stop = c
+        Ad = A(d)
+        dAd = jnp.sum(d * Ad)
+        neg = dAd <= 0
+        alpha = rz / jnp.where(neg, 1.0, dAd)
+        y_new = jnp.where(neg, jnp.where(k == 0, d, y), y + alpha * d)
+        r_new = r - alpha * Ad
+        z_new = Minv(r_new)
+        rz_new = jnp.sum(r_new * z_new)
+        d_new = z_new + (rz_new / jnp.where(rz == 0, 1.0, rz)) * d
+        return (y_new, jnp.where(neg, r, r_new), z_new, d_new,
+                jnp.where(neg, rz, rz_new), k + 1, neg)
+
+    y0 = jnp.zeros_like(b)
+    y, r, z, d, rz, k, _ = jax.lax.while_loop(
+        cond, body, (y0, b, z, z, rz0, jnp.array(0), jnp.array(False)))
+    return y, k
+
+
+@partial(jax.jit, static_argnames=("spec", "chunk", "cg_steps"))
+def _newton_chunk(x, prob, spec, n_iter, tol, *, chunk, cg_steps=200, cg_rtol=1e-2):
+    d = x.shape[1]
+    mov = prob.movable[:, None]
+    hist0 = jnp.full((chunk, len(COLUMNS)), jnp.nan)
+
+    def grad(y, metric):
+        return jnp.where(mov, jax.grad(asm.energy)(y, prob, spec, metric), 0.0)
+
+    def body(c):
+        k, x, hist, conv, _ = c
+        metric = asm.nodal_metric(x, prob, spec)
+        E, rel, maxr, jmin, folded, B = _residual_row(x, prob, spec, metric)
+        R = grad(x, metric)
+        conv = rel < tol
+        # Hessian-vector products by forward-over-reverse autodiff
+        hvp = lambda v: jnp.where(mov, jax.jvp(lambda y: grad(y, metric), (x,),  # noqa: E731
+                                                (v,))[1], 0.0)
+        Pinv = lambda v: jnp.where(mov, _bsolve(B, v), 0.0)  # noqa: E731
+        p, cg_it = truncated_pcg(hvp, Pinv, -R, rtol=cg_rtol, max_steps=cg_steps)
+        p = jnp.where(mov, p, 0.0)
+        slope = jnp.sum(R * p)
+        # not a descent direction (negative curvature, CG breakdown): use the
+        # book's block-Jacobi step instead
+        fallback = solve_blocks(B, R)
+        bad = ~(slope < 0) | ~jnp.all(jnp.isfinite(p))
+        p = jnp.where(bad, fallback, p)
+        slope = jnp.sum(R * p)
+
+        def ls_cond(s):
+            t, i, ok = s
+            return ~ok & (i < 60)
+
+        def ls_body(s):
+            t, i, ok = s
+            t = jnp.where(i > 0, 0.5 * t, t)
+            xt = x + t * p
+            Et = asm.energy(xt, prob, spec, metric)
+            ok = jnp.isfinite(Et) & (jnp.min(simplex_jacobians(xt, prob.nodes)) > 0) & \
+                (Et <= E + 1e-4 * t * slope + 1e-13 * jnp.abs(E))
+            return t, i + 1, ok
+
+        t, _, ok = jax.lax.while_loop(ls_cond, ls_body, (jnp.ones((), x.dtype), 0, False))
+        t = jnp.where(ok & ~conv, t, 0.0)
+        row = jnp.stack([E, rel, maxr, jmin, t, folded.astype(x.dtype),
+                         cg_it.astype(x.dtype), 1.0])
+        hist = hist.at[k].set(row)
+        return k + 1, x + t * p, hist, conv, ~ok & ~conv
+
+    def cond(c):
+        k, x, hist, conv, stall = c
+        return (k < jnp.minimum(chunk, n_iter)) & ~conv & ~stall
+
+    k, x, hist, conv, stall = jax.lax.while_loop(
+        cond, body, (jnp.array(0), x, hist0, jnp.array(False), jnp.array(False)))
+    return x, k, hist, conv, stall
+
+
+def _bsolve(B, r):
+    from .block_jacobi import _block_solve
+    return _block_solve(B, r)
+
+
+def optimize_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progress=None, chunk=10,
+                    cg_steps=200):
+    prob, spec = asm.build(mesh, functional)
+    check_unfolded_start(mesh, prob)
+    t0 = time.perf_counter()
+    x = jnp.asarray(mesh.points)
+    done, parts, conv, stall = 0, [], False, False
+    while done < max_iter and not conv and not stall:
+        x, k, hist, c, s = _newton_chunk(x, prob, spec, jnp.asarray(max_iter - done),
+                                         jnp.asarray(tol, x.dtype), chunk=chunk,
+                                         cg_steps=cg_steps)
+        k, conv, stall = int(k), bool(c), bool(s)
+        h = np.asarray(hist)[:k]
+        parts.append(h)
+        done += k
+        if progress is not None and k:
+            progress({"iteration": done, "max_iter": max_iter, "stage": 2, "energy": h[-1, 0],
+                      "residual": h[-1, 1], "min_jacobian": h[-1, 3], "folded": int(h[-1, 5]),
+                      "seconds": time.perf_counter() - t0, "converged": conv})
+    hist = np.concatenate(parts) if parts else np.zeros((0, len(COLUMNS)))
+    history = {c: hist[:, i] for i, c in enumerate(COLUMNS)}
+    history["cg_steps"] = history.pop("eps")
+    history["stage"] = np.full(hist.shape[0], 2)
+    msg = "converged" if conv else "stalled" if stall else "max_iter reached"
+    return OptimizeResult(mesh.with_points(np.asarray(x)), conv, done, history, msg, "newton",
+                          time.perf_counter() - t0)
