@@ -214,7 +214,7 @@ def _jaxopt_chunk(x, prob, spec, n_iter, tol, *, chunk):
     # backtracking: an infinite (folded) trial energy fails the Armijo test, so
     # the step is halved until the grid is unfolded, then Armijo applies
     solver = jaxopt.LBFGS(fun=fun, maxiter=chunk, tol=0.0, linesearch="backtracking",
-                          linesearch_init="max", decrease_factor=0.5,
+                          linesearch_init="max",
                           max_stepsize=1.0, maxls=60, jit=True)
     z0 = _to_z(x, mov, L)
     state = solver.init_state(z0)
