@@ -40,6 +40,8 @@ class Problem(NamedTuple):
     c: Any              # (q,) adaptation factors
     h: Any              # scalar: mean cell size, makes the residual scale-free
     mov_idx: Any = None  # (m,) int32 ids of the movable nodes
+    active_idx: Any = None  # (S,) int32 ids of the active simplices in the full split
+    cparams: Any = None  # parameters of a control f(x, p) (see gridjax.implicit)
 
 
 @dataclass(frozen=True)
@@ -75,7 +77,8 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
     q = fv.shape[1]
     c = np.broadcast_to(np.asarray(functional.c_a, dtype=np.float64), (q,)).copy()
     x = mesh.points
-    detA = np.abs(np.asarray(_dets(jnp.asarray(x), jnp.asarray(simp.nodes))))
+    e = np.asarray(x)[simp.nodes[:, 1:]] - np.asarray(x)[simp.nodes[:, :1]]
+    detA = np.abs(np.linalg.det(np.swapaxes(e, 1, 2)))  # numpy: build may run under a trace
     wsum = simp.weight[act].sum() if act.any() else 1.0
     h = float(np.sqrt(max((simp.weight * detA).sum() / max(wsum, 1e-300), 1e-300)))
     if not act.any():
@@ -93,6 +96,7 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
         c=jnp.asarray(c),
         h=jnp.asarray(h),
         mov_idx=jnp.asarray(np.flatnonzero(mesh.movable), dtype=jnp.int32),
+        active_idx=jnp.asarray(np.flatnonzero(act), dtype=jnp.int32),
     )
     spec = Spec(functional.density,
                 control_fn=functional.control if callable(functional.control) else None,
@@ -123,7 +127,12 @@ def nodal_metric(x, prob: Problem, spec: Spec):
     """Per-simplex frozen metric (d, d, S) (entry-major), or None without a control."""
     if not spec.has_control:
         return None
-    f = spec.control_fn(x) if spec.control_fn is not None else prob.fvals
+    if spec.control_fn is None:
+        f = prob.fvals
+    elif prob.cparams is not None:
+        f = spec.control_fn(x, prob.cparams)
+    else:
+        f = spec.control_fn(x)
     f = jnp.asarray(f, x.dtype)
     if f.ndim == 1:
         f = f[:, None]
@@ -161,7 +170,9 @@ def _batch_energy(density, denom, cinv, gbar, w):
 
 def _context(x, prob, metric):
     cinv = None if prob.cinv is None else small.as_lists(_entry_major(prob.cinv))
-    gbar = None if metric is None else small.as_lists(jax.lax.stop_gradient(metric))
+    # the metric is an input, computed at the start of a step (frozen, 5.3.3):
+    # derivatives with respect to x never see it
+    gbar = None if metric is None else small.as_lists(metric)
     return cinv, gbar
 
 
