@@ -8,9 +8,15 @@ One iteration is exactly what ``gridjax.solvers.block_jacobi.run_chunk`` does
    ``np.bincount``;
 2. the nodal quasi-Newton step (4.14), delta_n = -B_n^{-1} R_n, with the
    library's scaled-gradient fallback where a block is not positive definite;
-3. tau starts at min(tau_max, 2 tau_prev) and is halved until every active
+3. tau starts at min(tau_cap, 2 tau_prev) and is halved until every active
    corner triangle has J > 0 and the energy has not increased (up to a
    relative 1e-13 noise allowance); x <- x + tau delta.
+
+tau_cap = clip(1.8 / lambda_max, 1e-3, tau_max) is the library's cap (when its
+history has a ``tau_cap`` column): lambda_max(B^{-1} H) estimated at the start
+of every chunk of iterations by 8 power steps from the current step delta,
+with the Hessian-vector products H v here in closed form (the directional
+derivative of the closed-form gradient of F = U / V).
 
 Everything is whole-array NumPy (no Python loop over nodes or simplices); it
 is the speed baseline of the benchmark, not part of the library.
@@ -20,6 +26,8 @@ from __future__ import annotations
 import numpy as np
 
 MAX_HALVINGS = 52
+POWER_STEPS = 8
+CHUNK = 32          # gridjax.solvers.drive.DEFAULT_CHUNK: the cap is renewed per chunk
 
 
 class NumpyProblem:
@@ -105,6 +113,70 @@ def energy_residual_blocks(x, p):
     return E, R, B
 
 
+def hessian_vector(x, v, p):
+    """H v for the harmonic energy, rows of fixed nodes zero (like jvp of the
+    masked autodiff gradient in the library)."""
+    n = p.n
+    u1, v1, u3, v3 = _edges(x, p)
+    # edge a = (u1, v1) to vertex 1, b = (u3, v3) to vertex 2; their variations
+    vx, vy = v[:, 0], v[:, 1]
+    dax = vx[p.i1] - vx[p.i0]
+    day = vy[p.i1] - vy[p.i0]
+    dbx = vx[p.i2] - vx[p.i0]
+    dby = vy[p.i2] - vy[p.i0]
+    V = u1 * v3 - u3 * v1
+    iV = 1.0 / np.where(V > 0, V, 1.0)
+    wz = np.where(V > 0, p.w, 0.0)
+    F = (u1 * u1 + u3 * u3 + v1 * v1 + v3 * v3) * iV
+    dU = 2.0 * (u1 * dax + v1 * day + u3 * dbx + v3 * dby)
+    dV = dax * v3 + u1 * dby - dbx * v1 - u3 * day
+    dF = (dU - F * dV) * iV
+    # grad_a V = (v3, -u3), grad_b V = (-v1, u1); grad F = (grad U - F grad V) / V
+    gax = (2.0 * u1 - F * v3) * iV
+    gay = (2.0 * v1 + F * u3) * iV
+    gbx = (2.0 * u3 + F * v1) * iV
+    gby = (2.0 * v3 - F * u1) * iV
+    # d(grad F) = (d grad U - dF grad V - F d grad V) / V - grad F dV / V
+    hax = wz * ((2.0 * dax - dF * v3 - F * dby) * iV - gax * dV * iV)
+    hay = wz * ((2.0 * day + dF * u3 + F * dbx) * iV - gay * dV * iV)
+    hbx = wz * ((2.0 * dbx + dF * v1 + F * day) * iV - gbx * dV * iV)
+    hby = wz * ((2.0 * dby - dF * u1 - F * dax) * iV - gby * dV * iV)
+    out = np.empty((n, 2))
+    out[:, 0] = (np.bincount(p.i1, hax, n) + np.bincount(p.i2, hbx, n)
+                 - np.bincount(p.i0, hax + hbx, n))
+    out[:, 1] = (np.bincount(p.i1, hay, n) + np.bincount(p.i2, hby, n)
+                 - np.bincount(p.i0, hay + hby, n))
+    out[p.fixed] = 0.0
+    return out
+
+
+def _block_solve(B, r):
+    det = B[:, 0, 0] * B[:, 1, 1] - B[:, 0, 1] * B[:, 1, 0]
+    det = np.where(det == 0, 1.0, det)
+    return np.stack([(r[:, 0] * B[:, 1, 1] - r[:, 1] * B[:, 0, 1]) / det,
+                     (r[:, 1] * B[:, 0, 0] - r[:, 0] * B[:, 1, 0]) / det], axis=1)
+
+
+def spectral_radius(x, delta, B, p, steps=POWER_STEPS):
+    """lambda_max(B^{-1} H) by power iteration from delta (as the library)."""
+    v = delta / max(np.sqrt((delta * delta).sum()), 1e-300)
+    lam = 0.0
+    for _ in range(steps):
+        w = _block_solve(B, hessian_vector(x, v, p))
+        nv = np.sqrt((v * v).sum())
+        lam = (v * w).sum() / (nv * nv if nv > 0 else 1.0)
+        nw = np.sqrt((w * w).sum())
+        v = w / (nw if nw > 0 else 1.0)
+    return float(lam)
+
+
+def tau_cap(x, p, tau_max=1.0):
+    """clip(1.8 / lambda_max(B^{-1} H), 1e-3, tau_max) at x."""
+    _, R, B = energy_residual_blocks(x, p)
+    lam = spectral_radius(x, solve_blocks(B, R), B, p)
+    return float(np.clip(1.8 / (lam if lam > 0 else 1.0), 1e-3, tau_max))
+
+
 def solve_blocks(B, R):
     """delta = -B^{-1} R per node (4.14), scaled-gradient fallback (as the library)."""
     det = B[:, 0, 0] * B[:, 1, 1] - B[:, 0, 1] * B[:, 1, 0]
@@ -121,7 +193,7 @@ def solve_blocks(B, R):
 
 
 def step(x, tau, p, *, tol=0.0, tau_max=1.0):
-    """One iteration; returns (x_new, tau_new, info dict)."""
+    """One iteration with step cap ``tau_max``; returns (x_new, tau_new, info)."""
     J = jacobians(x, p)
     E, R, B = energy_residual_blocks(x, p)
     delta = solve_blocks(B, R)
@@ -149,12 +221,20 @@ def step(x, tau, p, *, tol=0.0, tau_max=1.0):
     return x_new, (t if t > 0 else tau), info
 
 
-def iterate(x, p, n_iter, *, tau=0.5, tol=0.0, tau_max=1.0):
-    """``n_iter`` iterations (fewer on convergence or a stall): (x, tau, history)."""
+def iterate(x, p, n_iter, *, tau=0.5, tol=0.0, tau_max=1.0, chunk=CHUNK, cap=True):
+    """``n_iter`` iterations (fewer on convergence or a stall): (x, tau, history).
+
+    With ``cap`` the step cap is renewed every ``chunk`` iterations, as the
+    library's driver does with its jitted chunks.
+    """
     x = np.array(x, dtype=np.float64)
     hist = []
-    for _ in range(n_iter):
-        x, tau, info = step(x, tau, p, tol=tol, tau_max=tau_max)
+    t_cap = tau_max
+    for k in range(n_iter):
+        if cap and k % chunk == 0:
+            t_cap = tau_cap(x, p, tau_max)
+        x, tau, info = step(x, tau, p, tol=tol, tau_max=t_cap)
+        info["tau_cap"] = t_cap
         hist.append(info)
         if info["converged"] or info["stalled"]:
             break

@@ -43,11 +43,12 @@ def meshes():
 def test_closed_form_kernel_matches_autodiff(name, mesh):
     prob, spec = asm.build(mesh, gj.functionals.harmonic())
     x = jnp.asarray(mesh.points)
-    ad = jax.jit(lambda x: asm.energy_residual_blocks(x, prob, spec))(x)
-    closed = jax.jit(lambda x: cf.energy_residual_blocks(x, prob))(x)
+    ad, closed, e = jax.jit(lambda x: (asm.energy_residual_blocks(x, prob, spec),
+                                       cf.energy_residual_blocks(x, prob),
+                                       cf.energy(x, prob)))(x)
     for u, v in zip(ad, closed):
         assert rel(u, v) <= RTOL
-    assert float(cf.energy(x, prob)) == pytest.approx(float(ad[0]), rel=RTOL)
+    assert float(e) == pytest.approx(float(ad[0]), rel=RTOL)
     # fixed rows: zero residual, identity block
     fixed = mesh.fixed
     assert np.all(np.asarray(closed[1])[fixed] == 0)
@@ -60,9 +61,9 @@ def test_closed_form_adaptive_metric_matches_autodiff():
     f = lambda p: jnp.tanh(8 * (p[:, 0] - 0.4)) + 0.3 * p[:, 1] ** 2  # noqa: E731
     prob, spec = asm.build(mesh, gj.functionals.adaptive(f, c_a=0.5))
     x = jnp.asarray(mesh.points)
-    metric = asm.nodal_metric(x, prob, spec)
-    ad = asm.energy_residual_blocks(x, prob, spec, metric)
-    closed = cf.energy_residual_blocks(x, prob, metric)
+    ad, closed = jax.jit(lambda x: (
+        asm.energy_residual_blocks(x, prob, spec, asm.nodal_metric(x, prob, spec)),
+        cf.energy_residual_blocks(x, prob, asm.nodal_metric(x, prob, spec))))(x)
     for u, v in zip(ad, closed):
         assert rel(u, v) <= RTOL
 
@@ -75,8 +76,8 @@ def test_folded_simplex_gives_inf_energy_and_zero_terms():
     bad = mesh.with_points(p)
     prob, spec = asm.build(bad, gj.functionals.harmonic())
     x = jnp.asarray(bad.points)
-    ad = asm.energy_residual_blocks(x, prob, spec)
-    closed = cf.energy_residual_blocks(x, prob)
+    ad, closed = jax.jit(lambda x: (asm.energy_residual_blocks(x, prob, spec),
+                                    cf.energy_residual_blocks(x, prob)))(x)
     assert not np.isfinite(float(ad[0])) and not np.isfinite(float(closed[0]))
     for u, v in zip(ad[1:], closed[1:]):
         assert rel(u, v) <= RTOL
@@ -95,7 +96,7 @@ def test_numpy_kernel_and_iterates_match_library():
     v[mesh.fixed] = 0.0
     x = jnp.asarray(mesh.points)
     g = lambda y: jnp.where(prob.movable[:, None], jax.grad(asm.energy)(y, prob, spec), 0.0)  # noqa: E731
-    hv = jax.jvp(g, (x,), (jnp.asarray(v),))[1]
+    hv = jax.jit(lambda x, v: jax.jvp(g, (x,), (v,))[1])(x, jnp.asarray(v))
     assert rel(hv, nbj.hessian_vector(mesh.points, v, p)) <= RTOL
     # the same iterates after a few iterations of one chunk
     C = 5

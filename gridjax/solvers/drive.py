@@ -69,16 +69,21 @@ def iterate(x, prob, spec, *, max_iter, tol, accept="energy", mode="barrier",
 
 def optimize_block_jacobi(mesh, functional, *, tol=1e-8, max_iter=10_000,
                           accept="energy", tau_max=1.0, chunk=DEFAULT_CHUNK,
-                          progress=None) -> OptimizeResult:
+                          progress=None, devices=None) -> OptimizeResult:
+    """``devices``: shard nodes and simplices over these devices (gridjax.sharding)."""
     if accept not in ("energy", "barrier"):
         raise ValueError(f"accept must be 'energy' or 'barrier', got {accept!r}")
     prob, spec = asm.build(mesh, functional)
     check_unfolded_start(mesh, prob)
     t0 = time.perf_counter()
+    x0, n_real = mesh.points, mesh.n_nodes
+    if devices is not None and len(devices) > 1:
+        from ..sharding import shard
+        x0, prob, n_real = shard(x0, prob, devices)
     x, tau, eps, n, conv, stall, hist = iterate(
-        mesh.points, prob, spec, max_iter=max_iter, tol=tol, accept=accept,
+        x0, prob, spec, max_iter=max_iter, tol=tol, accept=accept,
         tau_max=tau_max, tau=tau_max / 2, chunk=chunk, progress=progress)
-    x = np.asarray(x)
+    x = np.asarray(x)[:n_real]
     msg = ("converged" if conv else
            "stalled: no step size decreases the energy" if stall else
            "max_iter reached")

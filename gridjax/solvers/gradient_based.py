@@ -349,11 +349,15 @@ def _bsolve(B, r):
 
 
 def optimize_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progress=None, chunk=10,
-                    cg_steps=200):
+                    cg_steps=200, devices=None):
+    """``devices``: shard nodes and simplices over these devices (gridjax.sharding)."""
     prob, spec = asm.build(mesh, functional)
     check_unfolded_start(mesh, prob)
     t0 = time.perf_counter()
-    x = jnp.asarray(mesh.points)
+    x, n_real = jnp.asarray(mesh.points), mesh.n_nodes
+    if devices is not None and len(devices) > 1:
+        from ..sharding import shard
+        x, prob, n_real = shard(x, prob, devices)
     done, parts, conv, stall = 0, [], False, False
     while done < max_iter and not conv and not stall:
         x, k, hist, c, s = _newton_chunk(x, prob, spec, jnp.asarray(max_iter - done),
@@ -372,5 +376,6 @@ def optimize_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progress=None,
     history["cg_steps"] = history.pop("eps")
     history["stage"] = np.full(hist.shape[0], 2)
     msg = "converged" if conv else "stalled" if stall else "max_iter reached"
-    return OptimizeResult(mesh.with_points(np.asarray(x)), conv, done, history, msg, "newton",
+    return OptimizeResult(mesh.with_points(np.asarray(x)[:n_real]), conv, done, history, msg,
+                          "newton",
                           time.perf_counter() - t0)
