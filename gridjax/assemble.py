@@ -192,48 +192,61 @@ def energy_residual_blocks(x, prob: Problem, spec: Spec, metric=None,
                            mode="barrier", eps=0.0):
     """(I^h, R (n, d), nodal blocks (n, d, d)); rows of fixed nodes are zero / I.
 
-    ``jax.grad`` of the batched per-simplex energy with respect to the vertex
-    coordinates X (d+1, d, S) gives every simplex's gradient; ``jax.linearize``
-    of that gradient, applied to the (d+1) d unit tangents, gives the diagonal
-    d x d blocks dR_n/dx_n of each simplex's Hessian -- the terms dR_x/dx_n,
-    dR_x/dy_n, ... of (4.13) -- all in one pass, then scatter-added to nodes.
+    The residual comes from one reverse-mode pass (``jax.grad``) over all
+    vertex coordinates of all simplices.  Each entry d^2 E / dx_{a,i} dx_{a,j}
+    of a simplex's diagonal d x d block -- the terms dR_x/dx_n, dR_x/dy_n, ...
+    of (4.13) -- comes from forward-over-forward ``jax.jvp`` along single
+    coordinates (the others closed over, so their tangents are symbolic zeros;
+    the simplices are independent, so a tangent of ones gives every simplex at
+    once).  Then one ``segment_sum`` adds everything to the nodes.  This form
+    moves less memory per simplex than forward-over-reverse (see
+    benchmarks/README.md) and runs within ~1.1x of the book's closed form (5.22).
     """
     n, d = x.shape
     k = d + 1
     cinv, gbar = _context(x, prob, metric)
-    E = _batch_energy(spec.density, make_denom(mode, eps), cinv, gbar, prob.weight)
+    denom = make_denom(mode, eps)
+    w = prob.weight
     X = _vertices(x, prob)
-    ones = jnp.ones_like(X[0][0])
+    flat = [X[v][i] for v in range(k) for i in range(d)]
+
+    def per_simplex(*f):
+        Xf = [list(f[v * d:(v + 1) * d]) for v in range(k)]
+        return w * spec.density(_jacobian(Xf, cinv), gbar, denom)
+
+    def total(*f):
+        return jnp.sum(per_simplex(*f))
+
+    ones = jnp.ones_like(flat[0])
+    v, g = jax.value_and_grad(total, argnums=tuple(range(len(flat))))(*flat)
+
+    def second(ki, kj):
+        """d^2 (w density) / dx_ki dx_kj of every simplex, forward over forward."""
+        def at(ai, aj):
+            f = list(flat)
+            f[ki] = ai
+            if kj != ki:
+                f[kj] = aj
+            return per_simplex(*f)
+        if ki == kj:
+            inner = lambda a: jax.jvp(lambda b: at(b, None), (a,), (ones,))[1]  # noqa: E731
+            return jax.jvp(inner, (flat[ki],), (ones,))[1]
+        inner = lambda aj: jax.jvp(lambda ai: at(ai, aj), (flat[ki],), (ones,))[1]  # noqa: E731
+        return jax.jvp(inner, (flat[kj],), (ones,))[1]
+
     per_vertex = []
     for a in range(k):
-        # gradient with respect to vertex a (the other vertices held fixed) ...
-        def grad_a(*xa, a=a):
-            Xa = [list(r) for r in X]
-            Xa[a] = list(xa)
-            return jax.grad(lambda *z: E([*Xa[:a], list(z), *Xa[a + 1:]]),
-                            argnums=tuple(range(d)))(*xa)
-        # ... and its derivative along each coordinate of vertex a: since the
-        # simplices are independent, a tangent of ones gives every simplex's
-        # d x d diagonal block at once
-        cols = []
-        for j in range(d):
-            def along_j(xj, a=a, j=j):
-                xa = list(X[a])
-                xa[j] = xj
-                return grad_a(*xa)
-            g, col = jax.jvp(along_j, (X[a][j],), (ones,))
-            cols.append(col)
-        per_vertex.append(jnp.stack(list(g) + [cols[j][i] for i in range(d)
-                                               for j in range(d)], axis=1))
-    v = E(X)
+        blk = [[None] * d for _ in range(d)]
+        for i in range(d):
+            for j in range(i, d):
+                blk[i][j] = blk[j][i] = second(a * d + i, a * d + j)
+        per_vertex.append(jnp.stack([g[a * d + i] for i in range(d)]
+                                    + [blk[i][j] for i in range(d) for j in range(d)], axis=1))
     vals = jnp.concatenate(per_vertex, axis=0)                    # (k*S, d + d*d)
-    idx = prob.nodes.T.reshape(-1)
-    acc = jax.ops.segment_sum(vals, idx, n)                       # (n, d + d*d)
-    R = acc[:, :d]
-    B = acc[:, d:].reshape(n, d, d)
+    acc = jax.ops.segment_sum(vals, prob.nodes.T.reshape(-1), n)  # vertex-major rows
     mov = prob.movable
-    R = jnp.where(mov[:, None], R, 0.0)
-    B = jnp.where(mov[:, None, None], B, jnp.eye(d))
+    R = jnp.where(mov[:, None], acc[:, :d], 0.0)
+    B = jnp.where(mov[:, None, None], acc[:, d:].reshape(n, d, d), jnp.eye(d))
     return v, R, B
 
 

@@ -106,15 +106,24 @@ def edge_matrices(x, nodes):
 
 
 def simplex_jacobians(x, nodes):
-    """det A of every simplex (doubled area J_k in 2D, 6x volume in 3D)."""
-    xs = jnp.asarray(x)[nodes]
-    e = xs[:, 1:] - xs[:, :1]
-    d = e.shape[-1]
+    """det A of every simplex (doubled area J_k in 2D, 6x volume in 3D).
+
+    Gathers one coordinate column at a time ((S,) arrays): on XLA CPU this is
+    several times faster than gathering (S, d+1, d) blocks.
+    """
+    x = jnp.asarray(x)
+    nodes = jnp.asarray(nodes)
+    d = x.shape[1]
+    cols = [x[:, i] for i in range(d)]
+    e = [[cols[i][nodes[:, c + 1]] - cols[i][nodes[:, 0]] for c in range(d)]
+         for i in range(d)]                       # e[i][c] = A[i, c]
     if d == 1:
-        return e[:, 0, 0]
+        return e[0][0]
     if d == 2:
-        return e[:, 0, 0] * e[:, 1, 1] - e[:, 0, 1] * e[:, 1, 0]
-    return jnp.linalg.det(e)
+        return e[0][0] * e[1][1] - e[0][1] * e[1][0]
+    return (e[0][0] * (e[1][1] * e[2][2] - e[1][2] * e[2][1])
+            - e[0][1] * (e[1][0] * e[2][2] - e[1][2] * e[2][0])
+            + e[0][2] * (e[1][0] * e[2][1] - e[1][1] * e[2][0]))
 
 
 def _jacobians_np(mesh: Mesh):

@@ -102,8 +102,7 @@ def newton_solve(x, prob, spec, tol, max_iter, cg_steps=400):
             t = jnp.where(i > 0, 0.5 * t, t)
             xt = x + t * p
             Et = asm.energy(xt, prob, spec, metric)
-            ok = jnp.isfinite(Et) & (jnp.min(simplex_jacobians(xt, prob.nodes)) > 0) & \
-                (Et <= E + 1e-4 * t * slope + 1e-13 * jnp.abs(E))
+            ok = jnp.isfinite(Et) & (Et <= E + 1e-4 * t * slope + 1e-13 * jnp.abs(E))
             return t, i + 1, ok
 
         t, _, ok = jax.lax.while_loop(ls_cond, ls_body, (jnp.ones((), x.dtype), 0, False))

@@ -50,7 +50,7 @@ def names() -> list[str]:
 
 
 def optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
-             tol: float = 1e-8, max_iter: int = 10_000, **options) -> OptimizeResult:
+             tol: float = 1e-8, max_iter: int = 50_000, **options) -> OptimizeResult:
     """Minimise ``functional`` (default: harmonic (4.12)) over the movable nodes.
 
     The start must be unfolded (every active J_k > 0); a folded start raises

@@ -151,11 +151,10 @@ def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
 
         def trial(t):
             xt = x + t * delta
+            # barrier: the energy is +inf as soon as one active J <= 0, so a
+            # finite trial energy *is* the positivity test (3.10)
             Et = asm.energy(xt, prob, spec, metric, mode, eps)
-            jmin = jnp.min(simplex_jacobians(xt, prob.nodes))
             ok = jnp.isfinite(Et)
-            if barrier:
-                ok = ok & (jmin > 0)
             if accept in ("energy", "book"):
                 ok = ok & (Et <= E + noise)
             return ok

@@ -11,7 +11,7 @@ from ..errors import FoldedMeshError
 from .block_jacobi import COLUMNS, run_chunk
 from .result import OptimizeResult
 
-DEFAULT_CHUNK = 32
+DEFAULT_CHUNK = 64
 
 
 def check_unfolded_start(mesh, prob):
@@ -67,7 +67,7 @@ def iterate(x, prob, spec, *, max_iter, tol, accept="energy", mode="barrier",
     return x, tau, eps, done, conv, stall, history
 
 
-def optimize_block_jacobi(mesh, functional, *, tol=1e-8, max_iter=10_000,
+def optimize_block_jacobi(mesh, functional, *, tol=1e-8, max_iter=50_000,
                           accept="energy", tau_max=1.0, chunk=DEFAULT_CHUNK,
                           progress=None, devices=None) -> OptimizeResult:
     """``devices``: shard nodes and simplices over these devices (gridjax.sharding)."""
