@@ -115,15 +115,10 @@ def simplex_jacobians(x, nodes):
     nodes = jnp.asarray(nodes)
     d = x.shape[1]
     cols = [x[:, i] for i in range(d)]
+    from .functionals import small   # (functionals imports this module)
     e = [[cols[i][nodes[:, c + 1]] - cols[i][nodes[:, 0]] for c in range(d)]
          for i in range(d)]                       # e[i][c] = A[i, c]
-    if d == 1:
-        return e[0][0]
-    if d == 2:
-        return e[0][0] * e[1][1] - e[0][1] * e[1][0]
-    return (e[0][0] * (e[1][1] * e[2][2] - e[1][2] * e[2][1])
-            - e[0][1] * (e[1][0] * e[2][2] - e[1][2] * e[2][0])
-            + e[0][2] * (e[1][0] * e[2][1] - e[1][1] * e[2][0]))
+    return small.det(e)
 
 
 def _jacobians_np(mesh: Mesh):

@@ -37,11 +37,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import assemble as asm
-from .cells import simplex_jacobians
 from .functionals import Functional
 from .mesh import Mesh
-from .solvers.block_jacobi import _block_solve, solve_blocks
-from .solvers.gradient_based import truncated_pcg
+from .solvers.block_jacobi import _block_solve
+from .solvers.gradient_based import newton_iteration
 
 
 def _problem_for(prob: asm.Problem, params: dict) -> asm.Problem:
@@ -76,38 +75,10 @@ def residual(x, prob, spec):
 
 def newton_solve(x, prob, spec, tol, max_iter, cg_steps=400):
     """Traceable Newton-Krylov minimisation with barrier step halving."""
-    mov = prob.movable[:, None]
-
     def step(c):
-        k, x, conv = c
-        metric = asm.nodal_metric(x, prob, spec)
-        E, R, B = asm.energy_residual_blocks(x, prob, spec, metric)
-        delta = solve_blocks(B, R)
-        conv = jnp.max(jnp.linalg.norm(delta, axis=1)) / prob.h < tol
-        gfun = lambda y: jnp.where(mov, jax.grad(asm.energy)(y, prob, spec, metric), 0.0)  # noqa: E731
-        hvp = lambda v: jax.jvp(gfun, (x,), (v,))[1]  # noqa: E731
-        Pinv = lambda v: jnp.where(mov, _block_solve(B, v), 0.0)  # noqa: E731
-        p, _ = truncated_pcg(hvp, Pinv, -R, rtol=1e-3, max_steps=cg_steps)
-        p = jnp.where(mov, p, 0.0)
-        bad = ~(jnp.sum(R * p) < 0) | ~jnp.all(jnp.isfinite(p))
-        p = jnp.where(bad, delta, p)
-        slope = jnp.sum(R * p)
-
-        def ls_cond(s):
-            t, i, ok = s
-            return ~ok & (i < 60)
-
-        def ls_body(s):
-            t, i, _ = s
-            t = jnp.where(i > 0, 0.5 * t, t)
-            xt = x + t * p
-            Et = asm.energy(xt, prob, spec, metric)
-            ok = jnp.isfinite(Et) & (Et <= E + 1e-4 * t * slope + 1e-13 * jnp.abs(E))
-            return t, i + 1, ok
-
-        t, _, ok = jax.lax.while_loop(ls_cond, ls_body, (jnp.ones((), x.dtype), 0, False))
-        t = jnp.where(ok & ~conv, t, 0.0)
-        return k + 1, x + t * p, conv | ~ok
+        k, x, _ = c
+        x, _, conv, stall = newton_iteration(x, prob, spec, tol, cg_steps, 1e-3)
+        return k + 1, x, conv | stall
 
     def cond(c):
         k, x, done = c

@@ -285,54 +285,58 @@ def truncated_pcg(A, Minv, b, *, rtol, max_steps):
     return y, k
 
 
-@partial(jax.jit, static_argnames=("spec", "chunk", "cg_steps"))
-def _newton_chunk(x, prob, spec, n_iter, tol, *, chunk, cg_steps=200, cg_rtol=1e-2):
-    d = x.shape[1]
-    mov = prob.movable[:, None]
-    hist0 = jnp.full((chunk, len(COLUMNS)), jnp.nan)
+def newton_iteration(x, prob, spec, tol, cg_steps=200, cg_rtol=1e-2):
+    """One Newton-Krylov iteration with barrier step halving and an Armijo test.
 
-    def grad(y, metric):
+    Returns (x_new, history row, converged, stalled).  The direction solves
+    H p = -R by truncated PCG (Hessian-vector products by forward-over-reverse
+    autodiff, nodal blocks as preconditioner); if it is not a descent direction
+    the book's block-Jacobi step is used instead.
+    """
+    mov = prob.movable[:, None]
+    metric = asm.nodal_metric(x, prob, spec)
+    E, rel, maxr, jmin, folded, B = _residual_row(x, prob, spec, metric)
+
+    def grad(y):
         return jnp.where(mov, jax.grad(asm.energy)(y, prob, spec, metric), 0.0)
 
+    R = grad(x)
+    conv = rel < tol
+    hvp = lambda v: jnp.where(mov, jax.jvp(grad, (x,), (v,))[1], 0.0)  # noqa: E731
+    Pinv = lambda v: jnp.where(mov, _bsolve(B, v), 0.0)  # noqa: E731
+    p, cg_it = truncated_pcg(hvp, Pinv, -R, rtol=cg_rtol, max_steps=cg_steps)
+    p = jnp.where(mov, p, 0.0)
+    bad = ~(jnp.sum(R * p) < 0) | ~jnp.all(jnp.isfinite(p))
+    p = jnp.where(bad, solve_blocks(B, R), p)
+    slope = jnp.sum(R * p)
+
+    def ls_cond(s):
+        t, i, ok = s
+        return ~ok & (i < 60)
+
+    def ls_body(s):
+        t, i, _ = s
+        t = jnp.where(i > 0, 0.5 * t, t)
+        Et = asm.energy(x + t * p, prob, spec, metric)
+        # +inf energy <=> some active J <= 0 (barrier), then Armijo
+        ok = jnp.isfinite(Et) & (Et <= E + 1e-4 * t * slope + 1e-13 * jnp.abs(E))
+        return t, i + 1, ok
+
+    t, _, ok = jax.lax.while_loop(ls_cond, ls_body, (jnp.ones((), x.dtype), 0, False))
+    t = jnp.where(ok & ~conv, t, 0.0)
+    row = jnp.stack([E, rel, maxr, jmin, t, folded.astype(x.dtype),
+                     cg_it.astype(x.dtype), jnp.ones((), x.dtype)])
+    return x + t * p, row, conv, ~ok & ~conv
+
+
+@partial(jax.jit, static_argnames=("spec", "chunk", "cg_steps"))
+def _newton_chunk(x, prob, spec, n_iter, tol, *, chunk, cg_steps=200, cg_rtol=1e-2):
+    hist0 = jnp.full((chunk, len(COLUMNS)), jnp.nan)
+
     def body(c):
-        k, x, hist, conv, _ = c
-        metric = asm.nodal_metric(x, prob, spec)
-        E, rel, maxr, jmin, folded, B = _residual_row(x, prob, spec, metric)
-        R = grad(x, metric)
-        conv = rel < tol
-        # Hessian-vector products by forward-over-reverse autodiff
-        hvp = lambda v: jnp.where(mov, jax.jvp(lambda y: grad(y, metric), (x,),  # noqa: E731
-                                                (v,))[1], 0.0)
-        Pinv = lambda v: jnp.where(mov, _bsolve(B, v), 0.0)  # noqa: E731
-        p, cg_it = truncated_pcg(hvp, Pinv, -R, rtol=cg_rtol, max_steps=cg_steps)
-        p = jnp.where(mov, p, 0.0)
-        slope = jnp.sum(R * p)
-        # not a descent direction (negative curvature, CG breakdown): use the
-        # book's block-Jacobi step instead
-        fallback = solve_blocks(B, R)
-        bad = ~(slope < 0) | ~jnp.all(jnp.isfinite(p))
-        p = jnp.where(bad, fallback, p)
-        slope = jnp.sum(R * p)
-
-        def ls_cond(s):
-            t, i, ok = s
-            return ~ok & (i < 60)
-
-        def ls_body(s):
-            t, i, ok = s
-            t = jnp.where(i > 0, 0.5 * t, t)
-            xt = x + t * p
-            Et = asm.energy(xt, prob, spec, metric)
-            # +inf energy <=> some active J <= 0 (barrier)
-            ok = jnp.isfinite(Et) & (Et <= E + 1e-4 * t * slope + 1e-13 * jnp.abs(E))
-            return t, i + 1, ok
-
-        t, _, ok = jax.lax.while_loop(ls_cond, ls_body, (jnp.ones((), x.dtype), 0, False))
-        t = jnp.where(ok & ~conv, t, 0.0)
-        row = jnp.stack([E, rel, maxr, jmin, t, folded.astype(x.dtype),
-                         cg_it.astype(x.dtype), 1.0])
-        hist = hist.at[k].set(row)
-        return k + 1, x + t * p, hist, conv, ~ok & ~conv
+        k, x, hist, _, _ = c
+        x, row, conv, stall = newton_iteration(x, prob, spec, tol, cg_steps, cg_rtol)
+        return k + 1, x, hist.at[k].set(row), conv, stall
 
     def cond(c):
         k, x, hist, conv, stall = c
