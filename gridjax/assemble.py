@@ -189,8 +189,11 @@ def energy(x, prob: Problem, spec: Spec, metric=None, mode="barrier", eps=0.0):
 
 
 def energy_residual_blocks(x, prob: Problem, spec: Spec, metric=None,
-                           mode="barrier", eps=0.0):
+                           mode="barrier", eps=0.0, with_jacobians=False):
     """(I^h, R (n, d), nodal blocks (n, d, d)); rows of fixed nodes are zero / I.
+
+    ``with_jacobians=True`` also returns det A of every active simplex, computed
+    from the same gathered vertices (cheaper than a separate pass).
 
     The residual comes from one reverse-mode pass (``jax.grad``) over all
     vertex coordinates of all simplices.  Each entry d^2 E / dx_{a,i} dx_{a,j}
@@ -247,6 +250,8 @@ def energy_residual_blocks(x, prob: Problem, spec: Spec, metric=None,
     mov = prob.movable
     R = jnp.where(mov[:, None], acc[:, :d], 0.0)
     B = jnp.where(mov[:, None, None], acc[:, d:].reshape(n, d, d), jnp.eye(d))
+    if with_jacobians:
+        return v, R, B, small.det(_jacobian(X, None))
     return v, R, B
 
 

@@ -138,11 +138,11 @@ def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
 
     def body(s):
         it, x, tau, eps, hist, conv, stall = s
-        J = simplex_jacobians(x, prob.nodes)
         if eps_rule == "book":
-            eps = _book_eps(J, alpha, eps1)
+            eps = _book_eps(simplex_jacobians(x, prob.nodes), alpha, eps1)
         metric = asm.nodal_metric(x, prob, spec)
-        E, R, B = asm.energy_residual_blocks(x, prob, spec, metric, mode, eps)
+        E, R, B, J = asm.energy_residual_blocks(x, prob, spec, metric, mode, eps,
+                                                with_jacobians=True)
         delta = solve_blocks(B, R)
         rel = jnp.max(jnp.linalg.norm(delta, axis=1)) / prob.h
         folded = jnp.sum(J <= 0)
