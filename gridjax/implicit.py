@@ -134,13 +134,22 @@ def _make_solver(prob0, spec, fixed_idx, boundary, tol, max_iter, symmetric):
         x_start = _points_for(x0, fixed_idx, params, boundary)
         x_mov = solve(jax.lax.stop_gradient(x_start), params, prob0)
         # fixed nodes follow the boundary parameters directly
-        return jnp.where(mov, x_mov, x_start)
+        x = jnp.where(mov, x_mov, x_start)
+        # a folded start (the boundary moved past the first interior row) or a
+        # solve that did not converge gives NaN, never a silently wrong grid
+        xs = jax.lax.stop_gradient(x)
+        prob = _problem_for(prob0, jax.lax.stop_gradient(params))
+        metric = asm.nodal_metric(xs, prob, spec)
+        _, R, B = asm.energy_residual_blocks(xs, prob, spec, metric)
+        rel = jnp.max(jnp.linalg.norm(_block_solve(B, R), axis=1)) / prob.h
+        ok = jnp.isfinite(asm.energy(xs, prob, spec, metric)) & (rel < 1e3 * tol + 1e-9)
+        return jnp.where(ok, x, jnp.nan)
 
     return optimal
 
 
 def optimal_points(mesh: Mesh, functional: Functional, params: dict | None = None, *,
-                   boundary=None, tol: float = 1e-12, max_iter: int = 200):
+                   boundary=None, start=None, tol: float = 1e-12, max_iter: int = 200):
     """The optimised node positions x*(params), differentiable in ``params``.
 
     ``mesh`` gives the topology, the fixed mask and the starting grid (it must be
@@ -149,6 +158,9 @@ def optimal_points(mesh: Mesh, functional: Functional, params: dict | None = Non
     ``params["control"]``.  Returns a JAX array (n, d); ``jax.grad`` of any
     function of it flows back to ``params`` through the implicit function
     theorem.  Use ``jax.jit`` around the whole map to compile it once.
+    ``start`` (n, d) replaces ``mesh.points`` as the starting grid (e.g. the
+    previous optimum in a shape-optimisation loop; it may be traced).  If the
+    start is folded or the solve does not converge, every entry is NaN.
     """
     params = {} if params is None else params
     ctrl = functional.control
@@ -166,4 +178,5 @@ def optimal_points(mesh: Mesh, functional: Functional, params: dict | None = Non
     fixed_idx = np.flatnonzero(mesh.fixed)   # numpy: never a tracer (custom_vjp closure)
     symmetric = not spec.has_control
     fn = _make_solver(prob0, spec, fixed_idx, boundary, tol, max_iter, symmetric)
-    return fn(params, jnp.asarray(mesh.points))
+    x0 = jnp.asarray(mesh.points) if start is None else jnp.asarray(start)
+    return fn(params, x0)

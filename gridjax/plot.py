@@ -82,7 +82,12 @@ def plot_mesh(mesh: Mesh, ax=None, *, folded: bool = True, color="k", linewidth=
         raise ShapeError(f"plot_mesh expects a gridjax Mesh, got {type(mesh).__name__}")
     three_d = mesh.dim == 3
     if ax is None:
-        fig = _new_figure((6, 6))
+        # through pyplot when it is available, so the figure shows in notebooks
+        try:
+            import matplotlib.pyplot as plt
+            fig = plt.figure(figsize=(6, 6))
+        except ImportError:  # pragma: no cover
+            fig = _new_figure((6, 6))
         ax = fig.add_subplot(projection="3d" if three_d else None)
     if three_d and not hasattr(ax, "get_zlim"):
         raise ShapeError("a TetMesh needs a 3D axes (projection='3d')")

@@ -82,3 +82,16 @@ def test_optimal_points_is_the_optimum(annulus):
     ref = gj.optimize(annulus, tol=1e-10, solver="newton").mesh.points
     assert np.abs(np.asarray(x) - ref).max() < 1e-8
     assert gj.is_unfolded(annulus.with_points(np.asarray(x)))
+
+
+def test_folded_start_gives_nan_and_start_is_used(annulus):
+    fx = np.flatnonzero(annulus.fixed)
+    xb = jnp.asarray(annulus.points[fx])
+    # shrink the outer boundary onto the inner rows: the start folds
+    r = jnp.linalg.norm(xb, axis=1, keepdims=True)
+    bad = jnp.where(r > 1.5, xb * 0.55, xb)
+    x = optimal_points(annulus, gj.functionals.harmonic(), {"boundary": bad})
+    assert np.isnan(np.asarray(x)).all()
+    good = optimal_points(annulus, gj.functionals.harmonic(), {})
+    again = optimal_points(annulus, gj.functionals.harmonic(), {}, start=good)
+    assert np.abs(np.asarray(again) - np.asarray(good)).max() < 1e-10
