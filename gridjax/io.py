@@ -1,7 +1,28 @@
-"""Reading and writing meshes through meshio (VTU, Gmsh, VTK, XDMF, ...).
+"""Reading and writing meshes through meshio (VTU, legacy VTK, Gmsh, XDMF, OBJ).
 
 meshio is an optional dependency (``pip install gridjax[io]``); it is imported
-only when :func:`write` or :func:`read` is called.
+only when :func:`write` or :func:`read` is called.  XDMF also needs h5py (the
+heavy data go to an HDF5 side file), part of the same extra.
+
+Formats and what comes back from ``read(write(mesh, point_data, cell_data))``
+(tested in ``tests/test_io_formats.py``):
+
+=================  ==========================  ======================================
+format             how to choose it            round trip
+=================  ==========================  ======================================
+VTU                ``.vtu``; ``binary=False``  points, cells, every field and its dtype
+                   for ASCII                   bit for bit (ASCII: gridjax rewrites
+                                               meshio's 12-digit floats with ``repr``)
+legacy VTK 5.1     ``.vtk``                    bit for bit, binary and ASCII; dtypes
+legacy VTK 4.2     ``file_format="vtk42"``     kept (byte order made native)
+Gmsh 4.1           ``.msh`` (ASCII by          bit for bit (17 significant digits in
+                   default, ``binary=True``)   ASCII); every field comes back float64
+Gmsh 2.2           ``file_format="gmsh22"``    as Gmsh 4.1
+XDMF + HDF5        ``.xdmf`` (and ``.h5``)     bit for bit, dtypes kept; 2D points
+                                               are written as XY (as FEniCS does)
+OBJ                ``.obj``                    points and triangle/quad cells, bit for
+                                               bit; no data, no ``fixed`` mask
+=================  ==========================  ======================================
 
 What a file holds besides points and cells:
 
@@ -12,30 +33,64 @@ What a file holds besides points and cells:
   :func:`read` restores ``mesh.shape``.  Point data is used rather than meshio's
   ``field_data`` because VTU drops field data and Gmsh reads it as physical
   group names.
+* with ``write(..., quality=True)``: the cell data of :func:`standard_cell_data`,
+  ``J_min`` (float64) and ``folded`` (int8).
 
-2D meshes are written with z = 0 (VTU and Gmsh want three coordinates) and read
-back as (n, 2) points when every z is 0.  Point coordinates, cells and the
-integer fields round-trip bit for bit through VTU and through ASCII Gmsh 2.2 /
-4.1 (meshio writes 17 significant digits).
+Rules for data:
+
+* boolean arrays are stored as int8 (they come back as int8, not bool);
+* legacy VTK and Gmsh store vectors with 3 components: a 2-component field of a
+  2D mesh is written with a zero third component, and :func:`read` drops the
+  third component of a 3-component field of a 2D mesh from those formats when
+  it is zero everywhere (a 3-component field of a 2D mesh with a zero third
+  column therefore comes back with 2 columns; :func:`write` warns);
+* Gmsh stores all data as float64, and only 1, 3 or 9 components (other widths
+  raise :class:`MeshFileError`).
+
+2D meshes are written with z = 0 (except XDMF, which stores XY) and read back as
+(n, 2) points when every z is 0.
+
+Writes are atomic: the file is written into a temporary directory next to the
+target and moved onto it with :func:`os.replace`, so an interrupted or failing
+write leaves the old file (or no file) in place, never a partial one, and no
+temporary files behind.  XDMF has two files: the ``.h5`` side file is moved
+first, then the ``.xdmf`` file; each is replaced atomically, but a process
+killed exactly between the two renames leaves the new ``.h5`` next to the old
+``.xdmf``.  A symbolic link at the target is followed (the file it points to is
+replaced), except for XDMF, whose ``.h5`` is named after the path given.
+
+Truncated files raise :class:`MeshFileError` (VTU and XDMF are XML; legacy VTK
+section counts and Gmsh ``$End...`` markers are checked), with two known limits:
+a legacy VTK or Gmsh file cut exactly between two sections reads as a valid file
+without the later sections (e.g. without its point data, so the ``fixed`` mask
+falls back to the boundary), and an OBJ file, which has no counts, cut between two
+lines reads as a smaller mesh.
 """
 from __future__ import annotations
 
 import contextlib
+import errno
+import gc
 import io as _io
 import os
+import re
+import shutil
+import tempfile
 import warnings
 
 import numpy as np
 
-from .errors import (EmptyMeshError, GridError, MeshFileError, ShapeError,  # noqa: F401
-                     UnsupportedMeshError)
-from .mesh import Mesh, QuadMesh, TetMesh, TriMesh
+from .errors import (EmptyMeshError, GridError, MeshFileError, NonFiniteError,  # noqa: F401
+                     ShapeError, UnsupportedMeshError)
+from .mesh import Mesh, QuadMesh, TetMesh, TriMesh, boundary_edges
 
-__all__ = ["write", "read", "MeshFileError", "UnsupportedMeshError"]
+__all__ = ["write", "read", "standard_cell_data", "MeshFileError", "MeshFileNotFoundError",
+           "UnsupportedMeshError", "FORMATS"]
 
 
-
-
+class MeshFileNotFoundError(FileNotFoundError, MeshFileError):
+    """The mesh file does not exist (both a ``FileNotFoundError`` and a
+    :class:`~gridjax.errors.MeshFileError`)."""
 
 
 _RESERVED = ("fixed", "i", "j")
@@ -44,6 +99,27 @@ _DIM = {"vertex": 0, "line": 1, "line3": 1, "triangle": 2, "triangle6": 2,
         "triangle7": 2, "quad": 2, "quad8": 2, "quad9": 2, "polygon": 2,
         "tetra": 3, "tetra10": 3, "hexahedron": 3, "hexahedron20": 3,
         "hexahedron27": 3, "wedge": 3, "pyramid": 3}
+#: meshio bookkeeping fields, not returned as user data
+_META_PREFIXES = ("gmsh:", "obj:")
+
+#: file extension -> gridjax format (writer name)
+_EXT = {".vtu": "vtu", ".vtk": "vtk", ".msh": "gmsh", ".xdmf": "xdmf", ".xmf": "xdmf",
+        ".obj": "obj"}
+#: accepted ``file_format`` spellings -> meshio writer name
+_WRITER = {"vtu": "vtu", "vtk": "vtk", "vtk51": "vtk", "vtk42": "vtk42",
+           "gmsh": "gmsh", "gmsh4": "gmsh", "gmsh41": "gmsh", "msh": "gmsh",
+           "gmsh22": "gmsh22", "gmsh2": "gmsh22", "xdmf": "xdmf", "obj": "obj"}
+#: meshio writer name -> meshio reader name
+_READER = {"vtk42": "vtk", "gmsh22": "gmsh"}
+
+#: the formats gridjax round-trips, with the ``file_format`` names they accept
+FORMATS = {
+    "vtu": ("vtu",),
+    "vtk": ("vtk", "vtk51", "vtk42"),
+    "gmsh": ("gmsh", "gmsh41", "gmsh4", "msh", "gmsh22", "gmsh2"),
+    "xdmf": ("xdmf",),
+    "obj": ("obj",),
+}
 
 
 def _meshio():
@@ -54,15 +130,53 @@ def _meshio():
     return meshio
 
 
-def _format(path, file_format):
+def _require_h5py(path):
+    try:
+        import h5py  # noqa: F401
+    except ImportError as exc:
+        raise ImportError(f"{path}: XDMF files keep their data in HDF5 and need h5py "
+                          "(an optional dependency): pip install gridjax[io] "
+                          "(or pip install h5py)") from exc
+
+
+def _family(fmt):
+    """'vtu', 'vtk', 'gmsh', 'xdmf', 'obj' or None (another meshio format)."""
+    if fmt is None:
+        return None
+    if fmt.startswith("gmsh"):
+        return "gmsh"
+    if fmt.startswith("vtk"):
+        return "vtk"
+    return fmt if fmt in ("vtu", "xdmf", "obj") else None
+
+
+def _unknown_extension(path, ext):
+    what = f"extension {ext!r}" if ext else "no extension"
+    return MeshFileError(
+        f"{path}: unknown mesh file format ({what}); gridjax writes and reads .vtu, "
+        ".vtk, .msh (Gmsh), .xdmf and .obj (and reads what else meshio knows); "
+        "pass file_format= to choose one")
+
+
+def _format(path, file_format, *, reading=False):
+    """The meshio writer (or, ``reading``, reader) name for ``path``."""
     if file_format is not None:
-        return file_format
-    ext = os.path.splitext(os.fspath(path))[1].lower()
-    return "gmsh" if ext == ".msh" else None
-
-
-def _is_gmsh(fmt):
-    return fmt is not None and fmt.startswith("gmsh")
+        name = str(file_format).lower()
+        fmt = _WRITER.get(name, name)
+    else:
+        ext = os.path.splitext(os.fspath(path))[1].lower()
+        fmt = _EXT.get(ext)
+        if fmt is None:
+            helpers = getattr(_meshio(), "_helpers", None)
+            known = getattr(helpers, "extension_to_filetypes", {})
+            if ext not in known:
+                raise _unknown_extension(os.fspath(path), ext)
+            fmt = known[ext][0]        # another meshio format: meshio's choice
+    if reading:
+        fmt = _READER.get(fmt, fmt)
+        if fmt.startswith("gmsh"):
+            fmt = "gmsh"
+    return fmt
 
 
 def _gmsh_ascii(a):
@@ -81,72 +195,242 @@ def _check_data(data, n, what):
         a = np.asarray(arr)
         if a.ndim == 0 or a.shape[0] != n:
             raise ShapeError(f"{what} {name!r} must have {n} rows, got shape {a.shape}")
+        if a.ndim > 2:
+            raise ShapeError(f"{what} {name!r} must have shape ({n},) or ({n}, k), got "
+                             f"{a.shape}; reshape it to ({n}, -1)")
+        if a.dtype == np.bool_:
+            a = a.astype(np.int8)
+        elif not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
+            raise ShapeError(f"{what} {name!r} must be real numbers, got dtype {a.dtype}")
         out[str(name)] = a
     return out
 
 
+def standard_cell_data(mesh: Mesh) -> dict:
+    """Per-cell quality fields: ``{"J_min": ..., "folded": ...}``.
+
+    ``J_min`` (float64) is the smallest discrete Jacobian of the cell's simplex
+    decomposition (the four corner J_k of a quad (3.9), the doubled area of a
+    triangle, six times the volume of a tetrahedron), i.e.
+    ``gj.corner_jacobians(mesh).min(axis=1)``; ``folded`` (int8) is 1 where
+    ``J_min <= 0`` (the cells of :func:`gridjax.folded_cells`).
+    ``write(..., quality=True)`` adds these to the cell data.
+    """
+    from .cells import corner_jacobians
+    jmin = np.asarray(corner_jacobians(mesh), dtype=np.float64).min(axis=1)
+    return {"J_min": jmin, "folded": (jmin <= 0).astype(np.int8)}
+
+
+def _pad3(a):
+    """2-component fields -> 3 components (zero last), for legacy VTK and Gmsh."""
+    if a.ndim == 2 and a.shape[1] == 2:
+        return np.concatenate([a, np.zeros((a.shape[0], 1), a.dtype)], axis=1)
+    return a
+
+
+def _vtu_ascii_exact(path, points, pdata, cdata):
+    """meshio writes ASCII VTU floats with 12 significant digits; rewrite every
+    Float64 array with ``repr`` (shortest exact) values."""
+    import xml.etree.ElementTree as ET
+    tree = ET.parse(path)
+    piece = tree.getroot().find("UnstructuredGrid/Piece")
+
+    def fix(da, arr):
+        if da is None or da.get("format") != "ascii" or da.get("type") != "Float64":
+            return
+        vals = np.asarray(arr, dtype=np.float64).ravel().tolist()
+        da.text = "\n" + "\n".join(map(repr, vals)) + "\n"
+
+    fix(piece.find("Points/DataArray"), points)
+    for da in piece.findall("PointData/DataArray"):
+        if da.get("Name") in pdata:
+            fix(da, pdata[da.get("Name")])
+    for da in piece.findall("CellData/DataArray"):
+        if da.get("Name") in cdata:
+            fix(da, cdata[da.get("Name")])
+    tree.write(path, encoding="utf-8", xml_declaration=True)
+
+
+def _fsync(path, directory=False):
+    try:
+        fd = os.open(path, os.O_RDONLY | (getattr(os, "O_DIRECTORY", 0) if directory else 0))
+    except OSError:  # pragma: no cover - platform dependent
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover
+        pass
+    finally:
+        os.close(fd)
+
+
+def _atomic(path, fmt, write_into):
+    """Call ``write_into(tmp)`` for a path ``tmp`` in a fresh temporary directory
+    next to ``path`` (with the same file name, so that side files such as XDMF's
+    ``.h5`` get their final names), then move the side files and finally the file
+    itself onto their targets with ``os.replace``.  The temporary directory is
+    removed whatever happens."""
+    path = os.path.abspath(os.fspath(path))
+    if fmt != "xdmf":
+        path = os.path.realpath(path)
+    directory, base = os.path.split(path)
+    if not os.path.isdir(directory):
+        raise FileNotFoundError(errno.ENOENT, "no such directory to write the mesh into",
+                                directory)
+    tmpdir = tempfile.mkdtemp(prefix=f".{base}.", suffix=".gridjax-tmp", dir=directory)
+    try:
+        tmp = os.path.join(tmpdir, base)
+        write_into(tmp)
+        if fmt == "xdmf":
+            gc.collect()        # meshio never closes its h5py.File; make sure it is
+        if not os.path.isfile(tmp):  # pragma: no cover - a writer that wrote elsewhere
+            raise MeshFileError(f"{path}: the meshio writer produced no file")
+        side = sorted(f for f in os.listdir(tmpdir) if f != base)
+        if os.path.exists(path):
+            with contextlib.suppress(OSError):
+                shutil.copymode(path, tmp)
+        for f in side + [base]:
+            _fsync(os.path.join(tmpdir, f))
+        for f in side + [base]:            # the main file last
+            os.replace(os.path.join(tmpdir, f), os.path.join(directory, f))
+        _fsync(directory, directory=True)
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)
+
+
 def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None,
-          binary=None) -> None:
-    """Write ``mesh`` (and optional data) to ``path`` with meshio.
+          binary=None, quality=False) -> None:
+    """Write ``mesh`` (and optional data) to ``path`` with meshio, atomically.
 
     Parameters
     ----------
     path:
-        output file; the format follows from the extension (``.vtu``, ``.msh``,
-        ``.vtk``, ``.xdmf``, ...) unless ``file_format`` names a meshio format
-        (e.g. ``"gmsh22"`` for Gmsh 2.2; ``.msh`` alone gives Gmsh 4.1).
+        output file; the format follows from the extension (``.vtu``, ``.vtk``,
+        ``.msh``, ``.xdmf``, ``.obj``; another extension meshio knows is passed
+        to meshio) unless ``file_format`` names one: ``"vtu"``, ``"vtk"`` (5.1),
+        ``"vtk42"``, ``"gmsh"`` / ``"gmsh41"`` (Gmsh 4.1, what ``.msh`` gives),
+        ``"gmsh22"``, ``"xdmf"``, ``"obj"``, or any other meshio writer name.
     mesh:
         a :class:`~gridjax.QuadMesh`, :class:`~gridjax.TriMesh` or
         :class:`~gridjax.TetMesh`; cells are written as meshio ``quad``,
         ``triangle`` or ``tetra``.
     point_data, cell_data:
-        dicts of arrays with one row per node / per cell.  The names ``fixed``,
-        ``i`` and ``j`` are reserved (see the module docstring).
+        dicts of arrays with one row per node / per cell, shape (n,) or (n, k),
+        integer, float or bool (stored as int8).  The names ``fixed``, ``i``
+        and ``j`` are reserved (see the module docstring).
     binary:
-        passed to meshio; ``None`` means meshio's default, except that Gmsh is
-        written as ASCII.
+        ``None``: binary VTU/VTK (VTU zlib-compressed), ASCII Gmsh, HDF5 XDMF;
+        ``True`` / ``False`` choose.  OBJ is ASCII only; XDMF is HDF5 only.
+    quality:
+        also write :func:`standard_cell_data` (``J_min`` and ``folded`` per cell).
+
+    The file is replaced atomically (module docstring); an existing file is
+    untouched if writing fails.  Raises :class:`ShapeError` for bad data,
+    :class:`UnsupportedMeshError` for what the format cannot hold (tetrahedra
+    or data in OBJ), :class:`MeshFileError` for an unknown format, a field the
+    format cannot store or any other failure of the meshio writer; errors of the
+    file system (``OSError``: disk full, permissions) and ``KeyboardInterrupt``
+    propagate unchanged (and leave the old file in place, too).
     """
     meshio = _meshio()
     if not isinstance(mesh, Mesh):
         raise ShapeError(f"write expects a gridjax Mesh, got {type(mesh).__name__}")
     if mesh.cell_type not in _MESH_TYPES:
         raise UnsupportedMeshError(f"cannot write cell type {mesh.cell_type!r}")
-    fmt = _format(path, file_format)
-    gmsh = _is_gmsh(fmt)
-    if binary is None and gmsh:
-        binary = False
-    pts = mesh.points
-    if pts.shape[1] == 2:
-        pts = np.concatenate([pts, np.zeros((pts.shape[0], 1))], axis=1)
+    spath = os.fspath(path)
+    fmt = _format(spath, file_format)
+    fam = _family(fmt)
     pdata = _check_data(point_data, mesh.n_nodes, "point data")
     cdata = _check_data(cell_data, mesh.n_cells, "cell data")
-    pdata["fixed"] = mesh.fixed.astype(np.int8)
-    if mesh.shape is not None:
-        istar, jstar = mesh.shape
-        i, j = np.meshgrid(np.arange(1, istar + 1), np.arange(1, jstar + 1), indexing="xy")
-        pdata["i"] = i.ravel().astype(np.int32)      # node n(i, j) - 1 = (i-1) + (j-1) i*
-        pdata["j"] = j.ravel().astype(np.int32)
-    if gmsh:
-        for name, a in list(pdata.items()):
-            if a.ndim == 2 and a.shape[1] == 2:     # Gmsh fields have 1, 3 or 9 components
-                a = np.concatenate([a, np.zeros((a.shape[0], 1), a.dtype)], axis=1)
-            pdata[name] = _gmsh_ascii(a) if not binary else a.astype(np.float64)
-        for name, a in list(cdata.items()):
-            if a.ndim == 2 and a.shape[1] == 2:
-                a = np.concatenate([a, np.zeros((a.shape[0], 1), a.dtype)], axis=1)
-            cdata[name] = _gmsh_ascii(a) if not binary else a.astype(np.float64)
+    if quality:
+        for name, a in standard_cell_data(mesh).items():
+            if name in cdata:
+                raise ShapeError(f"cell data {name!r} is also written by quality=True; "
+                                 "rename it or drop quality=True")
+            cdata[name] = a
+
+    if fam == "obj":
+        if mesh.cell_type == "tetra":
+            raise UnsupportedMeshError(f"{spath}: OBJ holds surface faces only, not "
+                                       "tetrahedra; use .vtu, .msh or .xdmf")
+        if pdata or cdata:
+            raise UnsupportedMeshError(
+                f"{spath}: OBJ stores points and faces only, not point or cell data "
+                f"({', '.join(list(pdata) + list(cdata))}); use .vtu, .msh or .xdmf")
+        if binary:
+            raise UnsupportedMeshError(f"{spath}: OBJ files are ASCII only")
+        default = type(mesh)(mesh.points, mesh.cells, reorient=False).fixed
+        if not np.array_equal(default, mesh.fixed):
+            warnings.warn(f"{spath}: OBJ cannot store the fixed mask; read() will fix "
+                          "the boundary nodes instead", stacklevel=2)
+        binary = None
+    if fam == "xdmf":
+        _require_h5py(spath)
+        if binary is False:
+            raise UnsupportedMeshError(f"{spath}: gridjax writes XDMF with its data in "
+                                       "an HDF5 side file only (binary=False is not "
+                                       "supported); use .vtu or .msh for ASCII")
+        binary = None
+    if binary is None and fam == "gmsh":
+        binary = False
+
+    pts = mesh.points
+    if pts.shape[1] == 2 and fam != "xdmf":
+        pts = np.concatenate([pts, np.zeros((pts.shape[0], 1))], axis=1)
+    if fam != "obj":
+        pdata["fixed"] = mesh.fixed.astype(np.int8)
+        if mesh.shape is not None:
+            istar, jstar = mesh.shape
+            i, j = np.meshgrid(np.arange(1, istar + 1), np.arange(1, jstar + 1),
+                               indexing="xy")
+            pdata["i"] = i.ravel().astype(np.int32)  # node n(i, j) - 1 = (i-1) + (j-1) i*
+            pdata["j"] = j.ravel().astype(np.int32)
+    if fam in ("vtk", "gmsh") and mesh.dim == 2:
+        for what, d in (("point data", pdata), ("cell data", cdata)):
+            for name, a in d.items():
+                if a.ndim == 2 and a.shape[1] == 3 and not a[:, 2].any():
+                    warnings.warn(f"{spath}: {what} {name!r} has 3 components with a zero "
+                                  "third one; legacy VTK and Gmsh files of 2D meshes read "
+                                  "it back with 2 components", stacklevel=2)
+                d[name] = _pad3(a)
+    elif fam == "vtk":
+        for what, d in (("point data", pdata), ("cell data", cdata)):
+            for name, a in d.items():
+                if a.ndim == 2 and a.shape[1] == 2:
+                    raise MeshFileError(
+                        f"{spath}: {what} {name!r} has 2 components; legacy VTK pads "
+                        "them to 3, which a 3D mesh could not tell apart on reading; "
+                        "use .vtu or .xdmf, or pad the field yourself")
+    if fam == "gmsh":
+        for d in (pdata, cdata):
+            for name, a in list(d.items()):
+                d[name] = _gmsh_ascii(a) if not binary else a.astype(np.float64)
         zeros = np.zeros(mesh.n_cells, dtype=np.int64)
         cdata.setdefault("gmsh:physical", zeros)
         cdata.setdefault("gmsh:geometrical", zeros)
     out = meshio.Mesh(pts, [(mesh.cell_type, mesh.cells)], point_data=pdata,
                       cell_data={k: [v] for k, v in cdata.items()})
     kw = {} if binary is None else {"binary": bool(binary)}
-    try:
-        meshio.write(os.fspath(path), out, file_format=fmt, **kw)
-    except (meshio.ReadError, meshio.WriteError) as exc:  # unknown format, bad field
-        raise MeshFileError(f"{os.fspath(path)}: cannot write mesh: {exc}") from exc
+
+    def write_into(tmp):
+        try:
+            with warnings.catch_warnings(), contextlib.redirect_stderr(_io.StringIO()):
+                warnings.simplefilter("ignore")        # "ASCII files are for debugging"
+                meshio.write(tmp, out, file_format=fmt, **kw)
+        except OSError:
+            raise                      # disk full, permissions: the file system's word
+        except (meshio.ReadError, meshio.WriteError) as exc:  # unknown format, bad field
+            raise MeshFileError(f"{spath}: cannot write mesh: {exc}") from exc
+        except Exception as exc:  # noqa: BLE001 - meshio fails in many ways on odd data
+            raise MeshFileError(f"{spath}: cannot write mesh "
+                                f"({type(exc).__name__}: {exc})") from exc
+        if fam == "vtu" and binary is False:
+            _vtu_ascii_exact(tmp, pts, pdata, cdata)
+
+    _atomic(spath, fam or fmt, write_into)
 
 
+# -- reading --------------------------------------------------------------------
 def _cell_blocks(m, path):
     """The blocks of the top topological dimension, all of one supported type."""
     tdim = getattr(_meshio(), "topological_dimension", {})
@@ -166,14 +450,16 @@ def _cell_blocks(m, path):
     keep = [(k, c) for (k, c), d in zip(blocks, dims) if d == top]
     types = sorted({c.type for _, c in keep})
     if len(types) > 1:
-        counts = ", ".join(f"{t}: {sum(len(c.data) for _, c in keep if c.type == t)}"
-                           for t in types)
-        raise UnsupportedMeshError(f"{path}: mixed {top}D cell blocks ({counts}) are "
-                                   "not supported yet; split the mesh by cell type")
+        counts = " and ".join(f"{sum(len(c.data) for _, c in keep if c.type == t)} {t}"
+                              for t in types)
+        raise UnsupportedMeshError(
+            f"{path}: mixed meshes are not supported yet: the file has {counts} "
+            f"cells ({top}D cells of more than one type); split the mesh by cell type "
+            "(e.g. convert the quads to triangles) before reading it")
     if types[0] not in _MESH_TYPES:
         raise UnsupportedMeshError(f"{path}: cell type {types[0]!r} is not supported "
                                    f"(supported: {', '.join(_MESH_TYPES)})")
-    return types[0], keep
+    return types[0], keep, top
 
 
 def _structured_order(pd, n, n_cells):
@@ -196,47 +482,151 @@ def _structured_order(pd, n, n_cells):
     return new, (istar, jstar)
 
 
-def read(path, *, fixed=None, file_format=None, return_data=False):
+def _native(a):
+    a = np.asarray(a)
+    if a.dtype.byteorder not in ("=", "|"):
+        a = a.astype(a.dtype.newbyteorder("="))
+    return a
+
+
+_VTK_COUNT = {k: re.compile(rb"^" + k + rb"[ \t]+(\d+)", re.M)
+              for k in (b"POINTS", b"CELLS", b"CELL_TYPES", b"POINT_DATA", b"CELL_DATA")}
+
+
+def _check_vtk_counts(path, m):
+    """meshio reads a legacy VTK file cut inside a section as a smaller mesh:
+    compare what it read with the counts the file's section headers declare."""
+    with open(path, "rb") as f:
+        raw = f.read()
+    found = {k.decode(): [int(x) for x in r.findall(raw)] for k, r in _VTK_COUNT.items()}
+    n_cells = sum(len(c.data) for c in m.cells)
+
+    def bad(what):
+        return MeshFileError(f"{path}: truncated or corrupt VTK file ({what})")
+
+    if found["POINTS"] and found["POINTS"][0] != len(m.points):
+        raise bad(f"POINTS declares {found['POINTS'][0]} points, read {len(m.points)}")
+    if found["CELLS"] and not found["CELL_TYPES"]:
+        raise bad("CELLS without CELL_TYPES")
+    if found["CELL_TYPES"] and found["CELL_TYPES"][0] != n_cells:
+        raise bad(f"CELL_TYPES declares {found['CELL_TYPES'][0]} cells, read {n_cells}")
+    if found["POINT_DATA"] and not m.point_data:
+        raise bad("POINT_DATA section without fields")
+    if found["CELL_DATA"] and not m.cell_data:
+        raise bad("CELL_DATA section without fields")
+
+
+def _group_nodes(m, path, groups, top):
+    """Node ids (file numbering) of the elements in the Gmsh physical ``groups``."""
+    if isinstance(groups, (str, int, np.integer)):
+        groups = (groups,)
+    phys = m.cell_data.get("gmsh:physical")
+    names = {str(k): (int(v[0]), int(v[1])) for k, v in (m.field_data or {}).items()
+             if np.asarray(v).size >= 2}
+    if phys is None:
+        raise GridError(f"{path}: fixed_groups needs a Gmsh file whose elements carry "
+                        "physical tags; this file has none")
+    tdim = getattr(_meshio(), "topological_dimension", {})
+    dims = [_DIM.get(c.type, tdim.get(c.type, -1)) for c in m.cells]
+    avail = ", ".join(f"{k!r} (dim {d}, tag {t})" for k, (t, d) in names.items()) or "none"
+    nodes = []
+    for g in groups:
+        if isinstance(g, str):
+            if g not in names:
+                raise GridError(f"{path}: no physical group named {g!r} (named groups: "
+                                f"{avail})")
+            tag, dim = names[g]
+            sel = [k for k, d in enumerate(dims) if d == dim]
+        elif isinstance(g, (int, np.integer)) and not isinstance(g, bool):
+            tag = int(g)
+            sel = [k for k, d in enumerate(dims) if 0 <= d < top]
+        else:
+            raise GridError(f"{path}: fixed_groups entries must be group names or integer "
+                            f"physical tags, got {g!r}")
+        found = [np.asarray(m.cells[k].data)[np.asarray(phys[k]).reshape(-1) == tag]
+                 for k in sel]
+        found = [f.reshape(-1) for f in found if f.size]
+        if not found:
+            what = (f"physical group {g!r} (dim {names[g][1]}, tag {tag}) has no elements"
+                    if isinstance(g, str) else
+                    f"no elements of dimension below {top} have physical tag {tag}")
+            raise GridError(f"{path}: {what} (named groups: {avail})")
+        nodes.extend(found)
+    return np.unique(np.concatenate(nodes)).astype(np.int64)
+
+
+def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=None):
     """Read a mesh written by :func:`write` or by any tool meshio understands.
 
     Lower-dimensional cell blocks (Gmsh boundary lines and vertices, boundary
     triangles of a tetrahedral mesh) are ignored; the cells of the highest
-    dimension must all be ``quad``, ``triangle`` or ``tetra``.
+    dimension must all be ``quad``, ``triangle`` or ``tetra`` (a file mixing
+    quads and triangles raises :class:`UnsupportedMeshError`: mixed meshes are
+    not supported yet).
 
     Parameters
     ----------
     fixed:
         boolean mask (n,), in the file's node order, overriding the file's
-        ``fixed`` point data; without either, the boundary nodes are fixed (the
+        ``fixed`` point data.  Without ``fixed``, ``fixed_groups`` or a stored
+        mask, the nodes on the boundary (edges of one cell only in 2D, faces of
+        one tetrahedron in 3D) and nodes used by no cell are fixed (the
         :class:`~gridjax.Mesh` default).  A structured mesh whose nodes another
         tool renumbered is put back in n(i, j) order (points, mask, point data
         and cells together).
+    fixed_groups:
+        Gmsh physical groups whose nodes are fixed: names (``$PhysicalNames``,
+        matched with their dimension) or integer physical tags (matched among
+        the elements of lower dimension than the mesh: lines and points in 2D;
+        triangles, lines and points in 3D).  The rule: fixed = the nodes of those
+        groups ∪ the file's ``fixed`` mask if it has one, else ∪ the boundary
+        nodes; every other node is movable.  So boundary nodes always stay fixed
+        (gridjax cannot slide nodes along a boundary) and a group inside the
+        domain (a baffle, an embedded curve) freezes its nodes.  Cannot be
+        combined with ``fixed``.
+    file_format:
+        a meshio reader name (``"vtu"``, ``"vtk"``, ``"gmsh"``, ``"xdmf"``, ...)
+        or a writer name of :func:`write`, when the extension does not tell.
     return_data:
         also return the remaining point and cell data as dicts of arrays
-        (``(mesh, point_data, cell_data)``), with Gmsh bookkeeping fields removed.
+        (``(mesh, point_data, cell_data)``), with meshio bookkeeping fields
+        (``gmsh:*``, ``obj:*``) removed.
 
-    Raises :class:`MeshFileError` for a file meshio cannot parse,
-    :class:`UnsupportedMeshError` for mixed or unsupported cells or 2D cells
-    with non-zero z, :class:`~gridjax.errors.EmptyMeshError` for a file without
-    cells; the :class:`~gridjax.Mesh` constructor validates the rest.
+    Raises
+    ------
+    MeshFileNotFoundError
+        (a ``FileNotFoundError``) when ``path`` does not exist;
+    MeshFileError
+        for a file meshio cannot parse (corrupt, truncated, not a mesh, an
+        unknown extension, a directory) or whose data have the wrong length;
+    UnsupportedMeshError
+        for mixed or unsupported cells or 2D cells with non-zero z;
+    EmptyMeshError
+        for a file without points or cells;
+    NonFiniteError, CellIndexError, ...
+        the :class:`~gridjax.Mesh` checks, prefixed with the path;
+    ImportError
+        for XDMF without h5py (``pip install gridjax[io]``).
     """
     meshio = _meshio()
     path = os.fspath(path)
     if not os.path.exists(path):
-        raise FileNotFoundError(path)
-    if file_format is not None and file_format.startswith("gmsh"):
-        file_format = "gmsh"             # gmsh22 / gmsh41 are writer names
-    elif file_format in ("vtk42", "vtk51"):
-        file_format = "vtk"
+        raise MeshFileNotFoundError(errno.ENOENT, "no such mesh file", path)
+    if os.path.isdir(path):
+        raise MeshFileError(f"{path}: is a directory, not a mesh file")
+    if fixed is not None and fixed_groups is not None:
+        raise GridError("read: give fixed or fixed_groups, not both")
+    fmt = _format(path, file_format, reading=True)
+    fam = _family(fmt)
+    if fam == "xdmf":
+        _require_h5py(path)
     out, err = _io.StringIO(), _io.StringIO()
     try:
         # meshio prints its parse errors and then calls sys.exit(1)
         with warnings.catch_warnings(), contextlib.redirect_stdout(out), \
                 contextlib.redirect_stderr(err):
             warnings.simplefilter("ignore")
-            m = meshio.read(path, file_format=file_format)
-    except OSError:
-        raise
+            m = meshio.read(path, file_format=fmt)
     except (Exception, SystemExit) as exc:  # noqa: BLE001 - meshio raises many kinds
         said = " ".join((out.getvalue() + " " + err.getvalue()).split())
         exit_ = isinstance(exc, SystemExit)
@@ -244,11 +634,35 @@ def read(path, *, fixed=None, file_format=None, return_data=False):
         msg = "; ".join(filter(None, [detail, said])) or "unknown format"
         cause = None if exit_ else exc
         raise MeshFileError(f"{path}: cannot read mesh ({msg})") from cause
-    ctype, blocks = _cell_blocks(m, path)
-    cells = np.concatenate([np.asarray(c.data) for _, c in blocks])
-    pts = np.asarray(m.points)
+    said = " ".join((out.getvalue() + " " + err.getvalue()).split())
+    if "not closed by" in said:        # Gmsh: a section cut off by the end of the file
+        raise MeshFileError(f"{path}: truncated or corrupt mesh file ({said})")
+    if fam == "vtk":
+        _check_vtk_counts(path, m)
+
+    pts = _native(m.points)
     if pts.ndim != 2 or pts.shape[0] == 0:
         raise EmptyMeshError(f"{path}: the file has no points")
+    n = pts.shape[0]
+    for name, v in m.point_data.items():
+        if np.asarray(v).shape[:1] != (n,):
+            raise MeshFileError(f"{path}: truncated or corrupt file: point data {name!r} "
+                                f"has shape {np.asarray(v).shape}, the file has {n} points")
+    for name, per_block in m.cell_data.items():
+        for k, c in enumerate(m.cells):
+            v = np.asarray(per_block[k]) if k < len(per_block) else None
+            if v is None or v.shape[:1] != (len(c.data),):
+                raise MeshFileError(f"{path}: truncated or corrupt file: cell data "
+                                    f"{name!r} does not match the {len(c.data)} "
+                                    f"{c.type} cells")
+    ctype, blocks, top = _cell_blocks(m, path)
+    cells = np.concatenate([np.asarray(c.data) for _, c in blocks])
+    bad = ~np.isfinite(pts).all(axis=1)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise NonFiniteError(f"{path}: node {k} has non-finite coordinates "
+                             f"{pts[k].tolist()}"
+                             + (f" ({int(bad.sum())} such nodes)" if bad.sum() > 1 else ""))
     if ctype == "tetra":
         if pts.shape[1] != 3:
             raise ShapeError(f"{path}: tetrahedra need 3D points, got shape {pts.shape}")
@@ -262,15 +676,22 @@ def read(path, *, fixed=None, file_format=None, return_data=False):
         pts = pts[:, :2]
     elif pts.shape[1] != 2:
         raise ShapeError(f"{path}: expected 2D or 3D points, got shape {pts.shape}")
+    padded = fam in ("vtk", "gmsh") and pts.shape[1] == 2
 
-    pd = {k: np.asarray(v) for k, v in m.point_data.items() if not k.startswith("gmsh:")}
+    def user(a):
+        a = _native(a)
+        if padded and a.ndim == 2 and a.shape[1] == 3 and not a[:, 2].any():
+            a = a[:, :2]
+        return a
+
+    pd = {k: user(v) for k, v in m.point_data.items() if not k.startswith(_META_PREFIXES)}
     cd = {}
     for name, per_block in m.cell_data.items():
-        if name.startswith("gmsh:"):
+        if name.startswith(_META_PREFIXES):
             continue
-        cd[name] = np.concatenate([np.asarray(per_block[k]) for k, _ in blocks])
+        cd[name] = user(np.concatenate([np.asarray(per_block[k]) for k, _ in blocks]))
 
-    n = pts.shape[0]
+    cls = _MESH_TYPES[ctype]
     mask = None
     if fixed is not None:
         mask = np.asarray(fixed)
@@ -280,6 +701,14 @@ def read(path, *, fixed=None, file_format=None, return_data=False):
             raise ShapeError(f"{path}: point data 'fixed' has shape {f.shape}, "
                              f"expected ({n},)")
         mask = f != 0
+    if fixed_groups is not None:
+        base = mask
+        if base is None:
+            base = np.ones(n, bool)
+            base[cells.ravel()] = False                      # unused nodes fixed
+            base[boundary_edges(np.asarray(cells, np.int64), cls.facets).ravel()] = True
+        mask = base.copy()
+        mask[_group_nodes(m, path, fixed_groups, top)] = True
     shape = None
     if ctype == "quad":
         order = _structured_order(pd, n, cells.shape[0])
@@ -298,8 +727,10 @@ def read(path, *, fixed=None, file_format=None, return_data=False):
             pd.pop("i")
             pd.pop("j")
     pd.pop("fixed", None)
-    cls = _MESH_TYPES[ctype]
-    mesh = cls(pts, cells, fixed=mask, shape=shape)
+    try:
+        mesh = cls(pts, cells, fixed=mask, shape=shape)
+    except GridError as exc:
+        raise type(exc)(f"{path}: {exc}") from exc
     if return_data:
         return mesh, pd, cd
     return mesh
