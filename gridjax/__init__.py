@@ -15,6 +15,7 @@ from .mesh import LineMesh, Mesh, QuadMesh, TetMesh, TriMesh, cell_number, node_
 from .solvers import OptimizeResult, optimize, untangle  # noqa: E402
 from . import solvers  # noqa: E402
 from . import implicit  # noqa: E402
+from . import quality  # noqa: E402
 from .implicit import optimal_points  # noqa: E402
 
 __version__ = "0.1.0"
@@ -23,6 +24,6 @@ __all__ = [
     "GridError", "Mesh", "LineMesh", "QuadMesh", "TriMesh", "TetMesh", "node_number", "cell_number",
     "simplices", "corner_triangles", "corner_jacobians", "min_jacobian", "is_unfolded",
     "count_folded", "folded_cells", "optimize", "untangle", "OptimizeResult", "optimal_points",
-    "implicit",
+    "implicit", "quality",
     "assemble", "cells", "domains", "errors", "fd", "functionals", "io", "plot", "solvers",
 ]

@@ -1,30 +1,85 @@
-"""Command line: ``gridjax demo`` and ``gridjax domains``."""
+"""Command line: ``gridjax demo | domains | smooth | untangle | adapt | quality``.
+
+::
+
+    gridjax [--debug] demo [--domain NAME] [--shape I J] [--out DIR] [--max-iter N] [--tol T]
+    gridjax [--debug] domains
+    gridjax [--debug] smooth IN OUT [--functional harmonic|energy_density] [--solver NAME]
+                                    [--tol T] [--max-iter N] [--boundary fixed] [--quiet]
+    gridjax [--debug] untangle IN OUT [--no-optimize] [same options as smooth]
+    gridjax [--debug] adapt IN OUT --control EXPR [--c-a C] [--no-scale] [smooth's options]
+    gridjax [--debug] quality IN [--png PATH] [--json PATH|-] [--map PATH] [--measure NAME]
+
+IN and OUT are mesh files read and written by :mod:`gridjax.io` (meshio: .vtu,
+.msh, .vtk, .xdmf, ...).  The iterative commands print one progress line
+(stage, iteration, energy, residual, min J, folded simplices) on stderr unless
+``--quiet``, and a summary on stdout.
+
+Exit codes: 0 success; 1 the command ran but did not converge, or the mesh is
+still folded (``quality``: the mesh has folded cells); 2 bad input (usage,
+unreadable file, :class:`gridjax.GridError`); 3 anything unexpected.  Errors
+are one line ``gridjax: error: ...`` on stderr; ``--debug`` adds the traceback.
+:func:`main` returns the exit code (``python -m gridjax.cli`` and the
+``gridjax`` console script exit with it).
+"""
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import os
 import sys
 import time
+import traceback
+
+from .errors import GridError
 
 STAGES = {0: "untangle (4.5)", 1: "untangle (chi)", 2: "barrier (4.14)"}
 
+EXIT_OK, EXIT_NOT_CONVERGED, EXIT_BAD_INPUT, EXIT_UNEXPECTED = 0, 1, 2, 3
+
+
+class CommandLineError(GridError):
+    """A command-line argument is invalid (an option value, an input or output path)."""
+
+
+class ExpressionError(CommandLineError):
+    """A ``--control`` expression does not parse, uses a name that is not allowed,
+    or does not evaluate to finite nodal values."""
+
+
+class _UsageError(Exception):
+    """argparse rejected the command line (raised instead of printing usage)."""
+
 
 class Progress:
-    """One self-overwriting status line on stderr (plain lines when not a tty)."""
+    """One self-overwriting status line on stderr (plain lines when not a tty).
 
-    def __init__(self, stream=sys.stderr, every=0.2):
+    Shows the stage, iteration, energy, residual, min J and the number of folded
+    simplices (J <= 0) from the ``progress`` dicts the solvers pass.  ``stages``
+    overrides the stage labels (e.g. the solver's name for the barrier stage).
+    """
+
+    def __init__(self, stream=sys.stderr, every=0.2, stages=None):
         self.stream, self.every, self.last = stream, every, 0.0
         self.tty = getattr(stream, "isatty", lambda: False)()
+        self.stages = {**STAGES, **(stages or {})}
+        self.pending = None     # the last dict not written because of the throttle
 
     def __call__(self, p):
         now = time.perf_counter()
         if now - self.last < self.every and not p.get("converged"):
+            self.pending = p
             return
-        self.last = now
-        line = (f"{STAGES.get(p['stage'], p['stage']):>16}  it {p['iteration']:6d}  "
-                f"folded {p['folded']:5d}  min J {p['min_jacobian']: .3e}  "
-                f"residual {p['residual']:.2e}")
+        self.last, self.pending = now, None
+        self._write(p)
+
+    def _write(self, p):
+        energy = p.get("energy")
+        e = f"energy {float(energy): .6e}  " if energy is not None else ""
+        line = (f"{self.stages.get(p['stage'], p['stage']):>16}  it {p['iteration']:6d}  "
+                f"{e}residual {p['residual']:.2e}  min J {p['min_jacobian']: .3e}  "
+                f"folded {p['folded']:5d}")
         if self.tty:
             self.stream.write("\r" + line)
         else:
@@ -32,8 +87,140 @@ class Progress:
         self.stream.flush()
 
     def close(self):
+        if self.pending is not None:      # always show where the run ended
+            self._write(self.pending)
+            self.pending = None
         if self.tty:
             self.stream.write("\n")
+            self.stream.flush()
+
+
+# -- safe control expressions ---------------------------------------------------
+#: jax.numpy functions a --control expression may call
+FUNCTIONS = tuple(
+    "sin cos tan arcsin arccos arctan arctan2 sinh cosh tanh arcsinh arccosh arctanh "
+    "exp exp2 expm1 log log1p log2 log10 sqrt cbrt square abs sign floor ceil round "
+    "minimum maximum where clip hypot power heaviside logaddexp sinc deg2rad rad2deg "
+    "mod fmod".split())
+#: other spellings of some of them
+ALIASES = {"asin": "arcsin", "acos": "arccos", "atan": "arctan", "atan2": "arctan2",
+           "asinh": "arcsinh", "acosh": "arccosh", "atanh": "arctanh", "min": "minimum",
+           "max": "maximum", "pow": "power"}
+#: constants
+CONSTANTS = ("pi", "e")
+_VARIABLES = ("x", "y")
+_NODES = (ast.Expression, ast.BinOp, ast.UnaryOp, ast.Compare, ast.Call, ast.Name,
+          ast.Load, ast.Constant,
+          ast.Add, ast.Sub, ast.Mult, ast.Div, ast.FloorDiv, ast.Mod, ast.Pow,
+          ast.USub, ast.UAdd, ast.Invert, ast.BitAnd, ast.BitOr, ast.BitXor,
+          ast.Lt, ast.LtE, ast.Gt, ast.GtE, ast.Eq, ast.NotEq)
+_MAX_EXPR = 2000
+
+
+def _allowed_names() -> str:
+    return ("x, y, " + ", ".join(CONSTANTS) + " and the jax.numpy functions "
+            + ", ".join(sorted(set(FUNCTIONS) | set(ALIASES))))
+
+
+def parse_expression(expr: str):
+    """Compile a control expression in ``x`` and ``y`` into ``f(points) -> (n,)``.
+
+    The expression is parsed with :mod:`ast` and only arithmetic, comparisons
+    (``&``, ``|``, ``~`` combine them), numbers, the variables ``x``, ``y``, the
+    constants ``pi``, ``e`` and calls of the jax.numpy functions in
+    :data:`FUNCTIONS` (and :data:`ALIASES`) are accepted -- no attributes,
+    subscripts, keywords, strings or other names -- so that evaluating it can
+    do nothing but arithmetic on arrays.  Integer literals are made floats (no
+    unbounded integer powers).  Raises :class:`ExpressionError` naming the
+    problem.  The returned function is traceable by JAX.
+    """
+    import jax.numpy as jnp
+
+    if not isinstance(expr, str) or not expr.strip():
+        raise ExpressionError("the control expression is empty")
+    if len(expr) > _MAX_EXPR:
+        raise ExpressionError(f"the control expression is longer than {_MAX_EXPR} characters")
+    try:
+        tree = ast.parse(expr.strip(), mode="eval")
+    except SyntaxError as exc:
+        where = f" at column {exc.offset}" if exc.offset else ""
+        raise ExpressionError(f"invalid control expression {expr!r}: {exc.msg}{where}") \
+            from None
+    funcs = set(FUNCTIONS) | set(ALIASES)
+    for node in ast.walk(tree):
+        if not isinstance(node, _NODES):
+            what = type(node).__name__
+            hint = (" (attributes are not allowed: write sin(x), not jnp.sin(x))"
+                    if isinstance(node, ast.Attribute) else "")
+            raise ExpressionError(f"control expression {expr!r}: {what} is not allowed"
+                                  f"{hint}; use arithmetic, comparisons and "
+                                  "calls such as tanh(20*(x-0.5))")
+        if isinstance(node, ast.Call):
+            if not isinstance(node.func, ast.Name) or node.func.id not in funcs:
+                name = node.func.id if isinstance(node.func, ast.Name) else ast.unparse(node.func)
+                raise ExpressionError(f"control expression {expr!r}: unknown function "
+                                      f"{name!r}; allowed: {_allowed_names()}")
+            if node.keywords:
+                raise ExpressionError(f"control expression {expr!r}: keyword arguments "
+                                      f"are not allowed (in the call of {node.func.id})")
+        elif isinstance(node, ast.Compare) and len(node.ops) > 1:
+            raise ExpressionError(f"control expression {expr!r}: chained comparisons are "
+                                  "not allowed; write (0.2 < x) & (x < 0.4)")
+        elif isinstance(node, ast.Name):
+            if node.id not in _VARIABLES and node.id not in CONSTANTS and node.id not in funcs:
+                raise ExpressionError(f"control expression {expr!r}: unknown name "
+                                      f"{node.id!r}; allowed: {_allowed_names()}")
+        elif isinstance(node, ast.Constant):
+            if isinstance(node.value, bool) or not isinstance(node.value, (int, float)):
+                raise ExpressionError(f"control expression {expr!r}: only numbers are "
+                                      f"allowed as literals, got {node.value!r}")
+            node.value = float(node.value)
+    names_used = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+    called = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call)}
+    bare = (names_used & funcs) - called
+    if bare:
+        raise ExpressionError(f"control expression {expr!r}: function {sorted(bare)[0]!r} "
+                              "is used without being called")
+    code = compile(tree, "<control expression>", "eval")
+    namespace = {name: getattr(jnp, name) for name in FUNCTIONS}
+    namespace.update({a: getattr(jnp, t) for a, t in ALIASES.items()})
+    namespace.update(pi=jnp.pi, e=jnp.e)
+
+    def control(points):
+        pts = jnp.asarray(points)
+        env = dict(namespace, x=pts[:, 0], y=pts[:, 1])
+        val = jnp.asarray(eval(code, {"__builtins__": {}}, env), dtype=pts.dtype)  # noqa: S307
+        if val.ndim == 0:
+            val = jnp.broadcast_to(val, pts[:, 0].shape)
+        return val
+
+    control.expression = expr
+    return control
+
+
+def check_control(control, points):
+    """Evaluate ``control`` on the nodes once: one finite value per node, or
+    :class:`ExpressionError`."""
+    import numpy as np
+    expr = getattr(control, "expression", "?")
+    try:
+        val = np.asarray(control(points))
+    except ExpressionError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - any evaluation failure is the user's
+        msg = " ".join(str(exc).split())
+        raise ExpressionError(f"control expression {expr!r} cannot be evaluated: "
+                              f"{type(exc).__name__}: {msg}") from exc
+    n = points.shape[0]
+    if val.shape != (n,):
+        raise ExpressionError(f"control expression {expr!r} gives shape {val.shape}, "
+                              f"expected one value per node ({n},)")
+    bad = ~np.isfinite(val)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise ExpressionError(f"control expression {expr!r} is not finite at node {k} "
+                              f"(x = {points[k, 0]:.6g}, y = {points[k, 1]:.6g}): {val[k]}")
+    return val
 
 
 def demo(args) -> int:
@@ -103,10 +290,260 @@ def domains_cmd(args) -> int:
     return 0
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="gridjax", description="Variational barrier grids with JAX.")
-    sub = p.add_subparsers(dest="cmd", required=True)
-    d = sub.add_parser("demo", help="untangle and optimise a TFI grid that folds",
+# -- mesh files --------------------------------------------------------------
+def _read(path):
+    from . import io
+    if not os.path.exists(path):
+        raise CommandLineError(f"{path}: no such file")
+    if os.path.isdir(path):
+        raise CommandLineError(f"{path}: is a directory, not a mesh file")
+    return io.read(path)
+
+
+def _check_out(path):
+    """Fail before a long run when OUT cannot be written."""
+    import meshio
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise CommandLineError(f"{path}: the folder {folder} does not exist")
+    ext = os.path.splitext(path)[1].lower()
+    known = getattr(meshio, "extension_to_filetypes", None)
+    if known is not None and ext not in known:
+        raise CommandLineError(
+            f"{path}: unknown mesh format {ext or '(no extension)'!r}; use one of "
+            + ", ".join(e for e in (".vtu", ".msh", ".vtk", ".xdmf") if e in known)
+            + ", ... (meshio's formats)")
+
+
+def _write(path, mesh):
+    from . import io
+    io.write(path, mesh)
+
+
+def _check_out_file(path, what):
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise CommandLineError(f"{what} {path}: the folder {folder} does not exist")
+
+
+# -- the iterative commands --------------------------------------------------------
+def _functional(name, control=None, c_a=0.3, scale=True):
+    from . import functionals as F
+    if name == "harmonic":
+        return F.harmonic() if control is None else F.adaptive(control, c_a=c_a, scale=scale)
+    return F.energy_density(control=control, c_a=c_a, scale=scale)
+
+
+def _check_options(args):
+    import math
+
+    import gridjax as gj
+    if args.boundary != "fixed":
+        raise CommandLineError(
+            f"--boundary {args.boundary!r} is not supported: only 'fixed' exists (the "
+            "boundary nodes, and nodes the file marks 'fixed', stay where they are)")
+    if args.solver not in gj.solvers.names():
+        raise CommandLineError(f"unknown solver {args.solver!r}; installed: "
+                               + ", ".join(gj.solvers.names()))
+    if not (math.isfinite(args.tol) and args.tol > 0):
+        raise CommandLineError(f"--tol must be a positive number, got {args.tol}")
+    if args.max_iter < 1:
+        raise CommandLineError(f"--max-iter must be at least 1, got {args.max_iter}")
+    c_a = getattr(args, "c_a", None)
+    if c_a is not None and not (math.isfinite(c_a) and c_a >= 0):
+        raise CommandLineError(f"--c-a must be a non-negative number, got {c_a}")
+
+
+def _progress(args):
+    if args.quiet:
+        return None
+    label = "barrier (4.14)" if args.solver == "block_jacobi" else f"barrier ({args.solver})"
+    return Progress(stages={2: label})
+
+
+def _shape_summary(mesh):
+    from . import quality
+    q = quality.shape(mesh)
+    return f"shape 1/e min {q.min():.3f} mean {q.mean():.3f}"
+
+
+def _require_unfolded(mesh, path):
+    import gridjax as gj
+    from .errors import FoldedMeshError
+    n = gj.count_folded(mesh, active_only=True)
+    if n:
+        raise FoldedMeshError(
+            f"{path}: the mesh is folded ({gj.folded_cells(mesh).size} cells, {n} simplices "
+            f"with J <= 0; min J {gj.min_jacobian(mesh):.3g}); a barrier solver needs an "
+            f"unfolded start -- run 'gridjax untangle {path} OUT' first")
+
+
+def _finish(args, name, before, res, extra=""):
+    """Write OUT, print the summary, return the exit code."""
+    import gridjax as gj
+    out = res.mesh
+    _write(args.output, out)
+    folded = gj.folded_cells(out).size
+    h = res.history
+    e = h.get("energy")
+    energy = ""
+    if e is not None and len(e):
+        energy = f"; energy {float(e[-1]):.6g}"
+    r = h.get("residual")
+    resid = f" (residual {float(r[-1]):.2e}, tol {args.tol:g})" if r is not None and len(r) \
+        else ""
+    print(f"gridjax {name}: {res.message} after {res.iterations} iterations{resid}{energy}; "
+          f"folded cells {gj.folded_cells(before).size} -> {folded}; min J "
+          f"{gj.min_jacobian(before):.3e} -> {gj.min_jacobian(out):.3e}; "
+          f"{_shape_summary(before)} -> {_shape_summary(out)}{extra}; "
+          f"{res.seconds:.1f} s; wrote {args.output}")
+    # folded simplices with no movable vertex (a boundary corner >= pi) cannot be repaired
+    ok = res.converged and gj.count_folded(out, active_only=True) == 0
+    return EXIT_OK if ok else EXIT_NOT_CONVERGED
+
+
+def smooth_cmd(args) -> int:
+    import gridjax as gj
+    _check_options(args)
+    _check_out(args.output)
+    mesh = _read(args.input)
+    _require_unfolded(mesh, args.input)
+    prog = _progress(args)
+    try:
+        res = gj.optimize(mesh, _functional(args.functional), solver=args.solver,
+                          tol=args.tol, max_iter=args.max_iter, progress=prog)
+    finally:
+        if prog is not None:
+            prog.close()
+    return _finish(args, "smooth", mesh, res)
+
+
+def untangle_cmd(args) -> int:
+    import gridjax as gj
+    from .solvers.result import OptimizeResult, concat_history
+    _check_options(args)
+    _check_out(args.output)
+    mesh = _read(args.input)
+    prog = _progress(args)
+    fn = _functional(args.functional)
+    try:
+        res = gj.untangle(mesh, fn, optimize=False, progress=prog)
+        unfolded = res.converged
+        if unfolded and not args.no_optimize:
+            opt = gj.optimize(res.mesh, fn, solver=args.solver, tol=args.tol,
+                              max_iter=args.max_iter, progress=prog)
+            res = OptimizeResult(opt.mesh, opt.converged, res.iterations + opt.iterations,
+                                 concat_history([res.history, opt.history]),
+                                 "unfolded, then " + opt.message, "untangle",
+                                 res.seconds + opt.seconds)
+    finally:
+        if prog is not None:
+            prog.close()
+    return _finish(args, "untangle", mesh, res)
+
+
+def adapt_cmd(args) -> int:
+    import gridjax as gj
+    _check_options(args)
+    _check_out(args.output)
+    control = parse_expression(args.control)
+    mesh = _read(args.input)
+    check_control(control, mesh.points)
+    _require_unfolded(mesh, args.input)
+    prog = _progress(args)
+    try:
+        res = gj.optimize(mesh, _functional(args.functional, control, args.c_a, args.scale),
+                          solver=args.solver, tol=args.tol, max_iter=args.max_iter,
+                          progress=prog)
+    finally:
+        if prog is not None:
+            prog.close()
+    return _finish(args, "adapt", mesh, res, extra=f"; control {args.control!r}, "
+                   f"c_a {args.c_a:g}")
+
+
+def quality_cmd(args) -> int:
+    from . import quality
+    for path, what in ((args.png, "--png"), (args.map, "--map")):
+        if path is not None:
+            _check_out_file(path, what)
+    if args.json not in (None, "-"):
+        _check_out_file(args.json, "--json")
+    mesh = _read(args.input)
+    if args.measure not in quality.names(mesh):
+        raise CommandLineError(f"--measure {args.measure!r} is not defined for "
+                               f"{mesh.cell_type} cells; choose from "
+                               + ", ".join(quality.names(mesh)))
+    rep = quality.report(mesh)
+    rep = {"file": args.input, **rep}
+    if args.json == "-":
+        print(json.dumps(rep, indent=2))
+    else:
+        print(f"{args.input}: " + quality.format_report(rep))
+    wrote = []
+    if args.json not in (None, "-"):
+        with open(args.json, "w") as fh:
+            json.dump(rep, fh, indent=2)
+        wrote.append(args.json)
+    if args.png is not None or args.map is not None:
+        from . import plot
+        if args.png is not None:
+            plot.plot_quality_histogram(mesh, path=args.png)
+            wrote.append(args.png)
+        if args.map is not None:
+            fig = plot._new_figure((7, 6))
+            ax = fig.add_subplot()
+            plot.plot_quality(mesh, args.measure, ax=ax)
+            fig.savefig(args.map, dpi=150)
+            wrote.append(args.map)
+    if wrote:
+        print("wrote " + ", ".join(wrote), file=sys.stderr if args.json == "-" else sys.stdout)
+    return EXIT_OK if rep["folded_cells"] == 0 else EXIT_NOT_CONVERGED
+
+
+# -- the parser --------------------------------------------------------------
+class _Parser(argparse.ArgumentParser):
+    """Raises instead of printing the usage, so every error is one line."""
+
+    def error(self, message):
+        where = self.prog.partition(" ")[2]          # the command, after "gridjax "
+        raise _UsageError(f"{where + ': ' if where else ''}{message} "
+                          f"(see '{self.prog} --help')")
+
+
+def _iterative_options(sp, what):
+    sp.add_argument("input", metavar="IN", help="input mesh file (.vtu, .msh, .vtk, ...)")
+    sp.add_argument("output", metavar="OUT", help="output mesh file (format from the "
+                    "extension)")
+    sp.add_argument("--functional", choices=("harmonic", "energy_density"), default="harmonic",
+                    help="harmonic: barrier harmonic (4.12) (with --control: adaptive "
+                    "(5.19)); energy_density: energy density from square/equilateral "
+                    "targets (9.3)-(9.5) (default harmonic)")
+    sp.add_argument("--solver", default="block_jacobi", metavar="NAME",
+                    help="block_jacobi (default, the book's (4.14)), newton, bfgs, "
+                    "lbfgs_optx, ncg, lbfgs (see gridjax.solvers.names())")
+    sp.add_argument("--tol", type=float, default=1e-8,
+                    help="scale-free residual tolerance (default 1e-8)")
+    sp.add_argument("--max-iter", type=int, default=20_000,
+                    help=f"{what} iterations at most (default 20000)")
+    sp.add_argument("--boundary", default="fixed", metavar="fixed",
+                    help="boundary treatment; only 'fixed' exists: boundary nodes (and nodes "
+                    "the file marks 'fixed') do not move")
+    sp.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="gridjax", description="Variational barrier grids with JAX.",
+                epilog="exit codes: 0 success, 1 not converged or still folded, 2 bad "
+                "input, 3 unexpected error")
+    p.add_argument("--debug", action="store_true",
+                   help="show the traceback of an error")
+    # accepted after the command too, without overriding a --debug given before it
+    dbg = _Parser(add_help=False)
+    dbg.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                     help=argparse.SUPPRESS)
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+    d = sub.add_parser("demo", parents=[dbg], help="untangle and optimise a TFI grid that folds",
                        description="Build the transfinite-interpolation grid of a built-in "
                        "domain (it folds on the default 'swan3'), untangle it (end of 4.5), "
                        "minimise the barrier harmonic functional (4.12) by the book's "
@@ -122,10 +559,98 @@ def main(argv=None) -> int:
     d.add_argument("--max-iter", type=int, default=20_000, help="barrier iterations at most")
     d.add_argument("--tol", type=float, default=1e-8, help="scale-free residual tolerance")
     d.set_defaults(func=demo)
-    s = sub.add_parser("domains", help="list the built-in domains")
+    s = sub.add_parser("domains", parents=[dbg], help="list the built-in domains")
     s.set_defaults(func=domains_cmd)
-    args = p.parse_args(argv)
-    return args.func(args)
+
+    sm = sub.add_parser("smooth", parents=[dbg], help="optimise an unfolded mesh file",
+                        description="Minimise a barrier functional over the movable nodes of "
+                        "the unfolded mesh IN (boundary fixed) and write the result to OUT. "
+                        "Exit 1 when the solver did not converge (OUT is still written).")
+    _iterative_options(sm, "solver")
+    sm.set_defaults(func=smooth_cmd)
+
+    un = sub.add_parser("untangle", parents=[dbg], help="unfold a folded mesh file, then "
+                        "optimise it",
+                        description="Unfold IN by the regularisation of 4.5 (then, if it "
+                        "stalls, Garanzha-Kaporin's), then minimise the barrier functional "
+                        "unless --no-optimize, and write OUT. Exit 1 when the mesh is still "
+                        "folded or the optimisation did not converge.")
+    _iterative_options(un, "barrier")
+    un.add_argument("--no-optimize", action="store_true",
+                    help="stop as soon as the mesh is unfolded")
+    un.set_defaults(func=untangle_cmd)
+
+    ad = sub.add_parser("adapt", parents=[dbg], help="adapt an unfolded mesh file to a "
+                        "control function",
+                        description="Minimise the adaptive-harmonic functional (5.19) (or, "
+                        "with --functional energy_density, the two-metric functional of 9.5) "
+                        "for the control function f(x, y) given by --control, and write OUT.")
+    _iterative_options(ad, "solver")
+    ad.add_argument("--control", required=True, metavar="EXPR",
+                    help="f as an expression in x and y with jax.numpy functions, e.g. "
+                    "'tanh(20*(x-0.5))' or 'where(x < 0.5, 0, 1)'; allowed: "
+                    + _allowed_names())
+    ad.add_argument("--c-a", type=float, default=0.3, dest="c_a", metavar="C",
+                    help="adaptation factor c_a of (5.18) (default 0.3)")
+    ad.add_argument("--no-scale", dest="scale", action="store_false",
+                    help="use f as given (by default f is scaled so that f_max - f_min is "
+                    "the diagonal of the bounding box, 9.5)")
+    ad.set_defaults(func=adapt_cmd)
+
+    qu = sub.add_parser("quality", parents=[dbg], help="print the quality report of a mesh "
+                        "file",
+                        description="Print the per-cell quality measures of IN (angles, "
+                        "shape 1/e (9.2), aspect ratio, skewness, orthogonality, conformality "
+                        "(8.4), neighbour size ratio (1.1)) as min/q05/median/mean/q95/max. "
+                        "Exit 1 when the mesh has folded cells.")
+    qu.add_argument("input", metavar="IN", help="mesh file")
+    qu.add_argument("--png", metavar="PATH", help="write histograms of the measures")
+    qu.add_argument("--json", metavar="PATH", help="write the report as JSON ('-': print it "
+                    "instead of the table)")
+    qu.add_argument("--map", metavar="PATH", help="write a picture of the mesh coloured by "
+                    "--measure")
+    qu.add_argument("--measure", default="shape", metavar="NAME",
+                    help="measure for --map (default shape)")
+    qu.set_defaults(func=quality_cmd)
+    return p
+
+
+def _one_line(msg) -> str:
+    return " ".join(str(msg).split())
+
+
+def main(argv=None) -> int:
+    """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except _UsageError as exc:
+        print(f"gridjax: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except SystemExit as exc:       # --help
+        return exc.code if isinstance(exc.code, int) else EXIT_OK
+    debug = bool(getattr(args, "debug", False))
+    try:
+        return int(args.func(args))
+    except KeyboardInterrupt:
+        print("gridjax: interrupted", file=sys.stderr)
+        return 130
+    except (GridError, OSError) as exc:
+        error, code, msg = exc, EXIT_BAD_INPUT, _one_line(exc)
+        if isinstance(exc, OSError):
+            msg = _one_line(f"{exc.strerror or exc}"
+                            + (f": {exc.filename}" if exc.filename else ""))
+    except ImportError as exc:
+        error, code = exc, EXIT_UNEXPECTED
+        msg = _one_line(f"{exc} (pip install 'gridjax[all]')")
+    except Exception as exc:  # noqa: BLE001 - the last resort: one line, exit 3
+        error, code = exc, EXIT_UNEXPECTED
+        msg = _one_line(f"unexpected {type(exc).__name__}: {exc}") + \
+            ("" if debug else " (run with --debug for the traceback)")
+    if debug:
+        traceback.print_exception(error, file=sys.stderr)
+    print(f"gridjax: error: {msg}", file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":

@@ -252,3 +252,137 @@ def plot_history(history: dict, path, *, title=None, dpi=120):
         fig.suptitle(title)
     fig.savefig(path, dpi=dpi)
     return path
+
+
+# -- quality measures (gridjax.quality) ----------------------------------------
+#: gid of the collection of cells coloured by :func:`plot_quality`
+QUALITY_GID = "gridjax-quality"
+
+_QUALITY_LABELS = {
+    "min_angle": "min angle (deg)", "max_angle": "max angle (deg)",
+    "shape": "shape 1/e (9.2)", "aspect_ratio": "aspect ratio (8.4.1)",
+    "skewness": "skewness (8.4.2)", "orthogonality": "orthogonality max|cos| (8.4.3)",
+    "conformality": "conformality (8.4.4)", "size_ratio": "neighbour size ratio (1.1)",
+}
+
+
+#: measures in [1, inf) drawn on a log scale when they span more than a decade
+_QUALITY_LOG = ("aspect_ratio", "conformality", "size_ratio")
+
+
+def plot_quality(mesh: Mesh, measure="shape", ax=None, cmap="viridis", *, vmin=None,
+                 vmax=None, log=None, edges=True, colorbar=True, bad_color="red",
+                 title=None):
+    """Fill every cell of a 2D mesh with the colour of a quality measure.
+
+    ``measure`` is a name from :data:`gridjax.quality.NAMES` (default ``"shape"``,
+    the 1/e of 9.2) or an (m,) array of per-cell values.  Non-finite values (the
+    +inf conformality of folded cells) are drawn in ``bad_color``.  A colour bar
+    is added (``colorbar=False`` leaves it out); ``edges`` draws the cell edges
+    thinly on top.  ``log`` (default: for aspect ratio, conformality and size
+    ratio when they span more than a decade) uses a logarithmic colour scale.
+    The cell collection has gid :data:`QUALITY_GID` (restyle it with
+    ``set_cmap``, ``set_clim``, ``set_norm``, ...).  Returns the axes.
+    """
+    import matplotlib as mpl
+    from matplotlib.collections import PolyCollection
+
+    from . import quality
+    quality._check(mesh)
+    if isinstance(measure, str):
+        values = quality.measures(mesh, [measure])[measure]
+        label = _QUALITY_LABELS.get(measure, measure)
+    else:
+        values = np.asarray(measure, dtype=np.float64).reshape(-1)
+        if values.shape != (mesh.n_cells,):
+            raise ShapeError(f"measure values must have shape ({mesh.n_cells},), "
+                             f"got {np.shape(measure)}")
+        label = "value"
+    if ax is None:
+        try:
+            import matplotlib.pyplot as plt
+            fig = plt.figure(figsize=(6.5, 5.5))
+        except ImportError:  # pragma: no cover
+            fig = _new_figure((6.5, 5.5))
+        ax = fig.add_subplot()
+    cm = mpl.colormaps[cmap] if isinstance(cmap, str) else cmap
+    cm = cm.with_extremes(bad=bad_color)
+    pc = PolyCollection(mesh.points[mesh.cells], cmap=cm, edgecolors="none")
+    pc.set_array(np.ma.masked_invalid(values))
+    finite = values[np.isfinite(values)]
+    if finite.size:
+        lo = float(finite.min()) if vmin is None else vmin
+        hi = float(finite.max()) if vmax is None else vmax
+        hi = hi if hi > lo else lo + 1e-12
+        if log is None:
+            log = measure in _QUALITY_LOG if isinstance(measure, str) else False
+            log = log and lo > 0 and hi / lo > 10
+        if log and lo > 0:
+            pc.set_norm(mpl.colors.LogNorm(lo, hi))
+        else:
+            pc.set_clim(lo, hi)
+    pc.set_gid(QUALITY_GID)
+    ax.add_collection(pc)
+    if edges:
+        plot_mesh(mesh, ax, folded=False, color="k",
+                  linewidth=0.3 if mesh.n_cells <= 2_000 else 0.1)
+    else:
+        lo_, hi_ = mesh.points.min(0), mesh.points.max(0)
+        ax.set_xlim(lo_[0], hi_[0])
+        ax.set_ylim(lo_[1], hi_[1])
+        ax.set_aspect("equal")
+    if colorbar:
+        ax.figure.colorbar(pc, ax=ax, label=label)
+    ax.set_title(title if title is not None else f"{label}: {mesh.n_cells} cells")
+    return ax
+
+
+def plot_quality_histogram(mesh: Mesh, measures=None, path=None, *, bins=40, dpi=120,
+                           ncols=None):
+    """Histograms of quality measures, one panel per measure.
+
+    ``measures``: names from :data:`gridjax.quality.NAMES` (default: all that
+    the cell type has).  Each panel shows the finite values, a dashed line at the
+    ideal value, and the number of infinite values (folded cells) in its title.
+    Writes a PNG when ``path`` is given.  Returns the
+    :class:`~matplotlib.figure.Figure` (``fig.axes`` are the panels).
+    """
+    from . import quality
+    quality._check(mesh)
+    ms = quality.measures(mesh, measures)
+    k = 0 if mesh.cell_type == "quad" else 1
+    n = len(ms)
+    ncols = ncols or min(n, 4)
+    nrows = -(-n // ncols)
+    fig = _new_figure((3.2 * ncols, 2.6 * nrows + 0.6))
+    axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
+    for ax, (name, v) in zip(axes, ms.items()):
+        ok = np.isfinite(v)
+        f = v[ok]
+        if f.size:
+            lo, hi = float(f.min()), float(f.max())
+            if name in _QUALITY_LOG and lo > 0 and hi / lo > 10:
+                ax.hist(f, bins=np.geomspace(lo, hi, bins + 1), color="tab:blue")
+                ax.set_xscale("log")
+            else:
+                ax.hist(f, bins=bins, range=(lo, hi) if hi > lo else (lo - 0.5, lo + 0.5),
+                        color="tab:blue")
+        ideal = quality.IDEAL.get(name, (None, None))[k]
+        if ideal is not None:
+            ax.axvline(ideal, color="k", ls="--", lw=0.8)
+        t = _QUALITY_LABELS.get(name, name)
+        if (~ok).any():
+            t += f"\n({int((~ok).sum())} infinite)"
+        ax.set_title(t, fontsize=9)
+        ax.set_ylabel("cells", fontsize=8)
+        ax.tick_params(labelsize=8)
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    fig.suptitle(f"{mesh.n_cells} {mesh.cell_type} cells, "
+                 f"{folded_cells(mesh).size} folded")
+    if path is not None:
+        fig.savefig(path, dpi=dpi)
+    return fig
+
+
+__all__ += ["plot_quality", "plot_quality_histogram", "QUALITY_GID"]

@@ -104,7 +104,7 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
         for _ in range(gk_outer):
             xs, _, _, n1, ok, _, h1 = iterate(
                 xs, gk_prob, gk_spec, max_iter=gk_inner, tol=0.0, accept="energy",
-                mode="chi", eps=eps, tau=0.5, tau_max=1.0, stage=1)
+                mode="chi", eps=eps, tau=0.5, tau_max=1.0, stage=1, progress=progress)
             h1["eps"] = h1["eps"] * 0 + eps
             parts.append(h1)
             J = np.asarray(simplex_jacobians(xs, prob.nodes))

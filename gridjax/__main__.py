@@ -1,0 +1,6 @@
+"""python -m gridjax: the command line."""
+import sys
+
+from .cli import main
+
+sys.exit(main())
