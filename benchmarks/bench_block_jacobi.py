@@ -26,16 +26,15 @@ Usage::
     python benchmarks/bench_block_jacobi.py            # full run (~5-10 min, 2 cores)
     python benchmarks/bench_block_jacobi.py --quick    # < 1 min
     python benchmarks/bench_block_jacobi.py --json out.json --repeat 7
+    python benchmarks/bench_block_jacobi.py --quick --compare base.json --threshold 0.2
 
-Writes JSON {machine, records: [{case, size, metric, value, unit}], ratios, checks}.
+Writes JSON {machine, records: [{case, size, metric, value, unit}], ratios, checks}
+(benchmarks/common.py); ``--compare`` exits 1 when a ratio regressed.
 """
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -50,17 +49,19 @@ import gridjax as gj  # noqa: E402  (enables float64)
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 from gridjax import assemble as asm  # noqa: E402
-from gridjax.solvers.block_jacobi import COLUMNS, run_chunk  # noqa: E402
+from gridjax.solvers.block_jacobi import COLUMNS  # noqa: E402
 from gridjax.solvers.drive import DEFAULT_CHUNK  # noqa: E402
 
 from benchmarks import autodiff_variants as adv  # noqa: E402
+from benchmarks.common import (PERTURBATION, Recorder, add_common_args, block,  # noqa: E402,F401
+                               finish, fit_exponent, interleaved, machine_info,
+                               make_chunk, perturbed_square, print_machine, say, size_label)
 from benchmarks import closed_form as cf  # noqa: E402
 from benchmarks import numpy_block_jacobi as nbj  # noqa: E402
 
 DEFAULT_JSON = ROOT / "benchmarks" / "results" / "block_jacobi.json"
 RTOL_KERNEL = 1e-10      # autodiff vs closed form, relative
 ATOL_ITERATE = 1e-9      # NumPy vs library iterates (unit square coordinates)
-PERTURBATION = 0.2       # interior nodes moved uniformly by up to 0.2 h per coordinate
 
 #: sizes (nodes per side) and iterations per timed chunk for each mode
 MODES = {
@@ -83,87 +84,6 @@ MODES = {
 # ---------------------------------------------------------------------------
 # helpers
 # ---------------------------------------------------------------------------
-def machine_info() -> dict:
-    info = {
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "jax": jax.__version__,
-        "jaxlib": getattr(__import__("jaxlib"), "__version__", "?"),
-        "numpy": np.__version__,
-        "gridjax": getattr(gj, "__version__", "?"),
-        "devices": [str(d) for d in jax.devices()],
-        "backend": jax.default_backend(),
-        "x64": bool(jax.config.jax_enable_x64),
-        "cpu_count": os.cpu_count(),
-        "XLA_FLAGS": os.environ.get("XLA_FLAGS", ""),
-    }
-    try:
-        info["cpu_affinity"] = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        pass
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    info["cpu_model"] = line.split(":", 1)[1].strip()
-                    break
-    except OSError:  # pragma: no cover
-        pass
-    try:
-        info["loadavg_start"] = [round(v, 2) for v in os.getloadavg()]
-    except OSError:  # pragma: no cover
-        pass
-    return info
-
-
-def perturbed_square(n: int, seed: int = 0, amp: float = PERTURBATION):
-    """Uniform n x n unit-square grid, interior nodes moved by up to ``amp`` h.
-
-    With amp < 0.25 no corner triangle can fold (its doubled area stays
-    >= (1 - 2 amp)^2 h^2 - (2 amp)^2 h^2 > 0), so the barrier iteration starts
-    from an unfolded grid and takes non-trivial steps back towards uniform.
-    """
-    g = np.stack(np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n), indexing="ij"), -1)
-    mesh = gj.QuadMesh.structured(g)
-    rng = np.random.default_rng(seed)
-    p = mesh.points.copy()
-    mov = mesh.movable
-    p[mov] += rng.uniform(-amp, amp, (int(mov.sum()), 2)) / (n - 1)
-    return mesh.with_points(p)
-
-
-def size_label(n) -> str:
-    return f"{n}x{n}"
-
-
-def block(out):
-    return jax.block_until_ready(out)
-
-
-def interleaved(fns: dict, calls: int) -> dict:
-    """Call each zero-argument (blocking) function ``calls`` times, round robin;
-    returns name -> list of seconds.  Interleaving makes the comparison fair
-    when the machine's load changes during the run."""
-    ts = {k: [] for k in fns}
-    for _ in range(calls):
-        for k, f in fns.items():
-            t0 = time.perf_counter()
-            f()
-            ts[k].append(time.perf_counter() - t0)
-    return ts
-
-
-def make_chunk(prob, spec, chunk=DEFAULT_CHUNK):
-    """``run(x, n)``: the library's jitted chunk (compiled once for ``chunk``, as
-    in its driver) doing exactly n <= chunk iterations from x with tau = 0.5
-    (tol = 0: never 'converged').  n = 0 runs only the per-chunk setup."""
-    def run(x, n):
-        return run_chunk(x, jnp.asarray(0.5), prob, spec, jnp.asarray(n), jnp.asarray(0.0),
-                         jnp.asarray(1.0), jnp.asarray(0.0), jnp.asarray(0.5),
-                         jnp.asarray(0.0), chunk=chunk)
-    return run
-
-
 def history_column(hist, name, it):
     h = np.asarray(hist)[:it]
     return h[:, COLUMNS.index(name)] if name in COLUMNS else None
@@ -182,42 +102,16 @@ def trials_per_iteration(taus, caps=None, tau0=0.5, tau_max=1.0) -> float:
     return float(np.mean(n)) if n else float("nan")
 
 
+def add_ratio(rec, case, size, metric, value, *, better, target=None, unit="x"):
+    """A gated ratio named case/size/metric (the fields kept for readers)."""
+    return rec.ratio(f"{case}/{size}/{metric}", value, better=better, target=target,
+                     case=case, size=size, metric=metric, unit=unit)
+
+
 def rel_err(a, b) -> float:
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     scale = max(float(np.max(np.abs(a))), 1e-300)
     return float(np.max(np.abs(a - b))) / scale
-
-
-def fit_exponent(N, t) -> float:
-    """Least-squares slope of log t against log N."""
-    p, _ = np.polyfit(np.log(np.asarray(N, float)), np.log(np.asarray(t, float)), 1)
-    return float(p)
-
-
-class Recorder:
-    def __init__(self):
-        self.records, self.ratios, self.checks = [], [], []
-
-    def add(self, case, size, metric, value, unit):
-        self.records.append({"case": case, "size": size, "metric": metric,
-                             "value": value, "unit": unit})
-
-    def ratio(self, case, size, metric, value, target=None, meets=None):
-        r = {"case": case, "size": size, "metric": metric, "value": value, "unit": "x"}
-        if target is not None:
-            r["target"] = target
-            r["meets_target"] = meets
-        self.ratios.append(r)
-
-    def check(self, name, size, value, tol, ok):
-        self.checks.append({"check": name, "size": size, "value": value, "tol": tol,
-                            "ok": bool(ok)})
-        if not ok:
-            raise AssertionError(f"{name} at {size}: {value:.3g} > {tol:g}")
-
-
-def say(*a):
-    print(*a, flush=True)
 
 
 # ---------------------------------------------------------------------------
@@ -306,6 +200,7 @@ def bench_iteration(cfg, rec, repeat):
         p = fit_exponent(Ns, best)
         lab = f"{size_label(cfg['iter_sizes'][0])}..{size_label(cfg['iter_sizes'][-1])}"
         rec.add("iteration", lab, "exponent_p", p, "")
+        add_ratio(rec, "iteration", lab, "exponent_p", p, better="lower", unit="")
         local = [math.log(best[i + 1] / best[i]) / math.log(Ns[i + 1] / Ns[i])
                  for i in range(len(Ns) - 1)]
         for i, q in enumerate(local):
@@ -379,12 +274,14 @@ def bench_kernels(cfg, rec, calls):
             rec.add(f"kernel/{k}", lab, "ms_median", med[k] * 1e3, "ms")
         for k in loop:
             rec.add(f"kernel/{k}", lab, "ms_in_loop", loop[k] * 1e3, "ms")
-        rec.ratio("autodiff_over_closed_form", lab, "standalone_best", ratio, target="<= 1.3",
-                  meets=ratio <= 1.3)
-        rec.ratio("autodiff_over_closed_form", lab, "standalone_median", ratio_med)
-        rec.ratio("autodiff_over_closed_form", lab, "in_loop_best", ratio_loop, target="<= 1.3",
-                  meets=ratio_loop <= 1.3)
-        rec.ratio("fwd_prototype_over_closed_form", lab, "in_loop_best", ratio_fwd)
+        add_ratio(rec, "autodiff_over_closed_form", lab, "standalone_best", ratio,
+                  better="lower", target=1.3)
+        add_ratio(rec, "autodiff_over_closed_form", lab, "standalone_median", ratio_med,
+                  better="lower")
+        add_ratio(rec, "autodiff_over_closed_form", lab, "in_loop_best", ratio_loop,
+                  better="lower", target=1.3)
+        add_ratio(rec, "fwd_prototype_over_closed_form", lab, "in_loop_best", ratio_fwd,
+                  better="lower")
         say(f"{lab:>9} {errs[0]:>7.0e} {errs[1]:>7.0e} {errs[2]:>7.0e} | "
             f"{best['autodiff'] * 1e3:>13.3f} {best['closed_form'] * 1e3:>7.3f} "
             f"{ratio:>5.2f} {ratio_med:>5.2f} | {loop['autodiff'] * 1e3:>10.3f} "
@@ -438,9 +335,11 @@ def bench_numpy(cfg, rec, repeat):
         rec.add(f"numpy_vs_gridjax/{k}", lab, "ms_per_iteration_without_setup",
                 marg[k] * 1e3, "ms")
         rec.add(f"numpy_vs_gridjax/{k}", lab, "chunk_setup_ms", best[k + "_setup"] * 1e3, "ms")
-    rec.ratio("numpy_over_gridjax", lab, "best", ratio, target=">= 3", meets=ratio >= 3)
-    rec.ratio("numpy_over_gridjax", lab, "median", per_med["numpy"] / per_med["gridjax"])
-    rec.ratio("numpy_over_gridjax", lab, "no_setup", marg["numpy"] / marg["gridjax"])
+    add_ratio(rec, "numpy_over_gridjax", lab, "best", ratio, better="higher", target=3)
+    add_ratio(rec, "numpy_over_gridjax", lab, "median", per_med["numpy"] / per_med["gridjax"],
+              better="higher")
+    add_ratio(rec, "numpy_over_gridjax", lab, "no_setup", marg["numpy"] / marg["gridjax"],
+              better="higher")
     trials = np.mean([h["trials"] for h in hist])
     say(f"iterates agree: max |x_numpy - x_gridjax| = {dx:.1e} after {it} iterations "
         f"(tau sequences differ by {dtau:.1e}; {trials:.2f} trials/iteration"
@@ -490,11 +389,11 @@ def bench_converge(cfg, rec, tol=1e-8):
 
 # ---------------------------------------------------------------------------
 def main(argv=None) -> dict:
+    """Runs the benchmark; returns the JSON dict (with ``exit_code``: 0, or 1 when
+    ``--compare`` found a regression)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="small sizes only (< 1 min)")
+    add_common_args(ap, default_json=DEFAULT_JSON)
     ap.add_argument("--tiny", action="store_true", help=argparse.SUPPRESS)  # smoke test
-    ap.add_argument("--json", default=str(DEFAULT_JSON), help="output JSON path "
-                    "(default: %(default)s)")
     ap.add_argument("--repeat", type=int, default=None,
                     help="timed repetitions per measurement (default 5, quick 3); "
                     "kernel calls are 6x this")
@@ -505,15 +404,10 @@ def main(argv=None) -> dict:
     repeat = args.repeat or cfg["repeat"]
     calls = cfg["kernel_calls"] if args.repeat is None else max(2, 6 * args.repeat)
 
-    t_start = time.perf_counter()
     info = machine_info()
-    say(f"gridjax block-Jacobi benchmark, mode={mode}, repeat={repeat}")
-    say(f"jax {info['jax']} (jaxlib {info['jaxlib']}), numpy {info['numpy']}, "
-        f"python {info['python']}, devices {info['devices']}, x64={info['x64']}")
-    say(f"cpu: {info.get('cpu_model', '?')}, cpu_count={info['cpu_count']}, "
-        f"affinity={info.get('cpu_affinity', '?')}, load average {info.get('loadavg_start')}")
+    print_machine(info, f"gridjax block-Jacobi benchmark, mode={mode}, repeat={repeat}")
 
-    rec = Recorder()
+    rec = Recorder("block_jacobi", mode)
     if "1" in args.only:
         bench_iteration(cfg, rec, repeat)
     if "2" in args.only:
@@ -523,31 +417,10 @@ def main(argv=None) -> dict:
     if "4" in args.only:
         bench_converge(cfg, rec)
 
-    try:
-        info["loadavg_end"] = [round(v, 2) for v in os.getloadavg()]
-    except OSError:  # pragma: no cover
-        pass
-    total = time.perf_counter() - t_start
-    out = {"benchmark": "block_jacobi", "mode": mode, "repeat": repeat,
-           "command": " ".join([Path(sys.argv[0]).name] + list(sys.argv[1:] if argv is None
-                                                               else argv)),
-           "seconds": total, "machine": info, "records": rec.records,
-           "ratios": rec.ratios, "checks": rec.checks}
-    if rec.ratios:
-        say("\nratios:")
-        for r in rec.ratios:
-            tgt = f"  (target {r['target']}: {'met' if r['meets_target'] else 'NOT met'})" \
-                if "target" in r else ""
-            say(f"  {r['case']:>28} {r['size']:>9} {r['metric']:>7}: {r['value']:.2f}x{tgt}")
-    say(f"all checks passed ({len(rec.checks)}); total {total:.1f} s; "
-        f"load average at end {info.get('loadavg_end')}")
-    if args.json:
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(out, indent=1, default=float))
-        say(f"wrote {path}")
+    out, code = finish(rec, args, info, argv, repeat=repeat)
+    out["exit_code"] = code
     return out
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main()["exit_code"])
