@@ -304,7 +304,10 @@ def newton_iteration(x, prob, spec, tol, cg_steps=200, cg_rtol=1e-2):
     conv = rel < tol
     hvp = lambda v: jnp.where(mov, jax.jvp(grad, (x,), (v,))[1], 0.0)  # noqa: E731
     Pinv = lambda v: jnp.where(mov, _bsolve(B, v), 0.0)  # noqa: E731
-    p, cg_it = truncated_pcg(hvp, Pinv, -R, rtol=cg_rtol, max_steps=cg_steps)
+    # the iteration that detects convergence takes no step: skip its CG solve
+    p, cg_it = jax.lax.cond(
+        conv, lambda: (jnp.zeros_like(R), jnp.array(0)),
+        lambda: truncated_pcg(hvp, Pinv, -R, rtol=cg_rtol, max_steps=cg_steps))
     p = jnp.where(mov, p, 0.0)
     bad = ~(jnp.sum(R * p) < 0) | ~jnp.all(jnp.isfinite(p))
     p = jnp.where(bad, solve_blocks(B, R), p)
