@@ -52,7 +52,6 @@ from gridjax import assemble as asm  # noqa: E402
 from gridjax.solvers.block_jacobi import COLUMNS  # noqa: E402
 from gridjax.solvers.drive import DEFAULT_CHUNK  # noqa: E402
 
-from benchmarks import autodiff_variants as adv  # noqa: E402
 from benchmarks.common import (PERTURBATION, Recorder, add_common_args, block,  # noqa: E402,F401
                                finish, fit_exponent, interleaved, machine_info,
                                make_chunk, perturbed_square, print_machine, say, size_label)
@@ -227,12 +226,11 @@ def looped(kernel, K):
 def bench_kernels(cfg, rec, calls):
     say("\n[2] energy+residual+blocks kernel: autodiff (library) vs closed form (5.22)")
     say("    standalone: one jitted call, best of the interleaved calls; in loop: per call of "
-        "10 in a fori_loop\n    (as inside run_chunk); fwd: prototype autodiff with "
-        "forward-over-forward blocks (benchmarks/autodiff_variants.py);\n    shared: gathers + "
+        "10 in a fori_loop\n    (as inside run_chunk); shared: gathers + "
         "(3S,6) concatenation + segment_sum without arithmetic (in loop)")
     say(f"{'size':>9} {'err E':>7} {'R':>7} {'B':>7} | {'standalone ad':>13} {'cf':>7} "
         f"{'ratio':>5} {'(med)':>5} | {'in loop ad':>10} {'cf':>7} {'ratio':>5} | "
-        f"{'fwd':>7} {'ratio':>5} | {'shared':>7} | {'E ad':>6} {'E cf':>6}")
+        f"{'shared':>7} | {'E ad':>6} {'E cf':>6}")
     spec_f = gj.functionals.harmonic()
     K = 10
     for n in cfg["kernel_sizes"]:
@@ -240,20 +238,16 @@ def bench_kernels(cfg, rec, calls):
         prob, spec = asm.build(mesh, spec_f)
         x = jnp.asarray(mesh.points)
         k_ad = lambda x, p: asm.energy_residual_blocks(x, p, spec)  # noqa: E731
-        k_fwd = lambda x, p: adv.energy_residual_blocks_fwd(x, p, spec)  # noqa: E731
         ad, closed = jax.jit(k_ad), jax.jit(cf.energy_residual_blocks)
-        fwd = jax.jit(k_fwd)
         e_ad = jax.jit(lambda x, p: asm.energy(x, p, spec))
         e_cf = jax.jit(cf.energy)
-        a, b, c = block(ad(x, prob)), block(closed(x, prob)), block(fwd(x, prob))
+        a, b = block(ad(x, prob)), block(closed(x, prob))
         errs = [rel_err(u, v) for u, v in zip(a, b)]
         lab = size_label(n)
         for name, e in zip("ERB", errs):
             rec.check(f"kernel_{name}_relerr", lab, e, RTOL_KERNEL, e <= RTOL_KERNEL)
-        e_fwd = max(rel_err(u, v) for u, v in zip(a, c))
-        rec.check("kernel_fwd_prototype_relerr", lab, e_fwd, RTOL_KERNEL, e_fwd <= RTOL_KERNEL)
         loops = {"autodiff": looped(k_ad, K), "closed_form": looped(cf.energy_residual_blocks, K),
-                 "fwd_prototype": looped(k_fwd, K), "shared": looped(skeleton, K)}
+                 "shared": looped(skeleton, K)}
         for f in list(loops.values()) + [e_ad, e_cf]:
             block(f(x, prob))
         ts = interleaved({"autodiff": lambda: block(ad(x, prob)),
@@ -268,7 +262,6 @@ def bench_kernels(cfg, rec, calls):
         ratio = best["autodiff"] / best["closed_form"]
         ratio_med = med["autodiff"] / med["closed_form"]
         ratio_loop = loop["autodiff"] / loop["closed_form"]
-        ratio_fwd = loop["fwd_prototype"] / loop["closed_form"]
         for k in ts:
             rec.add(f"kernel/{k}", lab, "ms", best[k] * 1e3, "ms")
             rec.add(f"kernel/{k}", lab, "ms_median", med[k] * 1e3, "ms")
@@ -280,13 +273,11 @@ def bench_kernels(cfg, rec, calls):
                   better="lower")
         add_ratio(rec, "autodiff_over_closed_form", lab, "in_loop_best", ratio_loop,
                   better="lower", target=1.3)
-        add_ratio(rec, "fwd_prototype_over_closed_form", lab, "in_loop_best", ratio_fwd,
-                  better="lower")
         say(f"{lab:>9} {errs[0]:>7.0e} {errs[1]:>7.0e} {errs[2]:>7.0e} | "
             f"{best['autodiff'] * 1e3:>13.3f} {best['closed_form'] * 1e3:>7.3f} "
             f"{ratio:>5.2f} {ratio_med:>5.2f} | {loop['autodiff'] * 1e3:>10.3f} "
             f"{loop['closed_form'] * 1e3:>7.3f} {ratio_loop:>5.2f} | "
-            f"{loop['fwd_prototype'] * 1e3:>7.3f} {ratio_fwd:>5.2f} | {loop['shared'] * 1e3:>7.3f} | "
+            f"{loop['shared'] * 1e3:>7.3f} | "
             f"{best['energy_autodiff'] * 1e3:>6.3f} {best['energy_closed_form'] * 1e3:>6.3f}")
 
 

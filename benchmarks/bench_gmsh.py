@@ -79,7 +79,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -426,33 +425,9 @@ def run_gridjax(fn, repeat):
 # recording
 # ---------------------------------------------------------------------------
 def machine_info(gmsh) -> dict:
-    info = {
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "jax": jax.__version__,
-        "jaxlib": getattr(__import__("jaxlib"), "__version__", "?"),
-        "numpy": np.__version__,
-        "gridjax": getattr(gj, "__version__", "?"),
-        "devices": [str(d) for d in jax.devices()],
-        "x64": bool(jax.config.jax_enable_x64),
-        "cpu_count": os.cpu_count(),
-    }
-    try:
-        info["cpu_affinity"] = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover
-        pass
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    info["cpu_model"] = line.split(":", 1)[1].strip()
-                    break
-    except OSError:  # pragma: no cover
-        pass
-    try:
-        info["loadavg_start"] = [round(v, 2) for v in os.getloadavg()]
-    except OSError:  # pragma: no cover
-        pass
+    """benchmarks.common.machine_info plus the Gmsh version and thread count."""
+    from benchmarks.common import machine_info as common_info
+    info = common_info()
     if gmsh is not None:
         info["gmsh"] = getattr(gmsh, "__version__", "?")
         info["gmsh_num_threads"] = gmsh.option.getNumber("General.NumThreads")

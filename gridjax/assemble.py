@@ -104,11 +104,6 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
     return prob, spec
 
 
-def _dets(x, nodes):
-    from .cells import simplex_jacobians
-    return simplex_jacobians(x, nodes)
-
-
 # -- denominators: barrier, or regularised while untangling (end of 4.5) -----
 def make_denom(mode: str, eps):
     if mode == "barrier":
@@ -253,14 +248,6 @@ def energy_residual_blocks(x, prob: Problem, spec: Spec, metric=None,
     if with_jacobians:
         return v, R, B, small.det(_jacobian(X, None))
     return v, R, B
-
-
-def min_active_jacobian(x, prob: Problem):
-    """Smallest det A over the active simplices (+inf when there are none)."""
-    from .cells import simplex_jacobians
-    if prob.nodes.shape[0] == 0:
-        return jnp.inf
-    return jnp.min(simplex_jacobians(x, prob.nodes))
 
 
 # -- public conveniences (numpy in, numpy out) ------------------------------

@@ -420,22 +420,14 @@ def smooth_cmd(args) -> int:
 
 def untangle_cmd(args) -> int:
     import gridjax as gj
-    from .solvers.result import OptimizeResult, concat_history
     _check_options(args)
     _check_out(args.output)
     mesh = _read(args.input)
     prog = _progress(args)
     fn = _functional(args.functional)
     try:
-        res = gj.untangle(mesh, fn, optimize=False, progress=prog)
-        unfolded = res.converged
-        if unfolded and not args.no_optimize:
-            opt = gj.optimize(res.mesh, fn, solver=args.solver, tol=args.tol,
-                              max_iter=args.max_iter, progress=prog)
-            res = OptimizeResult(opt.mesh, opt.converged, res.iterations + opt.iterations,
-                                 concat_history([res.history, opt.history]),
-                                 "unfolded, then " + opt.message, "untangle",
-                                 res.seconds + opt.seconds)
+        res = gj.untangle(mesh, fn, optimize=not args.no_optimize, solver=args.solver,
+                          tol=args.tol, barrier_iter=args.max_iter, progress=prog)
     finally:
         if prog is not None:
             prog.close()

@@ -71,7 +71,7 @@ def jacobi_spectral_radius(x, delta, prob, spec, metric, B, mode, eps):
 
 
 def _block_solve(B, r):
-    """B_n^{-1} r_n for all nodes (plain solve, for the power iteration)."""
+    """B_n^{-1} r_n for all nodes (no definiteness safeguard; see solve_blocks)."""
     d = r.shape[1]
     if d == 2:
         det = B[:, 0, 0] * B[:, 1, 1] - B[:, 0, 1] * B[:, 1, 0]
@@ -85,15 +85,10 @@ def solve_blocks(B, R):
     """delta_n = -B_n^{-1} R_n for all nodes; falls back to a scaled gradient
     step where a block is not positive definite (the step must descend)."""
     d = R.shape[1]
+    delta = -_block_solve(B, R)                   # (4.14) in 2D
     if d == 2:
-        det = B[:, 0, 0] * B[:, 1, 1] - B[:, 0, 1] * B[:, 1, 0]
-        sdet = jnp.where(det == 0, 1.0, det)
-        dx = -(R[:, 0] * B[:, 1, 1] - R[:, 1] * B[:, 0, 1]) / sdet   # (4.14)
-        dy = -(R[:, 1] * B[:, 0, 0] - R[:, 0] * B[:, 1, 0]) / sdet
-        delta = jnp.stack([dx, dy], axis=1)
-        pd = (det > 0) & (B[:, 0, 0] > 0)
+        pd = (B[:, 0, 0] * B[:, 1, 1] - B[:, 0, 1] * B[:, 1, 0] > 0) & (B[:, 0, 0] > 0)
     else:
-        delta = -jnp.linalg.solve(B, R[..., None])[..., 0]
         pd = jnp.all(jnp.isfinite(delta), axis=1)
     pd = pd & (jnp.sum(R * delta, axis=1) <= 0)
     scale = jnp.trace(jnp.abs(B), axis1=1, axis2=2) / d

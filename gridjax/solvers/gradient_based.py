@@ -36,40 +36,24 @@ import numpy as np
 
 from .. import assemble as asm
 from ..cells import simplex_jacobians
-from .block_jacobi import COLUMNS, solve_blocks
+from .block_jacobi import COLUMNS, _block_solve, solve_blocks
 from .drive import check_unfolded_start
 from .result import OptimizeResult
 
 CHUNK = 100
 
 
-class Scaled:
-    """x <-> z maps for the movable nodes, z_n = L_n^T x_n (static per chunk)."""
-
-    def __init__(self, x, prob, B):
-        self.x0 = x
-        self.mov = prob.mov_idx
-        Bm = B[self.mov]
-        Bm = 0.5 * (Bm + jnp.swapaxes(Bm, 1, 2))
-        # make every block safely positive definite before factorising
-        w, V = jnp.linalg.eigh(Bm)
-        w = jnp.maximum(w, 1e-8 * jnp.max(w, axis=1, keepdims=True))
-        self.L = V * jnp.sqrt(w)[:, None, :]           # B = L L^T with L = V sqrt(w)
-        self.Linv_T = V / jnp.sqrt(w)[:, None, :]      # x = L^{-T} z = V w^{-1/2} z
-
-    def to_x(self, z):
-        d = self.x0.shape[1]
-        zn = z.reshape(-1, d)
-        xn = jnp.einsum("nij,nj->ni", self.Linv_T, zn)
-        return self.x0.at[self.mov].set(xn)
-
-    def to_z(self, x):
-        return jnp.einsum("nji,nj->ni", self.L, x[self.mov]).reshape(-1)
-
-
 def _scaled_tree(x, prob, B):
-    s = Scaled(x, prob, B)
-    return s.x0, s.mov, s.L, s.Linv_T
+    """(x0, movable ids, L, L^{-T}) with B_n = L_n L_n^T; z_n = L_n^T x_n."""
+    mov = prob.mov_idx
+    Bm = B[mov]
+    Bm = 0.5 * (Bm + jnp.swapaxes(Bm, 1, 2))
+    # make every block safely positive definite before factorising
+    w, V = jnp.linalg.eigh(Bm)
+    w = jnp.maximum(w, 1e-8 * jnp.max(w, axis=1, keepdims=True))
+    L = V * jnp.sqrt(w)[:, None, :]            # B = L L^T with L = V sqrt(w)
+    Linv_T = V / jnp.sqrt(w)[:, None, :]       # x = L^{-T} z = V w^{-1/2} z
+    return x, mov, L, Linv_T
 
 
 def _to_x(z, x0, mov, Linv_T):
@@ -303,7 +287,7 @@ def newton_iteration(x, prob, spec, tol, cg_steps=200, cg_rtol=1e-2):
     R = grad(x)
     conv = rel < tol
     hvp = lambda v: jnp.where(mov, jax.jvp(grad, (x,), (v,))[1], 0.0)  # noqa: E731
-    Pinv = lambda v: jnp.where(mov, _bsolve(B, v), 0.0)  # noqa: E731
+    Pinv = lambda v: jnp.where(mov, _block_solve(B, v), 0.0)  # noqa: E731
     # the iteration that detects convergence takes no step: skip its CG solve
     p, cg_it = jax.lax.cond(
         conv, lambda: (jnp.zeros_like(R), jnp.array(0)),
@@ -348,11 +332,6 @@ def _newton_chunk(x, prob, spec, n_iter, tol, *, chunk, cg_steps=200, cg_rtol=1e
     k, x, hist, conv, stall = jax.lax.while_loop(
         cond, body, (jnp.array(0), x, hist0, jnp.array(False), jnp.array(False)))
     return x, k, hist, conv, stall
-
-
-def _bsolve(B, r):
-    from .block_jacobi import _block_solve
-    return _block_solve(B, r)
 
 
 def optimize_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progress=None, chunk=10,

@@ -49,14 +49,15 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
              max_iter: int = 5000, patience: int = 300, gk_outer: int = 200,
              gk_inner: int = 40, theta: float = 1.0 / 128, optimize: bool = True,
              tol: float = 1e-8, barrier_iter: int = 10_000, method: str = "auto",
-             progress=None) -> OptimizeResult:
+             solver: str = "block_jacobi", progress=None) -> OptimizeResult:
     """Unfold ``mesh`` and (``optimize=True``) finish with the barrier solver.
 
     The history holds every iteration of every stage, with ``folded`` (active
     simplices with J <= 0) and ``stage`` (0 book, 1 Garanzha-Kaporin, 2 barrier).
     ``converged`` is True when the final grid is unfolded and (if optimised) the
     barrier stage converged.  ``method``: "auto" (book, then Garanzha-Kaporin if
-    the book's rule stalls), "book" or "gk" (one stage only).
+    the book's rule stalls), "book" or "gk" (one stage only).  ``solver`` runs
+    the barrier stage (any name of ``gridjax.solvers.names()``).
     """
     from .. import functionals as F
     from . import optimize as _optimize
@@ -129,7 +130,8 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
     if not optimize:
         return OptimizeResult(out, True, n, hist, "unfolded", "untangle",
                               time.perf_counter() - t0)
-    res = _optimize(out, functional, tol=tol, max_iter=barrier_iter, progress=progress)
+    res = _optimize(out, functional, solver=solver, tol=tol, max_iter=barrier_iter,
+                    progress=progress)
     hist = concat_history(parts + [res.history])
     return OptimizeResult(res.mesh, res.converged, n + res.iterations, hist,
                           "unfolded, then " + res.message, "untangle",
