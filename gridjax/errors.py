@@ -45,3 +45,31 @@ class MeshFileError(GridError):
 class UnsupportedMeshError(GridError):
     """A mesh file holds something gridjax does not support (yet): mixed cell
     types, higher-order or polyhedral cells, or a 2D cell type in 3D space."""
+
+
+class NonFiniteEnergyError(NonFiniteError):
+    """The energy or residual became NaN/inf during a run (e.g. a control function
+    that returns NaN somewhere).  ``.iteration`` is the history row where it
+    happened; ``.result`` (set by the solver) is an :class:`OptimizeResult` whose
+    mesh is the last iterate with finite coordinates (unfolded if the start was)."""
+
+    def __init__(self, message, *, iteration=None, result=None, state=None):
+        super().__init__(message)
+        self.iteration, self.result, self.state = iteration, result, state
+
+
+class CheckpointError(GridError):
+    """A checkpoint file cannot be read, or belongs to another input or options."""
+
+
+class DuplicatePointError(GridError):
+    """Two nodes, at least one of them movable, have identical coordinates."""
+
+
+class TopologyError(GridError):
+    """The cells do not form a manifold mesh: an edge (face in 3D, node in 1D) is
+    shared by more than two cells."""
+
+
+class MeshWarning(UserWarning):
+    """Valid but suspicious input (e.g. a mesh of several disconnected pieces)."""

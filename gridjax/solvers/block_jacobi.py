@@ -169,13 +169,16 @@ def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
             # the book's untangling step takes the step whatever the energy does
             t = jnp.where(ok, t, t0 * 0.5 ** 12)
             ok = jnp.array(True)
-        t = jnp.where(ok & ~conv, t, 0.0)
-        x_new = x + t * delta
+        # a NaN/inf energy or residual (e.g. a control returning NaN) stops the chunk
+        # here without moving; the driver names the iteration (drive.iterate)
+        bad = ~(jnp.isfinite(E) & jnp.isfinite(rel))
+        t = jnp.where(ok & ~conv & ~bad, t, 0.0)
+        x_new = jnp.where(bad, x, x + t * delta)
         maxr = jnp.max(jnp.linalg.norm(R, axis=1))
         row = jnp.stack([E, rel, maxr, jnp.min(J), t, folded.astype(x.dtype), eps,
                          jnp.asarray(tau_cap, x.dtype)])
         hist = hist.at[it].set(row)
-        stall = ~ok & ~conv
+        stall = (~ok & ~conv) | bad
         tau_next = jnp.where(t > 0, t, tau)
         return it + 1, x_new, tau_next, eps, hist, conv, stall
 

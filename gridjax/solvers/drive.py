@@ -7,11 +7,31 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import assemble as asm
-from ..errors import FoldedMeshError
+from ..errors import FoldedMeshError, GridError, NonFiniteEnergyError
 from .block_jacobi import COLUMNS, run_chunk
 from .result import OptimizeResult
 
 DEFAULT_CHUNK = 64
+#: default checkpoint interval (iterations, rounded up to whole chunks)
+DEFAULT_CHECKPOINT_EVERY = 1024
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C inside :func:`iterate`.  ``state`` = (x, tau, eps, iterations,
+    history) after the last completed chunk (a chunk boundary, so a checkpoint
+    of it resumes bit-identically); a caller that does not catch it sees a plain
+    KeyboardInterrupt."""
+
+    def __init__(self, state):
+        super().__init__("interrupted")
+        self.state = state
+
+
+def _history(parts, stage):
+    hist = np.concatenate(parts) if parts else np.zeros((0, len(COLUMNS)))
+    history = {k: hist[:, i] for i, k in enumerate(COLUMNS)}
+    history["stage"] = np.full(hist.shape[0], stage)
+    return history
 
 
 def check_unfolded_start(mesh, prob):
@@ -32,47 +52,138 @@ def check_unfolded_start(mesh, prob):
 
 def iterate(x, prob, spec, *, max_iter, tol, accept="energy", mode="barrier",
             eps_rule="fixed", eps=0.0, alpha=0.5, eps1=0.0, tau=0.5, tau_max=1.0,
-            chunk=DEFAULT_CHUNK, progress=None, stage=2, stop=None):
+            chunk=DEFAULT_CHUNK, progress=None, stage=2, stop=None, done=0,
+            history=None, on_chunk=None):
     """Run block-Jacobi chunks until convergence, a stall or ``max_iter``.
 
     Returns (x, tau, eps, iterations, converged, stalled, history dict).
     ``stop(history_so_far)`` may end the loop early (used by untangling).
+    ``done``/``history``: iterations and history rows (n, len(COLUMNS)) already
+    done (resuming a checkpoint); ``on_chunk(x, tau, eps, done, history_rows)``
+    runs after every chunk (checkpointing).
+
+    Faults: Ctrl-C raises :class:`Interrupted` carrying the state after the last
+    completed chunk; a NaN/inf energy or residual (the chunk stops at its first
+    one without moving) raises :class:`NonFiniteEnergyError` naming the
+    iteration, with ``.state`` holding the grid at which it was evaluated (finite,
+    and unfolded if the start was).
     """
     x = jnp.asarray(x)
     tau = jnp.asarray(tau, x.dtype)
     eps = jnp.asarray(eps, x.dtype)
-    done, conv, stall, parts = 0, False, False, []
+    conv, stall = False, False
+    parts = [] if history is None or len(history) == 0 else [np.asarray(history)]
     t0 = time.perf_counter()
-    while done < max_iter and not conv and not stall:
-        x, tau, eps, it, c, s, h = run_chunk(
-            x, tau, prob, spec, jnp.asarray(max_iter - done), jnp.asarray(tol, x.dtype),
-            jnp.asarray(tau_max, x.dtype), eps, jnp.asarray(alpha, x.dtype),
-            jnp.asarray(eps1, x.dtype), chunk=chunk, accept=accept, mode=mode,
-            eps_rule=eps_rule)
-        it = int(it)
-        conv, stall = bool(c), bool(s)
-        h = np.asarray(h)[:it]
-        parts.append(h)
-        done += it
-        if progress is not None and it:
-            progress({"iteration": done, "max_iter": max_iter, "stage": stage,
-                      "energy": h[-1, 0], "residual": h[-1, 1], "min_jacobian": h[-1, 3],
-                      "folded": int(h[-1, 5]), "seconds": time.perf_counter() - t0,
-                      "converged": conv})
-        if stop is not None and stop(np.concatenate(parts)):
-            break
-    hist = np.concatenate(parts) if parts else np.zeros((0, len(COLUMNS)))
-    history = {k: hist[:, i] for i, k in enumerate(COLUMNS)}
-    history["stage"] = np.full(hist.shape[0], stage)
-    return x, tau, eps, done, conv, stall, history
+    try:
+        x, tau, eps, done, conv, stall, parts = _loop(
+            x, tau, eps, done, parts, prob, spec, max_iter, tol, accept, mode, eps_rule,
+            alpha, eps1, tau_max, chunk, progress, stage, stop, on_chunk, t0)
+    except _Stop as exc:
+        x, tau, eps, done, parts = exc.state[:5]
+        hist = _history(parts, stage)
+        if exc.kind == "interrupt":
+            raise Interrupted((x, tau, eps, done, hist)) from None
+        k, x_iter = done - 1, exc.state[5]
+        bad = "energy" if not np.isfinite(hist["energy"][k]) else "residual"
+        raise NonFiniteEnergyError(
+            f"the {bad} became non-finite ({hist[bad][k]}) at iteration {k} (stage "
+            f"{stage}); the grid of iteration {x_iter}, the last one with a finite "
+            "state, is kept -- check the control function / functional for NaN there",
+            iteration=k, state=(x, tau, eps, done, hist)) from None
+    return x, tau, eps, done, conv, stall, _history(parts, stage)
+
+
+class _Stop(Exception):
+    def __init__(self, kind, state):
+        super().__init__(kind)
+        self.kind, self.state = kind, state
+
+
+def _loop(x, tau, eps, done, parts, prob, spec, max_iter, tol, accept, mode, eps_rule,
+          alpha, eps1, tau_max, chunk, progress, stage, stop, on_chunk, t0):
+    """The chunk loop of :func:`iterate`; state is committed once per chunk."""
+    conv = stall = False
+    state = (x, tau, eps, done, parts)
+    try:
+        while done < max_iter and not conv and not stall:
+            x0, tau0, eps0 = x, tau, eps
+            x, tau, eps, it, c, s, h = run_chunk(
+                x, tau, prob, spec, jnp.asarray(max_iter - done), jnp.asarray(tol, x.dtype),
+                jnp.asarray(tau_max, x.dtype), eps, jnp.asarray(alpha, x.dtype),
+                jnp.asarray(eps1, x.dtype), chunk=chunk, accept=accept, mode=mode,
+                eps_rule=eps_rule)
+            it = int(it)
+            conv, stall = bool(c), bool(s)
+            h = np.asarray(h)[:it]
+            nonfinite = bool(it) and not np.isfinite(h[-1, :2]).all()
+            x_iter = done + it - 1            # the iterate x is the one of this row
+            if not bool(jnp.all(jnp.isfinite(x))):
+                # safety net (the chunk stops before moving into NaN): the chunk start
+                x, tau, eps, nonfinite, x_iter = x0, tau0, eps0, True, done
+                bad = np.flatnonzero(~np.isfinite(h[:, :2]).all(axis=1))
+                it = int(bad[0]) + 1 if bad.size else max(it, 1)
+                h = h[:it]
+            parts = parts + [h]
+            done += it
+            state = (x, tau, eps, done, parts)
+            if nonfinite:
+                raise _Stop("nonfinite", state + (x_iter,))
+            if on_chunk is not None:
+                on_chunk(x, tau, eps, done, np.concatenate(parts))
+            if progress is not None and it:
+                progress({"iteration": done, "max_iter": max_iter, "stage": stage,
+                          "energy": h[-1, 0], "residual": h[-1, 1],
+                          "min_jacobian": h[-1, 3], "folded": int(h[-1, 5]),
+                          "seconds": time.perf_counter() - t0, "converged": conv})
+            if stop is not None and stop(np.concatenate(parts)):
+                break
+    except KeyboardInterrupt:
+        raise _Stop("interrupt", state) from None
+    return x, tau, eps, done, conv, stall, parts
+
+
+def check_run_options(tol, max_iter, **named):
+    """GridError naming a bad ``tol`` / ``max_iter`` (or other numeric option)."""
+    import numbers
+    if isinstance(tol, bool) or not isinstance(tol, numbers.Real) or not np.isfinite(tol) \
+            or tol < 0:
+        raise GridError(f"tol must be a finite number >= 0, got {tol!r}")
+    if isinstance(max_iter, bool) or not isinstance(max_iter, numbers.Integral) \
+            or max_iter < 0:
+        raise GridError(f"max_iter must be an integer >= 0, got {max_iter!r}")
+    for k, v in named.items():
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not np.isfinite(v) \
+                or v <= 0:
+            raise GridError(f"{k} must be a finite number > 0, got {v!r}")
 
 
 def optimize_block_jacobi(mesh, functional, *, tol=1e-8, max_iter=50_000,
                           accept="energy", tau_max=1.0, chunk=DEFAULT_CHUNK,
-                          progress=None, devices=None) -> OptimizeResult:
-    """``devices``: shard nodes and simplices over these devices (gridjax.sharding)."""
+                          progress=None, devices=None, checkpoint=None,
+                          checkpoint_every=DEFAULT_CHECKPOINT_EVERY,
+                          resume=False) -> OptimizeResult:
+    """``devices``: shard nodes and simplices over these devices (gridjax.sharding).
+
+    ``checkpoint``: a ``.npz`` path; the state is saved there atomically every
+    ``checkpoint_every`` iterations (rounded up to whole chunks), on Ctrl-C and at
+    the end.  ``resume=True`` continues from it (CheckpointError if it is missing
+    or belongs to another mesh/functional/options); the resumed run is bit-identical
+    to an uninterrupted one (same chunk alignment; ``max_iter`` may differ).
+
+    Faults: Ctrl-C returns the last completed iterate with ``status="interrupted"``;
+    a NaN/inf energy raises :class:`NonFiniteEnergyError` whose ``.result`` holds
+    the last finite, unfolded iterate (``status="nonfinite"``).
+    """
     if accept not in ("energy", "barrier"):
-        raise ValueError(f"accept must be 'energy' or 'barrier', got {accept!r}")
+        raise GridError(f"accept must be 'energy' or 'barrier', got {accept!r}")
+    check_run_options(tol, max_iter, tau_max=tau_max)
+    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise GridError(f"chunk must be an integer >= 1, got {chunk!r}")
+    if checkpoint is None and resume:
+        raise GridError("resume=True needs checkpoint=PATH")
+    if checkpoint is not None and (isinstance(checkpoint_every, bool) or not isinstance(
+            checkpoint_every, (int, np.integer)) or checkpoint_every < 1):
+        raise GridError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
     prob, spec = asm.build(mesh, functional)
     check_unfolded_start(mesh, prob)
     t0 = time.perf_counter()
@@ -80,12 +191,68 @@ def optimize_block_jacobi(mesh, functional, *, tol=1e-8, max_iter=50_000,
     if devices is not None and len(devices) > 1:
         from ..sharding import shard
         x0, prob, n_real = shard(x0, prob, devices)
-    x, tau, eps, n, conv, stall, hist = iterate(
-        x0, prob, spec, max_iter=max_iter, tol=tol, accept=accept,
-        tau_max=tau_max, tau=tau_max / 2, chunk=chunk, progress=progress)
-    x = np.asarray(x)[:n_real]
-    msg = ("converged" if conv else
-           "stalled: no step size decreases the energy" if stall else
-           "max_iter reached")
-    return OptimizeResult(mesh.with_points(x), conv, n, hist, msg, "block_jacobi",
-                          time.perf_counter() - t0)
+    tau0, eps0, done0, rows0, saver, finished = tau_max / 2, 0.0, 0, None, None, False
+    if checkpoint is not None:
+        from . import checkpoint as ck
+        fp, desc = ck.fingerprint(mesh, functional, dict(
+            solver="block_jacobi", tol=float(tol), accept=accept, tau_max=float(tau_max),
+            chunk=int(chunk), n_devices=1 if devices is None else len(devices)))
+        if resume:
+            st = ck.load(checkpoint, fp, desc)
+            xr = np.asarray(st["points"], dtype=np.float64)
+            if xr.shape != mesh.points.shape:
+                raise GridError(f"checkpoint {checkpoint}: points of shape {xr.shape}, the "
+                                f"mesh has {mesh.points.shape}")
+            x0 = x0.at[:n_real].set(xr) if n_real != np.shape(x0)[0] else xr
+            tau0, eps0, done0 = st["tau"], st["eps"], st["iteration"]
+            rows0 = np.stack([st["history"][c] for c in COLUMNS], axis=1) \
+                if st["history"] else None
+            finished = st["done"]
+        every = -(-int(checkpoint_every) // int(chunk)) * int(chunk)
+        last = [done0]
+
+        def saver(x, tau, eps, done, rows, final=False, force=False):
+            if final or force or done - last[0] >= every:
+                ck.save(checkpoint, points=np.asarray(x)[:n_real], tau=tau, eps=eps,
+                        iteration=done, history={c: rows[:, i] for i, c in
+                                                 enumerate(COLUMNS)},
+                        stage=2, fingerprint_hex=fp, description=desc, done=final)
+                last[0] = done
+
+    def result(x, n, hist, msg, status, conv=False):
+        return OptimizeResult(mesh.with_points(np.asarray(x)[:n_real]), conv, n, hist, msg,
+                              "block_jacobi", time.perf_counter() - t0, status)
+
+    def rows(hist):
+        return np.stack([hist[c] for c in COLUMNS], axis=1)
+
+    if finished:                   # the checkpointed run had already ended
+        hist = {c: rows0[:, i] for i, c in enumerate(COLUMNS)} if rows0 is not None else \
+            {c: np.zeros(0) for c in COLUMNS}
+        hist["stage"] = np.full(len(hist["energy"]), 2)
+        conv = bool(len(hist["residual"]) and hist["residual"][-1] < tol
+                    and hist["tau"][-1] == 0)
+        return result(x0, done0, hist, "converged (from the checkpoint)" if conv else
+                      "finished (from the checkpoint)", "converged" if conv else "max_iter",
+                      conv)
+    try:
+        x, tau, eps, n, conv, stall, hist = iterate(
+            x0, prob, spec, max_iter=max_iter, tol=tol, accept=accept,
+            tau_max=tau_max, tau=tau0, eps=eps0, chunk=chunk, progress=progress,
+            done=done0, history=rows0, on_chunk=saver)
+    except Interrupted as exc:
+        x, tau, eps, n, hist = exc.state
+        if saver is not None:
+            saver(x, tau, eps, n, rows(hist), force=True)
+        where = f"; state saved to {checkpoint}" if saver is not None else ""
+        return result(x, n, hist, f"interrupted at iteration {n}{where}", "interrupted")
+    except NonFiniteEnergyError as exc:
+        x, tau, eps, n, hist = exc.state
+        exc.result = result(x, n, hist, str(exc), "nonfinite")
+        raise
+    if saver is not None:
+        saver(x, tau, eps, n, rows(hist), final=conv or stall)
+    msg, status = (("converged", "converged") if conv else
+                   ("stalled: no step size decreases the energy", "stalled") if stall else
+                   ("max_iter reached", "max_iter"))
+    return result(x, n, hist, msg, status, conv)

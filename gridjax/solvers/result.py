@@ -14,7 +14,11 @@ class OptimizeResult:
     history: dict of per-iteration arrays -- ``energy``, ``residual``
     (scale-free), ``max_residual`` (max |R_n|), ``min_jacobian``, ``tau``,
     ``folded`` (simplices with J <= 0), ``eps`` (regularisation, untangling),
-    ``stage`` (0 book untangling, 1 Garanzha-Kaporin, 2 barrier)."""
+    ``stage`` (0 book untangling, 1 Garanzha-Kaporin, 2 barrier).
+    status: "converged", "max_iter", "stalled", "interrupted" (Ctrl-C: the last
+    completed iterate), "nonfinite" (NaN/inf energy: the last finite iterate, set
+    on the ``.result`` of the :class:`gridjax.errors.NonFiniteEnergyError`
+    raised), "unfolded" / "folded" (``untangle(optimize=False)``)."""
 
     mesh: Mesh
     converged: bool
@@ -23,6 +27,7 @@ class OptimizeResult:
     message: str = ""
     solver: str = ""
     seconds: float = 0.0
+    status: str = ""
 
     def __repr__(self):
         return (f"OptimizeResult(solver={self.solver!r}, converged={self.converged}, "
