@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .cells import metric_owners as _metric_owners
 from .cells import simplices as _simplices
 from .functionals import Functional
 from .functionals import small
@@ -42,6 +43,7 @@ class Problem(NamedTuple):
     mov_idx: Any = None  # (m,) int32 ids of the movable nodes
     active_idx: Any = None  # (S,) int32 ids of the active simplices in the full split
     cparams: Any = None  # parameters of a control f(x, p) (see gridjax.implicit)
+    fscale: Any = None   # (q,) 9.5 scaling of f fixed at the start (consistent metric)
 
 
 @dataclass(frozen=True)
@@ -52,6 +54,7 @@ class Spec:
     control_fn: Callable | None = None   # callable control of the points
     has_control: bool = False
     scale: bool = True
+    consistent: bool = False   # metric moves with the nodes (autodiff through f)
 
 
 def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
@@ -62,10 +65,8 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
     act = simp.active(mesh.fixed)
     # metric frozen at the corner node (quads, 5.19) or averaged over the
     # vertices of a triangle/tetrahedron; derivatives go to the same nodes
-    if mesh.cell_type == "quad":
-        owners = simp.nodes[:, :1]
-    else:
-        owners = simp.nodes
+    # (per block in a MixedMesh: gridjax.cells.metric_owners)
+    owners, downers = _metric_owners(mesh, simp)
     n = mesh.n_nodes
     fv = functional.control_values(n)
     has_control = functional.control is not None
@@ -90,7 +91,7 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
         else jnp.asarray(cinv_all[act]),
         metric_nodes=jnp.asarray(owners[act], dtype=jnp.int32),
         deriv_nodes=jnp.asarray(simp.nodes, dtype=jnp.int32),
-        deriv_owners=jnp.asarray(owners, dtype=jnp.int32),
+        deriv_owners=jnp.asarray(downers, dtype=jnp.int32),
         movable=jnp.asarray(mesh.movable),
         fvals=jnp.asarray(fv),
         c=jnp.asarray(c),
@@ -98,10 +99,30 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
         mov_idx=jnp.asarray(np.flatnonzero(mesh.movable), dtype=jnp.int32),
         active_idx=jnp.asarray(np.flatnonzero(act), dtype=jnp.int32),
     )
+    consistent = functional.metric == "consistent"
+    if consistent:
+        f0 = functional.control(jnp.asarray(x))
+        prob = prob._replace(fscale=jnp.asarray(control_scale(f0, x, functional.scale)))
     spec = Spec(functional.density,
                 control_fn=functional.control if callable(functional.control) else None,
-                has_control=has_control, scale=functional.scale)
+                has_control=has_control, scale=functional.scale, consistent=consistent)
     return prob, spec
+
+
+def control_scale(f, x, scale=True):
+    """The 9.5 scaling factors s_i of nodal control values f (n,) or (n, q).
+
+    With the consistent metric the functional must be one fixed function of the
+    node positions, so the scaling f_max - f_min = bbox diagonal is evaluated
+    once on the starting grid instead of being recomputed every step.
+    """
+    f = np.asarray(f, dtype=np.float64)
+    f = f[:, None] if f.ndim == 1 else f
+    if not scale:
+        return np.ones(f.shape[1])
+    span = np.ptp(np.asarray(x), axis=0)
+    rng = np.ptp(f, axis=0)
+    return np.where(rng > 0, np.sqrt((span ** 2).sum()) / np.where(rng > 0, rng, 1.0), 1.0)
 
 
 # -- denominators: barrier, or regularised while untangling (end of 4.5) -----
@@ -119,8 +140,12 @@ def make_denom(mode: str, eps):
 
 
 def nodal_metric(x, prob: Problem, spec: Spec):
-    """Per-simplex frozen metric (d, d, S) (entry-major), or None without a control."""
-    if not spec.has_control:
+    """Per-simplex frozen metric (d, d, S) (entry-major), or None without a control.
+
+    None as well for the consistent metric: the energy then evaluates the
+    metric from the vertex positions it is given (see :func:`_pointwise_metric`).
+    """
+    if not spec.has_control or spec.consistent:
         return None
     if spec.control_fn is None:
         f = prob.fvals
@@ -171,11 +196,46 @@ def _context(x, prob, metric):
     return cinv, gbar
 
 
+def _pointwise_metric(X, prob: Problem, spec: Spec):
+    """Consistent metric gbar(x) = I + sum_i (c_i s_i)^2 grad f_i grad f_i^T.
+
+    grad f_i is the exact gradient of the analytic control (autodiff) at the
+    simplex's corner node (quads, as 5.19) or averaged over its vertices
+    (triangles, tets), evaluated at the positions X the energy is given -- so
+    the metric moves with the nodes and every derivative of the energy sees it.
+    The control must act pointwise: row k of f(P) depends on row k of P only.
+    """
+    d = len(X[0])
+    verts = range(1) if prob.metric_nodes.shape[1] == 1 else range(d + 1)
+    c2 = (prob.c * prob.fscale) ** 2
+    acc = None
+    for v in verts:
+        P = jnp.stack(X[v], axis=1)                                   # (S, d)
+
+        def f(P):
+            out = spec.control_fn(P) if prob.cparams is None else spec.control_fn(P, prob.cparams)
+            out = jnp.asarray(out, P.dtype)
+            return out[:, None] if out.ndim == 1 else out
+
+        q = prob.c.shape[0]
+        grads = [jax.grad(lambda P, i=i: jnp.sum(f(P)[:, i]))(P) for i in range(q)]
+        g = [[sum(c2[i] * grads[i][:, a] * grads[i][:, b] for i in range(q)) + (a == b)
+              for b in range(d)] for a in range(d)]
+        acc = g if acc is None else [[acc[a][b] + g[a][b] for b in range(d)] for a in range(d)]
+    n_v = len(verts)
+    return acc if n_v == 1 else [[acc[a][b] / n_v for b in range(d)] for a in range(d)]
+
+
+def _gbar(X, prob, spec, gbar):
+    return _pointwise_metric(X, prob, spec) if spec.consistent else gbar
+
+
 def simplex_energies(x, prob: Problem, spec: Spec, metric=None, mode="barrier", eps=0.0):
     """w_s * density_s for every active simplex, (S,)."""
     cinv, gbar = _context(x, prob, metric)
     X = _vertices(x, prob)
-    return prob.weight * spec.density(_jacobian(X, cinv), gbar, make_denom(mode, eps))
+    return prob.weight * spec.density(_jacobian(X, cinv), _gbar(X, prob, spec, gbar),
+                                      make_denom(mode, eps))
 
 
 def energy(x, prob: Problem, spec: Spec, metric=None, mode="barrier", eps=0.0):
@@ -210,7 +270,7 @@ def energy_residual_blocks(x, prob: Problem, spec: Spec, metric=None,
 
     def per_simplex(*f):
         Xf = [list(f[v * d:(v + 1) * d]) for v in range(k)]
-        return w * spec.density(_jacobian(Xf, cinv), gbar, denom)
+        return w * spec.density(_jacobian(Xf, cinv), _gbar(Xf, prob, spec, gbar), denom)
 
     def total(*f):
         return jnp.sum(per_simplex(*f))

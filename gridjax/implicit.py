@@ -173,10 +173,15 @@ def optimal_points(mesh: Mesh, functional: Functional, params: dict | None = Non
         prob0, spec = asm.build(mesh, probe)
         spec = dataclasses.replace(spec, control_fn=ctrl)
         prob0 = prob0._replace(cparams=p0)
+        if spec.consistent:
+            f0 = ctrl(jnp.asarray(mesh.points), p0)
+            prob0 = prob0._replace(fscale=jnp.asarray(
+                asm.control_scale(f0, mesh.points, functional.scale)))
     else:
         prob0, spec = asm.build(mesh, functional)
     fixed_idx = np.flatnonzero(mesh.fixed)   # numpy: never a tracer (custom_vjp closure)
-    symmetric = not spec.has_control
+    # the frozen metric makes dG/dx non-symmetric; the consistent one is a true Hessian
+    symmetric = not spec.has_control or spec.consistent
     fn = _make_solver(prob0, spec, fixed_idx, boundary, tol, max_iter, symmetric)
     x0 = jnp.asarray(mesh.points) if start is None else jnp.asarray(start)
     return fn(params, x0)

@@ -24,6 +24,9 @@ from .densities import energy_density as _energy_density_fn
 from .densities import harmonic as _harmonic_fn
 
 
+METRIC_MODES = ("frozen", "consistent")
+
+
 @dataclass(frozen=True, eq=False)
 class Functional:
     """A discrete functional I^h = sum_s w_s density(A_s C_s^{-1}, gbar_s).
@@ -37,6 +40,12 @@ class Functional:
     target:   None (square corners / equilateral triangles), or target shapes:
               a Mesh of the same topology, per-cell vertex coordinates
               (m, k, d), or per-simplex reference edge matrices (S, d, d)
+    metric:   "frozen" -- the book's: gbar from the nodal derivatives of 5.3.4,
+              frozen during a step and recomputed after it (5.3.3); or
+              "consistent" -- gbar from the exact gradient of an analytic
+              (pointwise, callable) control at the moving node, so the
+              functional is one fixed function of the grid and autodiff
+              differentiates through the metric (true minimisation)
     """
 
     name: str
@@ -46,6 +55,14 @@ class Functional:
     scale: bool = True
     target: Any = None
     options: dict = field(default_factory=dict)
+    metric: str = "frozen"
+
+    def __post_init__(self):
+        if self.metric not in METRIC_MODES:
+            raise ShapeError(f"metric must be one of {METRIC_MODES}, got {self.metric!r}")
+        if self.metric == "consistent" and not callable(self.control):
+            raise ShapeError("metric='consistent' needs an analytic control: a JAX "
+                             "callable of the points, not nodal values")
 
     # -- what the assembly needs -------------------------------------------
     def reference(self, mesh, simp: Simplices) -> np.ndarray:
@@ -93,22 +110,26 @@ def harmonic() -> Functional:
     return Functional("harmonic", _harmonic_fn)
 
 
-def adaptive(control, c_a: float = 0.3, *, scale: bool = True) -> Functional:
+def adaptive(control, c_a: float = 0.3, *, scale: bool = True,
+             metric: str = "frozen") -> Functional:
     """Adaptive-harmonic functional (5.18), approximated by (5.19).
 
     The metric gbar = I + c_a^2 grad f grad f^T of the graph surface z = c_a f
     is evaluated at the corner node k of each corner triangle, from the nodal
     derivatives of 5.3.4, and frozen during a step (5.3.3).  ``control`` may be
     a callable of the points or nodal values; a (n, q) control gives the vector
-    version of 9.5 with one c_i per component.
+    version of 9.5 with one c_i per component.  ``metric="consistent"`` uses
+    the exact gradient of a callable control at the moving corner node instead
+    (see :class:`Functional`).
     """
     if control is None:
         raise ShapeError("adaptive() needs a control function or nodal values")
-    return Functional("adaptive", _harmonic_fn, control=control, c_a=c_a, scale=scale)
+    return Functional("adaptive", _harmonic_fn, control=control, c_a=c_a, scale=scale,
+                      metric=metric)
 
 
 def energy_density(target=None, *, control=None, c_a: float = 0.3,
-                   scale: bool = True) -> Functional:
+                   scale: bool = True, metric: str = "frozen") -> Functional:
     """Energy density of grid deformation from target shapes (9.3), (9.5), (9.7).
 
     With square targets for quads (the default) it is one half of the harmonic
@@ -117,7 +138,8 @@ def energy_density(target=None, *, control=None, c_a: float = 0.3,
     gbar in the physical plane).
     """
     return Functional("energy_density", _energy_density_fn, control=control,
-                      c_a=c_a, scale=scale, target=target)
+                      c_a=c_a, scale=scale, target=target,
+                      metric=metric if control is not None else "frozen")
 
 
 def target_references(mesh, simp: Simplices, target) -> np.ndarray:

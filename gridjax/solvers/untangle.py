@@ -15,6 +15,8 @@ Stage 2: the pure barrier minimisation of the requested functional.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import time
 from functools import lru_cache
 
@@ -25,7 +27,8 @@ from .. import assemble as asm
 from ..cells import simplex_jacobians
 from ..errors import GridError
 from ..mesh import Mesh
-from .drive import iterate
+from .drive import Interrupted, iterate
+from ..errors import NonFiniteEnergyError
 from .result import OptimizeResult, concat_history
 
 
@@ -84,10 +87,13 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
         return f[-patience:].min() >= f[:-patience].min()
 
     if method != "gk":
-        x, _, _, n0, unfolded, _, h0 = iterate(
-            x, prob, spec, max_iter=max_iter, tol=0.0, accept="book", mode="book",
-            eps_rule="book", alpha=alpha, eps1=eps1, tau=0.5, tau_max=1.0,
-            progress=progress, stage=0, stop=stalled)
+        try:
+            x, _, _, n0, unfolded, _, h0 = iterate(
+                x, prob, spec, max_iter=max_iter, tol=0.0, accept="book", mode="book",
+                eps_rule="book", alpha=alpha, eps1=eps1, tau=0.5, tau_max=1.0,
+                progress=progress, stage=0, stop=stalled)
+        except (Interrupted, NonFiniteEnergyError) as exc:
+            return _fault(mesh, exc, parts, 1.0, 0, t0)
         parts.append(h0)
     unfolded = float(np.min(simplex_jacobians(x, prob.nodes))) > 0 if prob.nodes.shape[0] else True
 
@@ -95,17 +101,19 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
     if not unfolded and method != "book":
         s = np.sqrt(scale)                   # unit mean |J| in scaled coordinates
         xs = x / s
-        gk_spec = asm.Spec(gk_density(spec.density, theta), spec.control_fn,
-                           spec.has_control, spec.scale)
+        gk_spec = dataclasses.replace(spec, density=gk_density(spec.density, theta))
         gk_prob = prob._replace(h=prob.h / s)
         J = np.asarray(simplex_jacobians(xs, prob.nodes))
         eps = float(np.sqrt(1e-12 + 0.04 * min(J.min(), 0.0) ** 2))
         E_prev = float(asm.energy(xs, gk_prob, gk_spec, None, "chi", eps)) \
             if not spec.has_control else None
         for _ in range(gk_outer):
-            xs, _, _, n1, ok, _, h1 = iterate(
-                xs, gk_prob, gk_spec, max_iter=gk_inner, tol=0.0, accept="energy",
-                mode="chi", eps=eps, tau=0.5, tau_max=1.0, stage=1, progress=progress)
+            try:
+                xs, _, _, n1, ok, _, h1 = iterate(
+                    xs, gk_prob, gk_spec, max_iter=gk_inner, tol=0.0, accept="energy",
+                    mode="chi", eps=eps, tau=0.5, tau_max=1.0, stage=1, progress=progress)
+            except (Interrupted, NonFiniteEnergyError) as exc:
+                return _fault(mesh, exc, parts, s, 1, t0)
             h1["eps"] = h1["eps"] * 0 + eps
             parts.append(h1)
             J = np.asarray(simplex_jacobians(xs, prob.nodes))
@@ -126,13 +134,44 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
     n = len(hist["energy"])
     if not unfolded:
         return OptimizeResult(out, False, n, hist, "could not unfold the grid",
-                              "untangle", time.perf_counter() - t0)
+                              "untangle", time.perf_counter() - t0, "folded")
     if not optimize:
         return OptimizeResult(out, True, n, hist, "unfolded", "untangle",
-                              time.perf_counter() - t0)
-    res = _optimize(out, functional, solver=solver, tol=tol, max_iter=barrier_iter,
-                    progress=progress)
+                              time.perf_counter() - t0, "unfolded")
+    try:
+        res = _optimize(out, functional, solver=solver, tol=tol, max_iter=barrier_iter,
+                        progress=progress)
+    except NonFiniteEnergyError as exc:
+        if exc.result is not None:
+            r = exc.result
+            exc.result = OptimizeResult(r.mesh, False, n + r.iterations,
+                                        concat_history(parts + [r.history]),
+                                        "unfolded, then " + r.message, "untangle",
+                                        time.perf_counter() - t0, "nonfinite")
+            exc.iteration = None if exc.iteration is None else n + exc.iteration
+        raise
     hist = concat_history(parts + [res.history])
+    msg = "unfolded, then " + (f"interrupted at iteration {n + res.iterations}"
+                               if res.status == "interrupted" else res.message)
     return OptimizeResult(res.mesh, res.converged, n + res.iterations, hist,
-                          "unfolded, then " + res.message, "untangle",
-                          time.perf_counter() - t0)
+                          msg, "untangle", time.perf_counter() - t0, res.status)
+
+
+def _fault(mesh, exc, parts, scale, stage, t0):
+    """The result of an untangling stage stopped by Ctrl-C (returned) or by a
+    non-finite energy (raised, with ``.result``): the last iterate, still folded."""
+    x, _, _, _, h = exc.state
+    hist = concat_history(parts + [h])
+    n = len(hist["energy"])
+    out = mesh.with_points(np.asarray(x) * scale)
+    from ..cells import count_folded
+    folded = count_folded(out, active_only=True)
+    if isinstance(exc, Interrupted):
+        return OptimizeResult(out, False, n, hist, f"interrupted at iteration {n} (stage "
+                              f"{stage}, {folded} simplices still folded)", "untangle",
+                              time.perf_counter() - t0, "interrupted")
+    k = len(concat_history(parts)["energy"]) if parts else 0
+    exc.iteration = None if exc.iteration is None else k + exc.iteration
+    exc.result = OptimizeResult(out, False, n, hist, str(exc), "untangle",
+                                time.perf_counter() - t0, "nonfinite")
+    raise exc

@@ -1,0 +1,166 @@
+"""Adaptation to a control function or to a host solution (5.3.3, 9.5).
+
+``gj.adapt(mesh, control=f, c_a=0.3)`` builds the adaptive-harmonic functional
+(5.19) -- or the two-metric energy-density functional of 9.5 with
+``functional="energy_density"`` and a ``target`` -- and minimises it with the
+barrier solvers, so every iterate stays unfolded.
+
+The control function comes in three forms:
+
+* a JAX callable ``f(points) -> (n,)`` or ``(n, q)`` (analytic f).  With the
+  book's ``metric="frozen"`` every block-Jacobi iteration is one pass of the
+  loop of 5.3.3 -- recompute f at the nodes, its nodal derivatives (5.3.4),
+  one quasi-Newton step with barrier step halving -- inside one jitted
+  ``while_loop``; with ``metric="consistent"`` f moves with the nodes and
+  autodiff differentiates through it (a true minimisation);
+* nodal values ``(n,)`` / ``(n, q)`` attached to the nodes;
+* ``host=`` a Python callable ``host(mesh) -> nodal values`` (e.g. a solver of
+  the user's equation on the current grid, :mod:`gridjax.fem`), called again
+  after every ``host_every`` solver iterations: the r-refinement loop of
+  5.3.3 and chapter 12.  A host written in JAX and traceable in the points
+  can instead be passed as ``control=lambda x: ...``, which runs the whole
+  loop jitted.
+
+A vector control (n, q) gives the graph surface of (f_1, ..., f_q) with one
+factor c_i per component (9.5: gbar_11 = 1 + sum_i c_i^2 (f_i)_x^2, ...).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import functionals as F
+from .errors import GridError, NonFiniteError, ShapeError
+from .mesh import Mesh
+from .solvers import optimize
+from .solvers.result import OptimizeResult, concat_history
+
+FUNCTIONALS = ("harmonic", "energy_density")
+
+
+@dataclass(repr=False)
+class AdaptResult(OptimizeResult):
+    """An :class:`OptimizeResult` plus the control on the final grid.
+
+    control_values: nodal control values on ``mesh`` ((n,) or (n, q)): f at
+                    the final nodes, the last host solution, or the given values;
+    host_evaluations: how many times ``host`` was called (0 without a host).
+    """
+
+    control_values: np.ndarray | None = None
+    host_evaluations: int = 0
+
+
+def adaptive_functional(control, c_a=0.3, *, functional="harmonic", target=None,
+                        scale=True, metric="frozen") -> F.Functional:
+    """The functional ``adapt`` minimises: (5.19), or (9.5) with targets."""
+    if functional == "harmonic":
+        if target is not None:
+            raise GridError("target shapes need functional='energy_density' (9.5)")
+        return F.adaptive(control, c_a, scale=scale, metric=metric)
+    if functional == "energy_density":
+        return F.energy_density(target, control=control, c_a=c_a, scale=scale, metric=metric)
+    raise GridError(f"functional must be one of {FUNCTIONALS}, got {functional!r}")
+
+
+def _host_values(host, mesh, k):
+    """Call the host solver on ``mesh`` and validate its nodal values."""
+    f = np.asarray(host(mesh), dtype=np.float64)
+    n = mesh.n_nodes
+    if f.ndim not in (1, 2) or f.shape[0] != n:
+        raise ShapeError(f"host evaluation {k} returned shape {f.shape}; expected "
+                         f"({n},) or ({n}, q) nodal values")
+    bad = ~np.isfinite(f.reshape(n, -1)).all(axis=1)
+    if bad.any():
+        raise NonFiniteError(f"host evaluation {k} returned a non-finite value at node "
+                             f"{int(np.flatnonzero(bad)[0])}")
+    return f
+
+
+def adapt(mesh: Mesh, control=None, c_a=0.3, *, host=None, host_every: int = 1,
+          functional: str = "harmonic", target=None, metric: str = "frozen",
+          scale: bool = True, boundary="fixed", solver: str = "block_jacobi",
+          tol: float = 1e-8, max_iter: int = 50_000, progress=None,
+          **options) -> AdaptResult:
+    """Adapt ``mesh`` to a control function (5.3.3): minimise (5.19) or (9.5).
+
+    ``control``: JAX callable of the points or nodal values (see the module
+    docstring); ``host``: ``host(mesh) -> nodal values``, re-evaluated every
+    ``host_every`` iterations until the grid is converged for the host
+    solution on it (or ``max_iter`` solver iterations in all).  ``c_a``:
+    scalar or one factor per component.  ``boundary``: "fixed" or a boundary
+    redistribution method passed to the solver.  ``scale``: scale each f_i so
+    that f_max - f_min equals the bounding-box diagonal before c_a (9.5).
+    The start must be unfolded (use :func:`gridjax.untangle`); the input mesh
+    is not modified.
+    """
+    if not isinstance(mesh, Mesh):
+        raise GridError(f"adapt needs a gridjax Mesh, got {type(mesh).__name__}")
+    if (control is None) == (host is None):
+        raise GridError("adapt needs exactly one of control= (callable or nodal "
+                        "values) and host= (a callable of the mesh)")
+    if host is not None and not callable(host):
+        raise GridError("host must be a callable host(mesh) -> nodal values")
+    if int(host_every) < 1:
+        raise GridError(f"host_every must be >= 1, got {host_every}")
+    c = np.asarray(c_a, dtype=np.float64)
+    if not np.isfinite(c).all() or (c < 0).any():
+        raise GridError(f"c_a must be finite and >= 0, got {c_a!r}")
+    if boundary not in (None, "fixed"):
+        options["boundary"] = boundary
+    t0 = time.perf_counter()
+    if host is None:
+        fun = adaptive_functional(control, c_a, functional=functional, target=target,
+                                  scale=scale, metric=metric)
+        res = optimize(mesh, fun, solver, tol=tol, max_iter=max_iter,
+                       progress=progress, **options)
+        fv = (np.asarray(control(np.asarray(res.mesh.points))) if callable(control)
+              else np.asarray(control, dtype=np.float64).copy())
+        return AdaptResult(mesh=res.mesh, converged=res.converged,
+                           iterations=res.iterations, history=res.history,
+                           message=res.message, solver=res.solver,
+                           seconds=time.perf_counter() - t0, control_values=fv)
+    if metric != "frozen":
+        raise GridError("a host solution gives nodal values: use metric='frozen'")
+    return _host_loop(mesh, host, c_a, int(host_every), functional, target, scale,
+                      solver, tol, max_iter, progress, options, t0)
+
+
+def _host_loop(mesh, host, c_a, every, functional, target, scale, solver, tol,
+               max_iter, progress, options, t0):
+    """f <- host(grid); ``every`` solver iterations with f frozen at the nodes; repeat."""
+    m, done, parts, k = mesh, 0, [], 0
+    conv = False
+    msg = "max_iter reached"
+    while done < max_iter:
+        f = _host_values(host, m, k)
+        k += 1
+        fun = adaptive_functional(f, c_a, functional=functional, target=target,
+                                  scale=scale)
+        res = optimize(m, fun, solver, tol=tol, max_iter=min(every, max_iter - done),
+                       **options)
+        parts.append(res.history)
+        done += res.iterations
+        m = res.mesh
+        if progress is not None and res.iterations:
+            h = res.history
+            progress({"iteration": done, "max_iter": max_iter, "stage": 2,
+                      "energy": h["energy"][-1], "residual": h["residual"][-1],
+                      "min_jacobian": h["min_jacobian"][-1], "folded": int(h["folded"][-1]),
+                      "seconds": time.perf_counter() - t0, "converged": res.converged,
+                      "host_evaluations": k})
+        if res.converged:
+            conv, msg = True, "converged"
+            break
+        if res.iterations == 0 or "stalled" in res.message:
+            msg = f"stalled after {k} host evaluations: {res.message}"
+            break
+    hist = concat_history(parts)
+    return AdaptResult(mesh=m, converged=conv, iterations=done, history=hist, message=msg,
+                       solver=solver, seconds=time.perf_counter() - t0, control_values=f,
+                       host_evaluations=k)
+
+
+__all__ = ["adapt", "adaptive_functional", "AdaptResult", "FUNCTIONALS"]
