@@ -17,7 +17,14 @@ IN and OUT are mesh files read and written by :mod:`gridjax.io` (meshio: .vtu,
 
 Exit codes: 0 success; 1 the command ran but did not converge, or the mesh is
 still folded (``quality``: the mesh has folded cells); 2 bad input (usage,
-unreadable file, :class:`gridjax.GridError`); 3 anything unexpected.  Errors
+unreadable file, :class:`gridjax.GridError`); 3 anything unexpected; 4 the
+energy became NaN/inf during the run (OUT holds the last finite iterate);
+130 interrupted by Ctrl-C (OUT holds the last completed iterate, and with
+``--checkpoint`` the checkpoint is saved: ``--resume`` continues it).
+
+``smooth`` and ``adapt`` (block_jacobi) take ``--checkpoint FILE.npz``: the
+state is saved atomically every ``--checkpoint-every`` iterations; ``--resume``
+continues from it, bit-identically to an uninterrupted run.  Errors
 are one line ``gridjax: error: ...`` on stderr; ``--debug`` adds the traceback.
 :func:`main` returns the exit code (``python -m gridjax.cli`` and the
 ``gridjax`` console script exit with it).
@@ -37,6 +44,7 @@ from .errors import GridError
 STAGES = {0: "untangle (4.5)", 1: "untangle (chi)", 2: "barrier (4.14)"}
 
 EXIT_OK, EXIT_NOT_CONVERGED, EXIT_BAD_INPUT, EXIT_UNEXPECTED = 0, 1, 2, 3
+EXIT_NONFINITE, EXIT_INTERRUPTED = 4, 130
 
 
 class CommandLineError(GridError):
@@ -399,7 +407,45 @@ def _finish(args, name, before, res, extra=""):
           f"{res.seconds:.1f} s; wrote {args.output}")
     # folded simplices with no movable vertex (a boundary corner >= pi) cannot be repaired
     ok = res.converged and gj.count_folded(out, active_only=True) == 0
+    if getattr(res, "status", "") == "interrupted":
+        print("gridjax: interrupted; wrote the last completed iterate"
+              + (f"; resume with --resume --checkpoint {args.checkpoint}"
+                 if getattr(args, "checkpoint", None) else ""), file=sys.stderr)
+        return EXIT_INTERRUPTED
     return EXIT_OK if ok else EXIT_NOT_CONVERGED
+
+
+def _checkpoint_kw(args):
+    """solver options for --checkpoint / --resume (block_jacobi only)."""
+    ck = getattr(args, "checkpoint", None)
+    if ck is None:
+        if getattr(args, "resume", False):
+            raise CommandLineError("--resume needs --checkpoint FILE")
+        return {}
+    if args.solver != "block_jacobi":
+        raise CommandLineError(f"--checkpoint works with --solver block_jacobi, not "
+                               f"{args.solver!r}")
+    if args.checkpoint_every < 1:
+        raise CommandLineError(f"--checkpoint-every must be at least 1, got "
+                               f"{args.checkpoint_every}")
+    _check_out_file(ck, "--checkpoint")
+    if args.resume and not os.path.isfile(ck):
+        raise CommandLineError(f"--resume: the checkpoint {ck} does not exist")
+    return dict(checkpoint=ck, checkpoint_every=args.checkpoint_every, resume=args.resume)
+
+
+def _run_solver(args, name, before, call, extra=""):
+    """Run ``call()``; a NaN/inf energy writes the last finite iterate and exits 4."""
+    from .errors import NonFiniteEnergyError
+    try:
+        res = call()
+    except NonFiniteEnergyError as exc:
+        if exc.result is None:
+            raise
+        _finish(args, name, before, exc.result, extra)
+        print(f"gridjax: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_NONFINITE
+    return _finish(args, name, before, res, extra)
 
 
 def smooth_cmd(args) -> int:
@@ -408,14 +454,15 @@ def smooth_cmd(args) -> int:
     _check_out(args.output)
     mesh = _read(args.input)
     _require_unfolded(mesh, args.input)
+    ckw = _checkpoint_kw(args)
     prog = _progress(args)
     try:
-        res = gj.optimize(mesh, _functional(args.functional), solver=args.solver,
-                          tol=args.tol, max_iter=args.max_iter, progress=prog)
+        return _run_solver(args, "smooth", mesh, lambda: gj.optimize(
+            mesh, _functional(args.functional), solver=args.solver, tol=args.tol,
+            max_iter=args.max_iter, progress=prog, **ckw))
     finally:
         if prog is not None:
             prog.close()
-    return _finish(args, "smooth", mesh, res)
 
 
 def untangle_cmd(args) -> int:
@@ -426,12 +473,12 @@ def untangle_cmd(args) -> int:
     prog = _progress(args)
     fn = _functional(args.functional)
     try:
-        res = gj.untangle(mesh, fn, optimize=not args.no_optimize, solver=args.solver,
-                          tol=args.tol, barrier_iter=args.max_iter, progress=prog)
+        return _run_solver(args, "untangle", mesh, lambda: gj.untangle(
+            mesh, fn, optimize=not args.no_optimize, solver=args.solver, tol=args.tol,
+            barrier_iter=args.max_iter, progress=prog))
     finally:
         if prog is not None:
             prog.close()
-    return _finish(args, "untangle", mesh, res)
 
 
 def adapt_cmd(args) -> int:
@@ -442,16 +489,16 @@ def adapt_cmd(args) -> int:
     mesh = _read(args.input)
     check_control(control, mesh.points)
     _require_unfolded(mesh, args.input)
+    ckw = _checkpoint_kw(args)
     prog = _progress(args)
     try:
-        res = gj.optimize(mesh, _functional(args.functional, control, args.c_a, args.scale),
-                          solver=args.solver, tol=args.tol, max_iter=args.max_iter,
-                          progress=prog)
+        return _run_solver(args, "adapt", mesh, lambda: gj.optimize(
+            mesh, _functional(args.functional, control, args.c_a, args.scale),
+            solver=args.solver, tol=args.tol, max_iter=args.max_iter, progress=prog,
+            **ckw), extra=f"; control {args.control!r}, c_a {args.c_a:g}")
     finally:
         if prog is not None:
             prog.close()
-    return _finish(args, "adapt", mesh, res, extra=f"; control {args.control!r}, "
-                   f"c_a {args.c_a:g}")
 
 
 def quality_cmd(args) -> int:
@@ -524,10 +571,23 @@ def _iterative_options(sp, what):
     sp.add_argument("--quiet", action="store_true", help="no progress line on stderr")
 
 
+def _checkpoint_options(sp):
+    sp.add_argument("--checkpoint", metavar="FILE", help="save the solver state to FILE "
+                    "(.npz, atomically) every --checkpoint-every iterations and on Ctrl-C "
+                    "(block_jacobi)")
+    sp.add_argument("--checkpoint-every", type=int, default=1024, metavar="N",
+                    dest="checkpoint_every", help="iterations between checkpoints (rounded "
+                    "up to whole chunks of 64; default 1024)")
+    sp.add_argument("--resume", action="store_true", help="continue from --checkpoint FILE "
+                    "(same input and options; the result is bit-identical to an "
+                    "uninterrupted run)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="gridjax", description="Variational barrier grids with JAX.",
                 epilog="exit codes: 0 success, 1 not converged or still folded, 2 bad "
-                "input, 3 unexpected error")
+                "input, 3 unexpected error, 4 the energy became NaN/inf (OUT holds the last "
+                "finite iterate), 130 interrupted (OUT holds the last iterate)")
     p.add_argument("--debug", action="store_true",
                    help="show the traceback of an error")
     # accepted after the command too, without overriding a --debug given before it
@@ -559,6 +619,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "the unfolded mesh IN (boundary fixed) and write the result to OUT. "
                         "Exit 1 when the solver did not converge (OUT is still written).")
     _iterative_options(sm, "solver")
+    _checkpoint_options(sm)
     sm.set_defaults(func=smooth_cmd)
 
     un = sub.add_parser("untangle", parents=[dbg], help="unfold a folded mesh file, then "
@@ -578,6 +639,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "with --functional energy_density, the two-metric functional of 9.5) "
                         "for the control function f(x, y) given by --control, and write OUT.")
     _iterative_options(ad, "solver")
+    _checkpoint_options(ad)
     ad.add_argument("--control", required=True, metavar="EXPR",
                     help="f as an expression in x and y with jax.numpy functions, e.g. "
                     "'tanh(20*(x-0.5))' or 'where(x < 0.5, 0, 1)'; allowed: "
@@ -626,7 +688,7 @@ def main(argv=None) -> int:
         return int(args.func(args))
     except KeyboardInterrupt:
         print("gridjax: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except (GridError, OSError) as exc:
         error, code, msg = exc, EXIT_BAD_INPUT, _one_line(exc)
         if isinstance(exc, OSError):

@@ -345,23 +345,43 @@ def optimize_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progress=None,
         from ..sharding import shard
         x, prob, n_real = shard(x, prob, devices)
     done, parts, conv, stall = 0, [], False, False
-    while done < max_iter and not conv and not stall:
-        x, k, hist, c, s = _newton_chunk(x, prob, spec, jnp.asarray(max_iter - done),
-                                         jnp.asarray(tol, x.dtype), chunk=chunk,
-                                         cg_steps=cg_steps)
-        k, conv, stall = int(k), bool(c), bool(s)
-        h = np.asarray(hist)[:k]
-        parts.append(h)
-        done += k
-        if progress is not None and k:
-            progress({"iteration": done, "max_iter": max_iter, "stage": 2, "energy": h[-1, 0],
-                      "residual": h[-1, 1], "min_jacobian": h[-1, 3], "folded": int(h[-1, 5]),
-                      "seconds": time.perf_counter() - t0, "converged": conv})
+    status, bad_row = None, None
+    try:
+        while done < max_iter and not conv and not stall:
+            xn, k, hist, c, s = _newton_chunk(x, prob, spec, jnp.asarray(max_iter - done),
+                                              jnp.asarray(tol, x.dtype), chunk=chunk,
+                                              cg_steps=cg_steps)
+            k, c, s = int(k), bool(c), bool(s)
+            h = np.asarray(hist)[:k]
+            bad = np.flatnonzero(~np.isfinite(h[:, :2]).all(axis=1))
+            if bad.size or not bool(jnp.all(jnp.isfinite(xn))):
+                # NaN/inf energy: keep the chunk start (the last finite iterate)
+                k = int(bad[0]) + 1 if bad.size else max(k, 1)
+                parts, done, status, bad_row = parts + [h[:k]], done + k, "nonfinite", \
+                    done + k - 1
+                break
+            x, conv, stall, parts, done = xn, c, s, parts + [h], done + k
+            if progress is not None and k:
+                progress({"iteration": done, "max_iter": max_iter, "stage": 2,
+                          "energy": h[-1, 0], "residual": h[-1, 1],
+                          "min_jacobian": h[-1, 3], "folded": int(h[-1, 5]),
+                          "seconds": time.perf_counter() - t0, "converged": conv})
+    except KeyboardInterrupt:
+        status = "interrupted"
     hist = np.concatenate(parts) if parts else np.zeros((0, len(COLUMNS)))
     history = {c: hist[:, i] for i, c in enumerate(COLUMNS)}
     history["cg_steps"] = history.pop("eps")
     history["stage"] = np.full(hist.shape[0], 2)
     msg = "converged" if conv else "stalled" if stall else "max_iter reached"
-    return OptimizeResult(mesh.with_points(np.asarray(x)[:n_real]), conv, done, history, msg,
-                          "newton",
-                          time.perf_counter() - t0)
+    status = status or ("converged" if conv else "stalled" if stall else "max_iter")
+    if status == "interrupted":
+        msg = f"interrupted at iteration {done}"
+    elif status == "nonfinite":
+        msg = (f"the energy became non-finite at iteration {bad_row}; the grid of the last "
+               "finite chunk start is kept")
+    res = OptimizeResult(mesh.with_points(np.asarray(x)[:n_real]), conv, done, history, msg,
+                         "newton", time.perf_counter() - t0, status)
+    if status == "nonfinite":
+        from ..errors import NonFiniteEnergyError
+        raise NonFiniteEnergyError(msg, iteration=bad_row, result=res)
+    return res

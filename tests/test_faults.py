@@ -1,0 +1,211 @@
+"""Long runs survive faults: Ctrl-C, a NaN energy, checkpoints and bit-identical resume."""
+import os
+import subprocess
+import sys
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import gridjax as gj
+from gridjax import errors
+from gridjax.solvers import checkpoint as ck
+
+KW = dict(tol=1e-12, chunk=16)
+
+
+def square(n=9, noise=0.3, seed=0):
+    g = np.stack(np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n), indexing="ij"), -1)
+    m = gj.QuadMesh.structured(g)
+    if noise:
+        p = m.points.copy()
+        rng = np.random.default_rng(seed)
+        p[m.movable] += noise / (n - 1) * rng.uniform(-1, 1, (int(m.movable.sum()), 2))
+        m = m.with_points(p)
+    return m
+
+
+def tanh_control(x):
+    return jnp.tanh(10 * (x[:, 0] - 0.5))
+
+
+F = gj.functionals.adaptive(tanh_control, c_a=0.3)
+
+
+@pytest.fixture(scope="module")
+def mesh():
+    return square()
+
+
+@pytest.fixture(scope="module")
+def reference(mesh):
+    """An uninterrupted run of 160 iterations (10 chunks of 16)."""
+    return gj.optimize(mesh, F, max_iter=160, **KW)
+
+
+def interrupt_after(n_calls):
+    calls = []
+
+    def progress(p):
+        calls.append(p["iteration"])
+        if len(calls) == n_calls:
+            raise KeyboardInterrupt
+    return progress, calls
+
+
+def same_history(a, b):
+    assert a.keys() == b.keys()
+    for k in a:
+        assert np.array_equal(a[k], b[k], equal_nan=True), k
+
+
+def test_same_input_same_bits_run_to_run(mesh, reference):
+    again = gj.optimize(mesh, F, max_iter=160, **KW)
+    assert np.array_equal(again.mesh.points, reference.mesh.points)
+    same_history(again.history, reference.history)
+    assert reference.iterations == 160 and reference.status == "max_iter"
+
+
+def test_ctrl_c_returns_last_completed_iterate(mesh, reference):
+    pts = mesh.points.copy()
+    progress, calls = interrupt_after(3)
+    res = gj.optimize(mesh, F, max_iter=160, progress=progress, **KW)
+    assert calls == [16, 32, 48]
+    assert res.status == "interrupted" and not res.converged
+    assert res.message == "interrupted at iteration 48" and res.iterations == 48
+    assert gj.is_unfolded(res.mesh)
+    # the iterate of an uninterrupted 48-iteration run, and its history prefix
+    short = gj.optimize(mesh, F, max_iter=48, **KW)
+    assert np.array_equal(res.mesh.points, short.mesh.points)
+    assert np.array_equal(res.history["energy"], reference.history["energy"][:48])
+    assert np.array_equal(mesh.points, pts)                 # input untouched
+
+
+def test_nan_in_control_mid_run_names_iteration(mesh, reference):
+    # NaN as soon as node 40 has moved 90% of the way to where it ends up
+    x0, x1 = mesh.points[40, 0], reference.mesh.points[40, 0]
+    thr = x0 + 0.9 * (x1 - x0)
+    sgn = np.sign(x1 - x0)
+
+    def nan_control(x):
+        return jnp.where((x[40, 0] - thr) * sgn > 0, jnp.nan, tanh_control(x))
+
+    with pytest.raises(errors.NonFiniteEnergyError) as info:
+        gj.optimize(mesh, gj.functionals.adaptive(nan_control, c_a=0.3), max_iter=160,
+                    **KW)
+    e = info.value
+    k = e.iteration
+    assert isinstance(e, gj.GridError) and 1 < k < 160
+    assert f"at iteration {k}" in str(e)
+    res = e.result
+    assert res.status == "nonfinite" and not res.converged
+    assert np.isnan(res.history["energy"][k]) and np.isfinite(res.history["energy"][:k]).all()
+    assert np.isfinite(res.mesh.points).all() and gj.is_unfolded(res.mesh)
+    # the grid kept is the k-th iterate of the run without NaN: nothing moved after it
+    assert np.array_equal(res.mesh.points, gj.optimize(mesh, F, max_iter=k, **KW).mesh.points)
+
+
+def test_checkpoint_resume_is_bit_identical(mesh, reference, tmp_path):
+    path = tmp_path / "run.npz"
+    progress, _ = interrupt_after(5)
+    part = gj.optimize(mesh, F, max_iter=160, progress=progress, checkpoint=path,
+                       checkpoint_every=32, **KW)
+    assert part.status == "interrupted" and "saved to" in part.message
+    st = ck.load(path)
+    assert st["iteration"] == 80 and st["stage"] == 2 and not st["done"]
+    assert np.array_equal(st["points"], part.mesh.points)
+    assert not [f for f in os.listdir(tmp_path) if f != "run.npz"]   # no temp files left
+    res = gj.optimize(mesh, F, max_iter=160, checkpoint=path, resume=True, **KW)
+    assert res.iterations == 160
+    assert np.array_equal(res.mesh.points, reference.mesh.points)
+    same_history(res.history, reference.history)
+
+
+def test_checkpoint_guards(mesh, tmp_path):
+    path = tmp_path / "run.npz"
+    gj.optimize(mesh, F, max_iter=32, checkpoint=path, checkpoint_every=16, **KW)
+    with pytest.raises(errors.CheckpointError, match="option 'tol'"):
+        gj.optimize(mesh, F, max_iter=32, checkpoint=path, resume=True, tol=1e-6, chunk=16)
+    other = square(seed=1)
+    with pytest.raises(errors.CheckpointError, match="another run"):
+        gj.optimize(other, F, max_iter=32, checkpoint=path, resume=True, **KW)
+    with pytest.raises(errors.CheckpointError, match="no such file"):
+        gj.optimize(mesh, F, checkpoint=tmp_path / "none.npz", resume=True, **KW)
+    (tmp_path / "bad.npz").write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(errors.CheckpointError, match="cannot read"):
+        gj.optimize(mesh, F, checkpoint=tmp_path / "bad.npz", resume=True, **KW)
+    with pytest.raises(gj.GridError, match="checkpoint_every"):
+        gj.optimize(mesh, F, checkpoint=path, checkpoint_every=0, **KW)
+
+
+def test_newton_and_untangle_ctrl_c(mesh):
+    progress, _ = interrupt_after(1)
+    res = gj.optimize(mesh, solver="newton", max_iter=50, progress=progress, tol=1e-12,
+                      chunk=2)
+    assert res.status == "interrupted" and res.message == "interrupted at iteration 2"
+    assert res.iterations == 2 and gj.is_unfolded(res.mesh)
+    swan = gj.domains.structured("swan3", (11, 11))
+    progress, _ = interrupt_after(1)
+    res = gj.untangle(swan, progress=progress)
+    n = res.iterations
+    assert res.status == "interrupted" and f"interrupted at iteration {n} (stage 0" in res.message
+    assert (res.history["stage"] == 0).all() and len(res.history["energy"]) == n > 0
+
+
+# -- the command line ----------------------------------------------------------
+def cli(*args, env=None):
+    return subprocess.run([sys.executable, "-m", "gridjax.cli", *map(str, args)],
+                          capture_output=True, text=True, timeout=600, env=env)
+
+
+def test_cli_ctrl_c_checkpoint_and_resume(tmp_path, monkeypatch, capsys, request):
+    from gridjax import cli as cli_mod
+    cache = request.config.cache.mkdir("gridjax-jax-cache") if request.config.cache \
+        else tmp_path / "cache"
+    env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(cache),
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
+    src, ckp = tmp_path / "in.vtu", tmp_path / "ck.npz"
+    gj.io.write(src, square())
+    args = ["smooth", src, None, "--max-iter", "640", "--tol", "1e-14",
+            "--checkpoint", ckp, "--checkpoint-every", "64"]
+    # Ctrl-C in-process at the 3rd progress report (iteration 192)
+    n = []
+
+    def fake_call(self, p):
+        n.append(p["iteration"])
+        if len(n) == 3:
+            raise KeyboardInterrupt
+    monkeypatch.setattr(cli_mod.Progress, "__call__", fake_call)
+    rc = cli_mod.main([str(a) for a in args[:2] + [tmp_path / "part.vtu"] + args[3:]])
+    err = capsys.readouterr().err
+    assert rc == cli_mod.EXIT_INTERRUPTED == 130, err
+    assert "interrupted" in err and "--resume" in err
+    part = gj.io.read(tmp_path / "part.vtu")
+    assert gj.is_unfolded(part) and ck.load(ckp)["iteration"] == 192
+    r = cli(*args[:2], tmp_path / "resumed.vtu", *args[3:], "--resume", "--quiet", env=env)
+    assert r.returncode in (0, 1), r.stderr
+    # the same run uninterrupted, in this process: the same bits
+    full = gj.optimize(gj.io.read(src), max_iter=640, tol=1e-14)
+    assert r.returncode == (0 if full.converged else 1)
+    b = gj.io.read(tmp_path / "resumed.vtu")
+    assert np.array_equal(full.mesh.points, b.points)
+    assert not np.array_equal(full.mesh.points, part.points)
+    # --resume without a checkpoint, or with another solver: one-line exit 2
+    assert cli_mod.main(["smooth", str(src), str(tmp_path / "x.vtu"), "--resume"]) == 2
+    assert cli_mod.main(["smooth", str(src), str(tmp_path / "x.vtu"), "--solver", "newton",
+                         "--checkpoint", str(ckp)]) == 2
+    assert "--checkpoint works with --solver block_jacobi" in capsys.readouterr().err
+
+
+def test_cli_nan_mid_run_writes_last_finite_grid_exit_4(tmp_path, capsys):
+    from gridjax.cli import EXIT_NONFINITE, main
+    src, out = tmp_path / "sq.vtu", tmp_path / "out.vtu"
+    gj.io.write(src, square(noise=0))
+    # finite on every start node; NaN once a node enters 0.55 < x < 0.6
+    rc = main(["adapt", str(src), str(out), "--control",
+               "tanh(20*(x-0.5)) + 0*log((x-0.55)*(x-0.6))", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == EXIT_NONFINITE == 4
+    assert "non-finite" in err and "at iteration" in err
+    m = gj.io.read(out)
+    assert np.isfinite(m.points).all() and gj.is_unfolded(m)
