@@ -11,7 +11,7 @@ from . import assemble, cells, domains, errors, fd, functionals, io, plot  # noq
 from .cells import (corner_jacobians, corner_triangles, count_folded,  # noqa: E402
                     folded_cells, is_unfolded, min_jacobian, simplices)
 from .errors import GridError  # noqa: E402
-from .mesh import LineMesh, Mesh, QuadMesh, TetMesh, TriMesh, cell_number, node_number  # noqa: E402
+from .mesh import LineMesh, Mesh, MixedMesh, QuadMesh, TetMesh, TriMesh, cell_number, node_number  # noqa: E402,E501
 from .solvers import OptimizeResult, optimize, untangle  # noqa: E402
 from . import solvers  # noqa: E402
 from . import implicit  # noqa: E402
@@ -22,7 +22,7 @@ from .adapt import AdaptResult, adapt  # noqa: E402
 __version__ = "0.1.0"
 
 __all__ = [
-    "GridError", "Mesh", "LineMesh", "QuadMesh", "TriMesh", "TetMesh", "node_number", "cell_number",
+    "GridError", "Mesh", "LineMesh", "QuadMesh", "TriMesh", "TetMesh", "MixedMesh", "node_number", "cell_number",
     "simplices", "corner_triangles", "corner_jacobians", "min_jacobian", "is_unfolded",
     "count_folded", "folded_cells", "optimize", "untangle", "OptimizeResult", "optimal_points",
     "implicit", "quality", "adapt", "AdaptResult",

@@ -86,6 +86,8 @@ def simplices(mesh: Mesh) -> Simplices:
     """Decompose ``mesh`` into weighted simplices with their reference shapes."""
     cells = mesh.cells
     m = cells.shape[0]
+    if mesh.cell_type == "mixed":
+        return _mixed_simplices(mesh)
     if mesh.cell_type == "quad":
         nodes = corner_triangles(cells).reshape(-1, 3)
         cell = np.repeat(np.arange(m), 4)
@@ -97,6 +99,43 @@ def simplices(mesh: Mesh) -> Simplices:
     ref = np.broadcast_to(REFERENCE[mesh.cell_type], (nodes.shape[0],) +
                           REFERENCE[mesh.cell_type].shape)
     return Simplices(nodes, cell, weight, ref)
+
+
+def _mixed_simplices(mesh) -> Simplices:
+    """Quads' corner triangles (weight 1/4, square reference), then the triangles
+    (weight 1, equilateral reference); ``cell`` holds the mixed cell ids."""
+    nq = mesh.n_quads
+    q = corner_triangles(mesh.quads).reshape(-1, 3)
+    t = mesh.triangles
+    nodes = np.concatenate([q, t])
+    cell = np.concatenate([np.repeat(np.arange(nq), 4), np.arange(nq, mesh.n_cells)])
+    weight = np.concatenate([np.full(len(q), 0.25), np.ones(len(t))])
+    ref = np.concatenate([np.broadcast_to(REFERENCE["quad"], (len(q), 2, 2)),
+                          np.broadcast_to(REFERENCE["triangle"], (len(t), 2, 2))])
+    return Simplices(nodes, cell, weight, ref)
+
+
+def metric_owners(mesh, simp: Simplices):
+    """Nodes whose adaptive metric a simplex averages, and nodes it gives its
+    nodal derivative to (5.19, 5.3.4): a quad's corner triangle uses its corner
+    node only, a triangle or tetrahedron all its vertices.
+
+    Returns ``(metric_nodes, deriv_owners)``, equal except in a
+    :class:`~gridjax.mesh.MixedMesh`, where both are (S, 3): a corner triangle's
+    metric row repeats its corner (the mean is the corner's metric) and its
+    derivative row pads the corner with ``n_nodes`` (dropped by ``segment_sum``).
+    """
+    if mesh.cell_type == "quad":
+        own = simp.nodes[:, :1]
+        return own, own
+    if mesh.cell_type != "mixed":
+        return simp.nodes, simp.nodes
+    corner = np.arange(len(simp)) < 4 * mesh.n_quads
+    c0 = simp.nodes[:, :1]
+    metric = np.where(corner[:, None], c0, simp.nodes)
+    deriv = np.where(corner[:, None], np.c_[c0, np.full((len(simp), 2), mesh.n_nodes)],
+                     simp.nodes)
+    return metric, deriv
 
 
 def edge_matrices(x, nodes):
@@ -128,8 +167,15 @@ def _jacobians_np(mesh: Mesh):
 
 def corner_jacobians(mesh: Mesh) -> np.ndarray:
     """Per cell, the discrete Jacobians of its simplices: (m, 4) J_k for quads
-    (3.9)/(3.10), (m, 1) for triangles and tetrahedra."""
+    (3.9)/(3.10), (m, 1) for triangles and tetrahedra; (m, 4) for a
+    :class:`~gridjax.mesh.MixedMesh`, a triangle's row [J, inf, inf, inf]."""
     s, j = _jacobians_np(mesh)
+    if mesh.cell_type == "mixed":       # triangles' rows padded with +inf
+        out = np.full((mesh.n_cells, 4), np.inf)
+        nq = mesh.n_quads
+        out[:nq] = j[:4 * nq].reshape(nq, 4)
+        out[nq:, 0] = j[4 * nq:]
+        return out
     return j.reshape(mesh.n_cells, -1)
 
 

@@ -82,7 +82,7 @@ import numpy as np
 
 from .errors import (EmptyMeshError, GridError, MeshFileError, NonFiniteError,  # noqa: F401
                      ShapeError, UnsupportedMeshError)
-from .mesh import Mesh, QuadMesh, TetMesh, TriMesh, boundary_edges
+from .mesh import Mesh, MixedMesh, QuadMesh, TetMesh, TriMesh, boundary_edges
 
 __all__ = ["write", "read", "standard_cell_data", "MeshFileError", "MeshFileNotFoundError",
            "UnsupportedMeshError", "FORMATS"]
@@ -94,7 +94,7 @@ class MeshFileNotFoundError(FileNotFoundError, MeshFileError):
 
 
 _RESERVED = ("fixed", "i", "j")
-_MESH_TYPES = {"quad": QuadMesh, "triangle": TriMesh, "tetra": TetMesh}
+_MESH_TYPES = {"quad": QuadMesh, "triangle": TriMesh, "tetra": TetMesh, "mixed": MixedMesh}
 _DIM = {"vertex": 0, "line": 1, "line3": 1, "triangle": 2, "triangle6": 2,
         "triangle7": 2, "quad": 2, "quad8": 2, "quad9": 2, "polygon": 2,
         "tetra": 3, "tetra10": 3, "hexahedron": 3, "hexahedron20": 3,
@@ -407,9 +407,27 @@ def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None
                 d[name] = _gmsh_ascii(a) if not binary else a.astype(np.float64)
         zeros = np.zeros(mesh.n_cells, dtype=np.int64)
         cdata.setdefault("gmsh:physical", zeros)
-        cdata.setdefault("gmsh:geometrical", zeros)
-    out = meshio.Mesh(pts, [(mesh.cell_type, mesh.cells)], point_data=pdata,
-                      cell_data={k: [v] for k, v in cdata.items()})
+        if mesh.cell_type == "mixed" and len(mesh.blocks()) > 1:
+            # Gmsh 4.1 needs one entity per element block, and meshio takes the
+            # entities from the nodes' (dim, tag): the quads are surface 1, the
+            # triangles surface 2, which owns the last node only (nodes are
+            # written entity by entity, so this keeps their order)
+            cdata.setdefault("gmsh:geometrical", np.where(mesh.is_quad, 1, 2))
+            if fmt == "gmsh":
+                tags = np.ones(mesh.n_nodes, np.int64)
+                tags[-1] = 2
+                pdata["gmsh:dim_tags"] = np.stack([np.full(mesh.n_nodes, 2), tags], 1)
+        else:
+            cdata.setdefault("gmsh:geometrical", zeros)
+    if mesh.cell_type == "mixed":
+        # one meshio block per cell type, quads first (MixedMesh's own order)
+        blocks = mesh.blocks()
+        cuts = np.cumsum([len(c) for _, c in blocks])[:-1]
+        out = meshio.Mesh(pts, blocks, point_data=pdata,
+                          cell_data={k: np.split(v, cuts) for k, v in cdata.items()})
+    else:
+        out = meshio.Mesh(pts, [(mesh.cell_type, mesh.cells)], point_data=pdata,
+                          cell_data={k: [v] for k, v in cdata.items()})
     kw = {} if binary is None else {"binary": bool(binary)}
 
     def write_into(tmp):
@@ -449,13 +467,18 @@ def _cell_blocks(m, path):
                              f"{', '.join(sorted({c.type for _, c in blocks}))})")
     keep = [(k, c) for (k, c), d in zip(blocks, dims) if d == top]
     types = sorted({c.type for _, c in keep})
+    if types == ["quad", "triangle"]:
+        # a MixedMesh keeps its quads first: stable reorder of the blocks
+        keep = [b for b in keep if b[1].type == "quad"] + \
+            [b for b in keep if b[1].type == "triangle"]
+        return "mixed", keep, top
     if len(types) > 1:
         counts = " and ".join(f"{sum(len(c.data) for _, c in keep if c.type == t)} {t}"
                               for t in types)
         raise UnsupportedMeshError(
-            f"{path}: mixed meshes are not supported yet: the file has {counts} "
-            f"cells ({top}D cells of more than one type); split the mesh by cell type "
-            "(e.g. convert the quads to triangles) before reading it")
+            f"{path}: this mix of cell types is not supported: the file has {counts} "
+            f"cells ({top}D cells of more than one type); gridjax reads quads mixed "
+            "with triangles (a MixedMesh) and meshes of one cell type")
     if types[0] not in _MESH_TYPES:
         raise UnsupportedMeshError(f"{path}: cell type {types[0]!r} is not supported "
                                    f"(supported: {', '.join(_MESH_TYPES)})")
@@ -555,6 +578,31 @@ def _group_nodes(m, path, groups, top):
     return np.unique(np.concatenate(nodes)).astype(np.int64)
 
 
+@contextlib.contextmanager
+def _gmsh22_cell_data_fix(fam):
+    """meshio 5.3's Gmsh 2.2 reader splits element data by ``len`` of its
+    (type, array) tuples, i.e. after 2 cells, so a file with more than one cell
+    block (a MixedMesh) and cell data fails to read; split by block lengths."""
+    mod = None
+    if fam == "gmsh":
+        with contextlib.suppress(ImportError):
+            from meshio.gmsh import _gmsh22 as mod
+    if mod is None or not hasattr(mod, "cell_data_from_raw"):
+        yield
+        return
+    orig = mod.cell_data_from_raw
+
+    def fixed(cells, raw):
+        cs = np.cumsum([len(c[1]) if isinstance(c, tuple) else len(c) for c in cells])[:-1]
+        return {name: np.split(d, cs) for name, d in raw.items()}
+
+    mod.cell_data_from_raw = fixed
+    try:
+        yield
+    finally:
+        mod.cell_data_from_raw = orig
+
+
 def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=None):
     """Read a mesh written by :func:`write` or by any tool meshio understands.
 
@@ -624,7 +672,7 @@ def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=
     try:
         # meshio prints its parse errors and then calls sys.exit(1)
         with warnings.catch_warnings(), contextlib.redirect_stdout(out), \
-                contextlib.redirect_stderr(err):
+                contextlib.redirect_stderr(err), _gmsh22_cell_data_fix(fam):
             warnings.simplefilter("ignore")
             m = meshio.read(path, file_format=fmt)
     except (Exception, SystemExit) as exc:  # noqa: BLE001 - meshio raises many kinds
@@ -656,7 +704,13 @@ def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=
                                     f"{name!r} does not match the {len(c.data)} "
                                     f"{c.type} cells")
     ctype, blocks, top = _cell_blocks(m, path)
-    cells = np.concatenate([np.asarray(c.data) for _, c in blocks])
+    if ctype == "mixed":
+        cells = np.concatenate([
+            np.asarray(c.data) if c.type == "quad" else
+            np.c_[np.asarray(c.data), np.full(len(c.data), -1, np.int64)]
+            for _, c in blocks])
+    else:
+        cells = np.concatenate([np.asarray(c.data) for _, c in blocks])
     bad = ~np.isfinite(pts).all(axis=1)
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
@@ -705,8 +759,12 @@ def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=
         base = mask
         if base is None:
             base = np.ones(n, bool)
-            base[cells.ravel()] = False                      # unused nodes fixed
-            base[boundary_edges(np.asarray(cells, np.int64), cls.facets).ravel()] = True
+            c64 = np.asarray(cells, np.int64)
+            base[c64[c64 >= 0]] = False                      # unused nodes fixed
+            if ctype == "mixed":
+                base[MixedMesh._boundary_edges(c64).ravel()] = True
+            else:
+                base[boundary_edges(c64, cls.facets).ravel()] = True
         mask = base.copy()
         mask[_group_nodes(m, path, fixed_groups, top)] = True
     shape = None

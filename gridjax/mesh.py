@@ -316,3 +316,179 @@ class LineMesh(Mesh):
         """n nodes on [a, b], ends fixed."""
         x = np.linspace(a, b, n)[:, None]
         return cls(x, np.stack([np.arange(n - 1), np.arange(1, n)], 1))
+
+
+#: edges of a quad and of a triangle in local numbering
+_QUAD_EDGES = np.array([[0, 1], [1, 2], [2, 3], [3, 0]])
+_TRI_EDGES = np.array([[0, 1], [1, 2], [2, 0]])
+
+
+class MixedMesh(Mesh):
+    """Quadrilaterals and triangles in one 2D mesh.
+
+    ``cells`` is (m, 4) int: the quads first (four counter-clockwise nodes), then
+    the triangles (three counter-clockwise nodes and -1 in the last column).
+    Keeping the two blocks in that order is what every mesh file can store
+    (meshio cell blocks; Gmsh 2.2 groups elements by type), so cell data keep
+    their rows through :func:`gridjax.io.write` / :func:`gridjax.io.read`.
+    Build one with :meth:`from_blocks`; ``mesh.quads`` (mq, 4) and
+    ``mesh.triangles`` (mt, 3) are the blocks, ``mesh.is_quad`` (m,) the mask.
+
+    Validation is that of the other meshes (node ids, repeated nodes, a mesh
+    numbered clockwise throughout is reversed with a warning), and the default
+    ``fixed`` mask is the nodes of the edges used by one cell.  The simplex
+    decomposition (:func:`gridjax.cells.simplices`) is the four corner triangles
+    of each quad (weight 1/4, square reference) followed by the triangles
+    (weight 1, equilateral reference).
+    """
+
+    nodes_per_cell = 4
+    cell_type = "mixed"
+
+    def __post_init__(self):
+        pts = _as_points(self.points, self.dim)
+        cells = self._as_mixed_cells(self.cells, pts.shape[0])
+        if self.shape is not None:
+            raise ShapeError("a MixedMesh is unstructured: shape must be None")
+        if self.reorient:
+            cells = self._orient(pts, cells)
+        used = np.zeros(pts.shape[0], bool)
+        c = cells.ravel()
+        used[c[c >= 0]] = True
+        if self.fixed is None:
+            fixed = np.zeros(pts.shape[0], bool)
+            fixed[self._boundary_edges(cells).ravel()] = True
+            fixed |= ~used
+        else:
+            fixed = np.asarray(self.fixed)
+            if fixed.dtype != np.bool_:
+                raise ShapeError(f"fixed must be a boolean mask, got dtype {fixed.dtype}")
+            if fixed.shape != (pts.shape[0],):
+                raise ShapeError(
+                    f"fixed must have shape ({pts.shape[0]},), got {fixed.shape}")
+            fixed = fixed.copy()
+        for a in (pts, cells, fixed):
+            a.setflags(write=False)
+        object.__setattr__(self, "points", pts)
+        object.__setattr__(self, "cells", cells)
+        object.__setattr__(self, "fixed", fixed)
+
+    # -- construction ------------------------------------------------------
+    @classmethod
+    def from_blocks(cls, points, quads=None, triangles=None, fixed=None,
+                    reorient=True) -> "MixedMesh":
+        """From a (mq, 4) quad block and a (mt, 3) triangle block (either may be
+        empty); cell ids are the quads' 0..mq-1, then the triangles'."""
+        q = np.zeros((0, 4), np.int64) if quads is None else np.asarray(quads)
+        t = np.zeros((0, 3), np.int64) if triangles is None else np.asarray(triangles)
+        for name, a, k in (("quads", q, 4), ("triangles", t, 3)):
+            if a.size and not np.issubdtype(a.dtype, np.integer):
+                raise ShapeError(f"{name} must be an integer array, got dtype {a.dtype}")
+            if a.ndim != 2 or (a.size and a.shape[1] != k):
+                raise ShapeError(f"{name} must have shape (m, {k}), got {a.shape}")
+        q = q.reshape(-1, 4).astype(np.int64)
+        t = t.reshape(-1, 3).astype(np.int64)
+        cells = np.concatenate([q, np.c_[t, np.full(len(t), -1, np.int64)]])
+        return cls(points, cells, fixed=fixed, reorient=reorient)
+
+    @staticmethod
+    def _as_mixed_cells(cells, n_nodes):
+        arr = np.asarray(cells)
+        if arr.size == 0:
+            raise EmptyMeshError("mesh has no cells")
+        if not np.issubdtype(arr.dtype, np.integer):
+            raise ShapeError(f"cells must be an integer array, got dtype {arr.dtype}")
+        if arr.ndim != 2 or arr.shape[1] != 4:
+            raise ShapeError("MixedMesh cells must have shape (m, 4) (triangles padded "
+                             f"with -1 in the last column), got {arr.shape}")
+        arr = np.array(arr, dtype=np.int64)
+        tri = arr[:, 3] == -1
+        bad = (arr >= n_nodes) | ((arr < 0) & ~(tri[:, None] & (np.arange(4) == 3)))
+        if bad.any():
+            c, v = np.argwhere(bad)[0]
+            raise CellIndexError(
+                f"cell {c} references node {arr[c, v]}, but the mesh has nodes "
+                f"0..{n_nodes - 1} (only a triangle's last column may be -1)")
+        late = np.flatnonzero(~tri[1:] & tri[:-1])
+        if late.size:
+            raise ShapeError(
+                f"cell {late[0] + 1} is a quad after triangle cell {late[0]}: a "
+                "MixedMesh stores its quads first, then its triangles (use "
+                "MixedMesh.from_blocks)")
+        srt = np.sort(np.where(arr < 0, -1 - np.arange(4), arr), axis=1)
+        dup = (srt[:, 1:] == srt[:, :-1]).any(axis=1)
+        if dup.any():
+            c = np.flatnonzero(dup)[0]
+            raise CellIndexError(f"cell {c} repeats a node: {arr[c][arr[c] >= 0].tolist()}")
+        return arr
+
+    # -- blocks ------------------------------------------------------------
+    @property
+    def is_quad(self) -> np.ndarray:
+        return self.cells[:, 3] >= 0
+
+    @property
+    def n_quads(self) -> int:
+        return int(self.is_quad.sum())
+
+    @property
+    def quads(self) -> np.ndarray:
+        return self.cells[: self.n_quads]
+
+    @property
+    def triangles(self) -> np.ndarray:
+        return self.cells[self.n_quads:, :3]
+
+    def blocks(self):
+        """[("quad", (mq, 4)), ("triangle", (mt, 3))], empty blocks left out."""
+        return [(t, c) for t, c in (("quad", self.quads), ("triangle", self.triangles))
+                if len(c)]
+
+    def polygons(self) -> np.ndarray:
+        """(m, 4) node ids with a triangle's -1 replaced by its third node: the
+        cells as (possibly degenerate) quadrilateral polygons, for drawing."""
+        c = self.cells
+        return np.where(c < 0, c[:, 2:3], c)
+
+    def edges(self):
+        """(E, 2) directed edges of every cell and the cell (E,) each belongs to."""
+        nq = self.n_quads
+        e = np.concatenate([self.quads[:, _QUAD_EDGES].reshape(-1, 2),
+                            self.triangles[:, _TRI_EDGES].reshape(-1, 2)])
+        owner = np.concatenate([np.repeat(np.arange(nq), 4),
+                                np.repeat(np.arange(nq, self.n_cells), 3)])
+        return e, owner
+
+    @staticmethod
+    def _boundary_edges(cells):
+        quad = cells[:, 3] >= 0
+        e = np.concatenate([cells[quad][:, _QUAD_EDGES].reshape(-1, 2),
+                            cells[~quad][:, _TRI_EDGES].reshape(-1, 2)])
+        key = np.sort(e, axis=1)
+        _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        return e[cnt[inv.ravel()] == 1]
+
+    def boundary_nodes(self) -> np.ndarray:
+        return np.unique(self._boundary_edges(self.cells))
+
+    # -- orientation -------------------------------------------------------
+    @classmethod
+    def _signed_measure(cls, pts, cells):
+        """Shoelace areas; a triangle's -1 is its first node again (zero edge)."""
+        c = np.where(cells < 0, cells[:, :1], cells)
+        return Mesh._signed_measure(pts, c)
+
+    @classmethod
+    def _reverse(cls, cells):
+        return np.where((cells[:, 3] >= 0)[:, None], cells[:, ::-1],
+                        cells[:, [2, 1, 0, 3]]).copy()
+
+    def with_points(self, points) -> "MixedMesh":
+        return MixedMesh(np.asarray(points), self.cells, fixed=self.fixed, reorient=False)
+
+    def with_fixed(self, fixed) -> "MixedMesh":
+        return MixedMesh(self.points, self.cells, fixed=np.asarray(fixed), reorient=False)
+
+    def __repr__(self):
+        return (f"MixedMesh(n_nodes={self.n_nodes}, quads={self.n_quads}, "
+                f"triangles={self.n_cells - self.n_quads}, movable={int(self.movable.sum())})")

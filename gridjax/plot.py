@@ -40,9 +40,15 @@ def _new_figure(figsize):
     return fig
 
 
+def _polygons(mesh: Mesh) -> np.ndarray:
+    """Cells as polygon node rows: a MixedMesh's triangles repeat their third
+    node (a degenerate quad draws the same triangle)."""
+    return mesh.polygons() if mesh.cell_type == "mixed" else mesh.cells
+
+
 def _edges(mesh: Mesh) -> np.ndarray:
     """Unique undirected edges (E, 2) of all cells."""
-    c = mesh.cells
+    c = _polygons(mesh)
     k = c.shape[1]
     if mesh.cell_type == "tetra":
         pairs = np.array([[0, 1], [1, 2], [2, 0], [0, 3], [1, 3], [2, 3]])
@@ -50,6 +56,7 @@ def _edges(mesh: Mesh) -> np.ndarray:
         pairs = np.stack([np.arange(k), (np.arange(k) + 1) % k], axis=1)
     e = c[:, pairs].reshape(-1, 2)
     e = np.sort(e, axis=1)
+    e = e[e[:, 0] != e[:, 1]]             # the padded edge of a mixed mesh's triangle
     key = np.unique(e[:, 0] * np.int64(mesh.n_nodes) + e[:, 1])
     return np.stack([key // mesh.n_nodes, key % mesh.n_nodes], axis=1)
 
@@ -109,7 +116,7 @@ def plot_mesh(mesh: Mesh, ax=None, *, folded: bool = True, color="k", linewidth=
             pc = Poly3DCollection(polys, facecolors=folded_color, edgecolors=folded_color,
                                   alpha=0.5)
         else:
-            polys = pts[mesh.cells[bad]]                       # (k, nodes, 2)
+            polys = pts[_polygons(mesh)[bad]]                  # (k, nodes, 2)
             # drawn above the edges with a thick outline: folded cells are often
             # slivers that a fill alone would not show
             pc = PolyCollection(polys, facecolors=folded_color, edgecolors=folded_color,
@@ -307,7 +314,7 @@ def plot_quality(mesh: Mesh, measure="shape", ax=None, cmap="viridis", *, vmin=N
         ax = fig.add_subplot()
     cm = mpl.colormaps[cmap] if isinstance(cmap, str) else cmap
     cm = cm.with_extremes(bad=bad_color)
-    pc = PolyCollection(mesh.points[mesh.cells], cmap=cm, edgecolors="none")
+    pc = PolyCollection(mesh.points[_polygons(mesh)], cmap=cm, edgecolors="none")
     pc.set_array(np.ma.masked_invalid(values))
     finite = values[np.isfinite(values)]
     if finite.size:
@@ -367,8 +374,9 @@ def plot_quality_histogram(mesh: Mesh, measures=None, path=None, *, bins=40, dpi
             else:
                 ax.hist(f, bins=bins, range=(lo, hi) if hi > lo else (lo - 0.5, lo + 0.5),
                         color="tab:blue")
-        ideal = quality.IDEAL.get(name, (None, None))[k]
-        if ideal is not None:
+        ideals = quality.IDEAL.get(name, (None, None))
+        ideals = set(ideals) if mesh.cell_type == "mixed" else {ideals[k]}
+        for ideal in ideals - {None}:        # a mixed mesh: the quad and triangle ideals
             ax.axvline(ideal, color="k", ls="--", lw=0.8)
         t = _QUALITY_LABELS.get(name, name)
         if (~ok).any():
@@ -386,3 +394,136 @@ def plot_quality_histogram(mesh: Mesh, measures=None, path=None, *, bins=40, dpi
 
 
 __all__ += ["plot_quality", "plot_quality_histogram", "QUALITY_GID"]
+
+
+# -- the barrier surface of Fig. 4.2 -------------------------------------------
+#: gid of the colour mesh of energy values drawn by :func:`barrier_surface`
+BARRIER_GID = "gridjax-barrier"
+
+
+def fig42_mesh():
+    """The 3 x 3 grid of Fig. 4.2: one movable node (id 4, the centre) whose set of
+    convex grids D is the unit square with corners at the mid-side nodes (2,1),
+    (3,2), (2,3), (1,2) -- the uniform grid of a square rotated by 45 degrees."""
+    from .mesh import QuadMesh
+    s = np.linspace(-0.5, 0.5, 3)
+    g = np.stack(np.meshgrid(s, s, indexing="ij"), -1) * np.sqrt(2.0)
+    c = np.cos(np.pi / 4)
+    g = g @ np.array([[c, -c], [c, c]]).T + 0.5
+    g[1, 1] = (0.5, 0.5)
+    return QuadMesh.structured(g)
+
+
+def barrier_values(mesh: Mesh, node: int, xs, ys, functional=None) -> np.ndarray:
+    """The discrete functional I^h with node ``node`` moved to every (xs[i], ys[j]):
+    an (len(ys), len(xs)) array (rows = y), +inf where the grid is folded (the
+    barrier, Theorem 4.1) -- the values of Fig. 4.2.  One jitted, vmapped call
+    of :func:`gridjax.assemble.energy` (the library's energy, active simplices)."""
+    import jax
+    import jax.numpy as jnp
+
+    from . import assemble as asm
+    from . import functionals as F
+    if not isinstance(mesh, Mesh):
+        raise ShapeError(f"barrier_values expects a gridjax Mesh, got {type(mesh).__name__}")
+    if mesh.dim != 2:
+        raise ShapeError(f"barrier_values needs a 2D mesh, got dim {mesh.dim}")
+    node = int(node)
+    if not 0 <= node < mesh.n_nodes:
+        raise ShapeError(f"node {node} does not exist (the mesh has nodes "
+                         f"0..{mesh.n_nodes - 1})")
+    functional = F.harmonic() if functional is None else functional
+    prob, spec = asm.build(mesh, functional)
+    xs = np.asarray(xs, np.float64).reshape(-1)
+    ys = np.asarray(ys, np.float64).reshape(-1)
+    X, Y = np.meshgrid(xs, ys)
+    P = jnp.asarray(np.stack([X.ravel(), Y.ravel()], 1))
+    x0 = jnp.asarray(mesh.points)
+
+    @jax.jit
+    def energies(P):
+        return jax.vmap(lambda p: asm.energy(x0.at[node].set(p), prob, spec))(P)
+
+    E = np.asarray(energies(P)).reshape(X.shape)
+    return np.where(np.isfinite(E), E, np.inf)
+
+
+def barrier_surface(mesh: Mesh | None = None, node: int | None = None, functional=None,
+                    *, n: int = 51, extent=None, path=None, levels: int = 20,
+                    zmax: float | None = None, dpi: int = 120):
+    """Fig. 4.2: the functional as a function of one node's position.
+
+    With no arguments: the 3 x 3 grid of Fig. 4.2 (:func:`fig42_mesh`), whose set
+    of convex grids D is the unit square, and the harmonic functional (4.12)
+    sampled on an n x n grid of positions of the centre node.  Panel (a): the
+    values on D (colour, log scale, gid :data:`BARRIER_GID`; positions outside D,
+    where the barrier is +inf, are masked), their contours, the boundary of D in
+    red and the grid's other cells; panel (b): the same values as a surface,
+    cut at ``zmax`` (default: 4x the minimum) so that the infinite wall at the
+    boundary of D shows.
+
+    ``mesh``/``node``: any 2D mesh and the id of the node to move (default: its
+    only movable node); ``extent`` (xmin, xmax, ymin, ymax) defaults to the
+    bounding box of the cells around the node.  Writes a PNG when ``path`` is
+    given.  Returns ``(fig, (ax_contours, ax_surface))``.
+    """
+    if mesh is None:
+        mesh = fig42_mesh()
+        if extent is None:            # D = the unit square, and a margin outside it
+            extent = (-0.06, 1.06, -0.06, 1.06)
+    if not isinstance(mesh, Mesh):
+        raise ShapeError(f"barrier_surface expects a gridjax Mesh, got {type(mesh).__name__}")
+    if node is None:
+        mov = np.flatnonzero(mesh.movable)
+        if mov.size != 1:
+            raise ShapeError(f"the mesh has {mov.size} movable nodes: pass node=")
+        node = int(mov[0])
+    poly = _polygons(mesh)
+    around = np.unique(poly[(poly == node).any(axis=1)])
+    if extent is None:
+        lo, hi = mesh.points[around].min(0), mesh.points[around].max(0)
+        pad = 0.02 * float((hi - lo).max())
+        extent = (lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad)
+    xs = np.linspace(extent[0], extent[1], int(n))
+    ys = np.linspace(extent[2], extent[3], int(n))
+    E = barrier_values(mesh, node, xs, ys, functional)
+    inside = np.isfinite(E)
+    X, Y = np.meshgrid(xs, ys)
+    Zm = np.ma.masked_invalid(E)
+    fig = _new_figure((11.0, 5.0))
+    ax = fig.add_subplot(1, 2, 1)
+    if inside.any():
+        import matplotlib as mpl
+        emin = float(E[inside].min())
+        emax = float(E[inside].max())
+        qm = ax.pcolormesh(X, Y, Zm, shading="nearest", cmap="viridis",
+                           norm=mpl.colors.LogNorm(emin, max(emax, emin * (1 + 1e-12))))
+        qm.set_gid(BARRIER_GID)
+        fig.colorbar(qm, ax=ax, label="I^h (4.12)")
+        lv = np.geomspace(emin * 1.0005, min(emax, 8 * emin), levels)
+        ax.contour(X, Y, Zm, levels=lv, colors="w", linewidths=0.6)
+        ax.contour(X, Y, inside.astype(float), levels=[0.5], colors="r", linewidths=1.5)
+        k = np.unravel_index(np.argmin(np.where(inside, E, np.inf)), E.shape)
+        ax.plot(X[k], Y[k], "w+", ms=10, label="minimum")
+    plot_mesh(mesh, ax, folded=False, color="0.4", linewidth=0.8)
+    ax.plot(*mesh.points[node], "ko", ms=4)
+    ax.set_xlim(extent[0], extent[1])
+    ax.set_ylim(extent[2], extent[3])
+    ax.set_title("(a) I^h over the position of the node;\nred: boundary of the "
+                 "convex grids D (barrier)", fontsize=9)
+    ax3 = fig.add_subplot(1, 2, 2, projection="3d")
+    if inside.any():
+        cap = 4.0 * emin if zmax is None else float(zmax)
+        Zs = np.where(inside, np.minimum(E, cap), np.nan)
+        ax3.plot_surface(X, Y, Zs, cmap="viridis", rstride=1, cstride=1,
+                         linewidth=0, antialiased=False, vmin=emin, vmax=cap)
+        ax3.set_zlim(emin, cap)
+    ax3.set_xlabel("x")
+    ax3.set_ylabel("y")
+    ax3.set_title("(b) I^h as a surface (cut at zmax)", fontsize=9)
+    if path is not None:
+        fig.savefig(path, dpi=dpi)
+    return fig, (ax, ax3)
+
+
+__all__ += ["barrier_surface", "barrier_values", "fig42_mesh", "BARRIER_GID"]

@@ -64,7 +64,7 @@ _SQRT3 = np.sqrt(3.0)
 def _check(mesh) -> None:
     if not isinstance(mesh, Mesh):
         raise ShapeError(f"quality measures need a gridjax Mesh, got {type(mesh).__name__}")
-    if mesh.cell_type not in ("quad", "triangle"):
+    if mesh.cell_type not in ("quad", "triangle", "mixed"):
         raise UnsupportedMeshError(
             f"quality measures are defined for 2D quad and triangle meshes; got a "
             f"{type(mesh).__name__} ({mesh.cell_type} cells in {mesh.dim}D)")
@@ -109,7 +109,29 @@ def _quad_energies(mesh):
     return e, cross
 
 
+def _blockwise(fn):
+    """Per-cell measures of a MixedMesh: ``fn`` on its quad block and on its
+    triangle block (the same points), rows put back in cell order (a 2D result
+    is padded with NaN to 4 columns)."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapper(mesh, *args, **kw):
+        if getattr(mesh, "cell_type", None) != "mixed":
+            return fn(mesh, *args, **kw)
+        from .mesh import QuadMesh, TriMesh
+        parts = [fn(cls(mesh.points, c, fixed=mesh.fixed, reorient=False), *args, **kw)
+                 for cls, c in ((QuadMesh, mesh.quads), (TriMesh, mesh.triangles))
+                 if len(c)]
+        if parts[0].ndim == 2:
+            parts = [np.pad(p.astype(np.float64), ((0, 0), (0, 4 - p.shape[1])),
+                            constant_values=np.nan) for p in parts]
+        return np.concatenate(parts)
+    return wrapper
+
+
 # -- measures ----------------------------------------------------------------
+@_blockwise
 def angles(mesh: Mesh) -> np.ndarray:
     """Corner angles in degrees, (m, 4) for quads, (m, 3) for triangles.
 
@@ -123,6 +145,7 @@ def angles(mesh: Mesh) -> np.ndarray:
     return np.mod(np.degrees(np.arctan2(cross, dot)), 360.0)
 
 
+@_blockwise
 def min_angle(mesh: Mesh) -> np.ndarray:
     """Smallest corner angle of each cell in degrees (see :func:`angles`).
 
@@ -132,6 +155,7 @@ def min_angle(mesh: Mesh) -> np.ndarray:
     return angles(mesh).min(axis=1)
 
 
+@_blockwise
 def max_angle(mesh: Mesh) -> np.ndarray:
     """Largest corner angle of each cell in degrees (see :func:`angles`).
 
@@ -141,6 +165,7 @@ def max_angle(mesh: Mesh) -> np.ndarray:
     return angles(mesh).max(axis=1)
 
 
+@_blockwise
 def shape(mesh: Mesh) -> np.ndarray:
     """Shape measure 1/e of each cell (9.2), in [0, 1].
 
@@ -172,6 +197,7 @@ def shape(mesh: Mesh) -> np.ndarray:
     return np.where(bad | ~np.isfinite(q), 0.0, q)
 
 
+@_blockwise
 def aspect_ratio(mesh: Mesh) -> np.ndarray:
     """Aspect ratio of each cell (8.4.1), in [1, inf); 1 ideal.
 
@@ -197,6 +223,7 @@ def aspect_ratio(mesh: Mesh) -> np.ndarray:
     return np.where(np.isnan(r), np.inf, r)
 
 
+@_blockwise
 def skewness(mesh: Mesh) -> np.ndarray:
     """Skewness of each cell (8.4.2), in [0, 1]; 0 ideal.
 
@@ -240,6 +267,7 @@ def orthogonality(mesh: Mesh) -> np.ndarray:
     return np.where(np.isfinite(c), c, 1.0).max(axis=1)
 
 
+@_blockwise
 def conformality(mesh: Mesh) -> np.ndarray:
     """Departure from a conformal map of each cell (8.4.4), in [1, inf]; 1 ideal.
 
@@ -282,8 +310,12 @@ def size_ratio(mesh: Mesh) -> np.ndarray:
     _check(mesh)
     area = np.abs(cell_areas(mesh))
     m = mesh.n_cells
-    e = np.sort(mesh.cells[:, mesh.facets], axis=2).reshape(-1, 2)   # (m k, 2)
-    owner = np.repeat(np.arange(m), mesh.facets.shape[0])
+    if mesh.cell_type == "mixed":
+        e, owner = mesh.edges()
+        e = np.sort(e, axis=1)
+    else:
+        e = np.sort(mesh.cells[:, mesh.facets], axis=2).reshape(-1, 2)   # (m k, 2)
+        owner = np.repeat(np.arange(m), mesh.facets.shape[0])
     key = e[:, 0] * np.int64(mesh.n_nodes) + e[:, 1]
     order = np.argsort(key, kind="stable")
     key, owner = key[order], owner[order]

@@ -17,7 +17,7 @@ from gridjax import cells  # noqa: E402
 from gridjax.errors import (CellIndexError, EmptyMeshError, GridError,  # noqa: E402
                             MeshFileError, NonFiniteError, ShapeError,
                             UnsupportedMeshError)
-from gridjax.mesh import QuadMesh, TetMesh, TriMesh  # noqa: E402
+from gridjax.mesh import MixedMesh, QuadMesh, TetMesh, TriMesh  # noqa: E402
 
 meshio = pytest.importorskip("meshio")
 gio = pytest.importorskip("gridjax.io")
@@ -65,7 +65,15 @@ def cube_tets():
     return TetMesh(pts, np.array(tt))
 
 
-MESHES = {"quad": wavy, "tri": lambda: TriMesh.from_quads(wavy()), "tet": tets}
+def mixed():
+    """wavy(): its first 8 quads kept, the other 12 split into 24 triangles."""
+    q = wavy()
+    t = TriMesh.from_quads(QuadMesh(q.points, q.cells[8:], reorient=False)).cells
+    return MixedMesh.from_blocks(q.points, q.cells[:8], t)
+
+
+MESHES = {"quad": wavy, "tri": lambda: TriMesh.from_quads(wavy()), "tet": tets,
+          "mixed": mixed}
 
 # (suffix, file_format, binary, data keep their dtype)
 FORMATS = [
@@ -156,7 +164,7 @@ def test_two_component_fields_in_padded_formats(tmp_path):
 
 
 def test_obj_triangles_and_quads(tmp_path):
-    for mesh in (TriMesh.from_quads(wavy()), wavy()):
+    for mesh in (TriMesh.from_quads(wavy()), wavy(), mixed()):
         p = tmp_path / f"{mesh.cell_type}.obj"
         gio.write(p, mesh)
         back = gio.read(p)
@@ -176,12 +184,12 @@ def test_obj_triangles_and_quads(tmp_path):
         gio.write(tmp_path / "b.obj", tri, binary=True)
     with pytest.warns(UserWarning, match="fixed mask"):
         gio.write(tmp_path / "f.obj", tri.with_fixed(np.ones(tri.n_nodes, bool)))
-    assert sorted(os.listdir(tmp_path)) == ["f.obj", "quad.obj", "triangle.obj"]
+    assert sorted(os.listdir(tmp_path)) == ["f.obj", "mixed.obj", "quad.obj", "triangle.obj"]
 
 
 def test_standard_cell_data_and_quality_flag(tmp_path):
     g = wavy(7, 7).grid().copy()
-    g[3, 3] = g[5, 5]                                   # fold a few cells
+    g[3, 3] = g[5, 5] + (1e-3, 0.0)                     # fold a few cells
     mesh = QuadMesh.structured(g)
     sd = gio.standard_cell_data(mesh)
     assert set(sd) == {"J_min", "folded"}
@@ -493,20 +501,35 @@ def test_groups_on_top_of_a_stored_mask(tmp_path):
 
 
 # -- mixed meshes, bad files ----------------------------------------------------------
-def test_mixed_quad_triangle_mesh_is_refused(tmp_path):
+def test_foreign_mixed_file_reads_as_mixed_mesh_quads_first(tmp_path):
     quad = wavy()
     tri = TriMesh.from_quads(wavy())
     pts3 = np.c_[quad.points, np.zeros(quad.n_nodes)]
+    # blocks triangle, quad, triangle (as another tool may write them), with data
+    blocks = [("triangle", tri.cells[-4:]), ("quad", quad.cells[:3]),
+              ("triangle", tri.cells[:2])]
+    lab = [np.array([10., 11, 12, 13]), np.array([0., 1, 2]), np.array([20., 21])]
     for name, kw in (("mixed.vtu", {}), ("mixed.msh", {"file_format": "gmsh22",
-                                                        "binary": False})):
-        cd = ({"gmsh:physical": [np.ones(3, int), np.ones(4, int)],
-               "gmsh:geometrical": [np.ones(3, int), np.ones(4, int)]} if kw else {})
-        meshio.write(tmp_path / name, meshio.Mesh(
-            pts3, [("quad", quad.cells[:3]), ("triangle", tri.cells[-4:])], cell_data=cd),
-            **kw)
-        with pytest.raises(UnsupportedMeshError,
-                           match=r"mixed meshes are not supported yet.*3 quad and 4 triangle"):
-            gio.read(tmp_path / name)
+                                                        "binary": True})):
+        cd = {"lab": lab}
+        if kw:
+            cd.update({"gmsh:physical": [np.ones(len(c), int) for _, c in blocks],
+                       "gmsh:geometrical": [np.ones(len(c), int) for _, c in blocks]})
+        meshio.write(tmp_path / name, meshio.Mesh(pts3, blocks, cell_data=cd), **kw)
+        back, _, cd2 = gio.read(tmp_path / name, return_data=True)
+        assert isinstance(back, MixedMesh) and (back.n_cells, back.n_quads) == (9, 3)
+        assert np.array_equal(back.quads, quad.cells[:3])
+        if name.endswith("vtu"):            # block order kept, quads moved first
+            assert np.array_equal(back.triangles, np.r_[tri.cells[-4:], tri.cells[:2]])
+            assert np.array_equal(cd2["lab"], [0, 1, 2, 10, 11, 12, 13, 20, 21])
+        else:                               # Gmsh 2.2: meshio groups by type
+            assert np.array_equal(np.sort(cd2["lab"][3:]), [10, 11, 12, 13, 20, 21])
+    # other mixes of area cells are still refused
+    meshio.write(tmp_path / "poly.vtu", meshio.Mesh(
+        pts3, [("quad", quad.cells[:3]), ("polygon", np.array([[0, 1, 2, 8, 7]]))]))
+    with pytest.raises(UnsupportedMeshError,
+                       match=r"mix of cell types is not supported.*1 polygon and 3 quad"):
+        gio.read(tmp_path / "poly.vtu")
 
 
 def _reads_as_bad(path, fmt=None):

@@ -125,8 +125,9 @@ def test_bad_files(tmp_path):
     pts3 = np.c_[quad.points, np.zeros(quad.n_nodes)]
     mixed = tmp_path / "mixed.vtu"
     meshio.write(mixed, meshio.Mesh(pts3, [("quad", quad.cells), ("triangle", tri.cells)]))
-    with pytest.raises(gio.UnsupportedMeshError, match="mixed"):
-        gio.read(mixed)
+    back = gio.read(mixed)                     # quads and triangles: a MixedMesh
+    assert back.cell_type == "mixed" and back.n_quads == quad.n_cells
+    assert np.array_equal(back.triangles, tri.cells)
     empty = tmp_path / "empty.msh"
     meshio.write(empty, meshio.Mesh(pts3, []), file_format="gmsh22", binary=False)
     with pytest.raises(EmptyMeshError, match="no cells"):
@@ -181,7 +182,7 @@ def _folded_collection(ax):
 def folded_mesh():
     mesh = wavy(9, 9)
     g = mesh.grid().copy()
-    g[4, 4] = g[6, 6]                 # drags one node over its neighbours
+    g[4, 4] = g[6, 6] + (1e-3, 0.0)   # drags one node over its neighbours
     return QuadMesh.structured(g)
 
 
