@@ -23,8 +23,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from .errors import (CellIndexError, EmptyMeshError, NonFiniteError,
-                     ShapeError)
+from .errors import (CellIndexError, EmptyMeshError, MeshWarning,
+                     NonFiniteError, OrientationError, ShapeError, TopologyError)
 
 
 def node_number(i, j, shape):
@@ -129,6 +129,94 @@ def boundary_edges(cells: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return f[cnt[inv.ravel()] == 1]
 
 
+def check_topology(mesh_name, pts, cells, facets, fixed, signed_measure):
+    """Vectorised checks of a mesh's cells (numpy, no loop over cells).
+
+    Errors: a facet (edge in 2D, face in 3D, node in 1D) shared by more than two
+    cells (:class:`TopologyError`, naming it); two cells listing a shared facet in
+    the same direction -- one numbered clockwise among counter-clockwise ones
+    (:class:`OrientationError`, naming the cell).  Warnings (:class:`MeshWarning`):
+    two nodes with identical coordinates of which one may move (naming both;
+    coincident *fixed* nodes, e.g. a degenerate corner, pass silently); cells
+    forming several disconnected pieces (valid -- each piece is optimised on its
+    own -- but often a numbering slip), naming a node of the second piece.
+    """
+    m = cells.shape[0]
+    nf, kf = facets.shape
+    f = cells[:, facets].reshape(-1, kf)
+    owner = np.repeat(np.arange(m), nf)
+    key = np.sort(f, axis=1)
+    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    what = {1: "node", 2: "edge", 3: "face"}.get(kf, "facet")
+    over = np.flatnonzero(cnt[inv] > 2)
+    if over.size:
+        r = over[0]
+        users = owner[inv == inv[r]]
+        raise TopologyError(f"{mesh_name}: {what} {tuple(int(v) for v in key[r])} is used by "
+                            f"{users.size} cells ({', '.join(map(str, users[:6].tolist()))}"
+                            f"{', ...' if users.size > 6 else ''}); a mesh needs at most "
+                            "two cells per " + what)
+    # orientation: the two cells of an interior facet must list it in opposite senses
+    if kf == 1:
+        parity = np.tile(np.arange(nf) % 2, m)
+    else:
+        inversions = sum((f[:, i] > f[:, j]).astype(np.int64)
+                         for i in range(kf) for j in range(i + 1, kf))
+        parity = inversions % 2
+    order = np.argsort(inv, kind="stable")
+    starts = np.cumsum(cnt) - cnt
+    two = starts[cnt == 2]
+    r1, r2 = order[two], order[two + 1]
+    same = np.flatnonzero(parity[r1] == parity[r2])
+    if same.size:
+        a, b = int(owner[r1[same[0]]]), int(owner[r2[same[0]]])
+        sm = signed_measure(pts, cells[[a, b]])
+        bad = b if sm[1] < 0 <= sm[0] else a if sm[0] < 0 <= sm[1] else b
+        good = a if bad == b else b
+        raise OrientationError(
+            f"{mesh_name}: cell {bad} is numbered against its neighbour cell {good}: both "
+            f"list {what} {tuple(int(v) for v in key[r1[same[0]]])} in the same direction "
+            f"(cell {bad}: {cells[bad].tolist()}); reverse the node order of cell {bad}")
+    # duplicate coordinates with a movable node
+    _, pinv, pcnt = np.unique(pts, axis=0, return_inverse=True, return_counts=True)
+    pinv = pinv.ravel()
+    dup = pcnt[pinv] > 1
+    if dup.any():
+        movable_group = np.zeros(pcnt.size, bool)
+        np.logical_or.at(movable_group, pinv[dup], ~fixed[dup])
+        hit = np.flatnonzero(dup & movable_group[pinv])
+        if hit.size:
+            i = int(hit[0])
+            j = int(np.flatnonzero(pinv == pinv[i])[1 if np.flatnonzero(
+                pinv == pinv[i])[0] == i else 0])
+            i, j = min(i, j), max(i, j)
+            # a warning: a folded TFI start may put two interior nodes on one point
+            # (the step at 41x41) and untangling repairs it; a barrier solver
+            # refuses it anyway (J = 0: FoldedMeshError)
+            warnings.warn(f"{mesh_name}: nodes {i} and {j} have the same coordinates "
+                          f"{pts[i].tolist()} (at least one of them is movable)",
+                          MeshWarning, stacklevel=5)
+    # connected pieces (a warning)
+    if m > 1 and cells.shape[1] > 1:
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+        n = pts.shape[0]
+        a = cells[:, :-1].ravel()
+        b = cells[:, 1:].ravel()
+        g = coo_matrix((np.ones(a.size), (a, b)), shape=(n, n))
+        ncomp, label = connected_components(g, directed=False)
+        used = np.zeros(n, bool)
+        used[cells.ravel()] = True
+        pieces = np.unique(label[used])
+        if pieces.size > 1:
+            first = label[cells[0, 0]]
+            other = int(np.flatnonzero(used & (label != first))[0])
+            warnings.warn(f"{mesh_name}: the cells form {pieces.size} disconnected pieces; "
+                          f"node {other} is in another piece than node {int(cells[0, 0])}",
+                          MeshWarning, stacklevel=5)
+
+
 @dataclass(frozen=True, eq=False)
 class Mesh:
     """Base class; use :class:`QuadMesh`, :class:`TriMesh` or :class:`TetMesh`."""
@@ -163,6 +251,9 @@ class Mesh:
                 raise ShapeError(
                     f"fixed must have shape ({pts.shape[0]},), got {fixed.shape}")
             fixed = fixed.copy()
+        if self.reorient:       # reorient=False: trusted cells (with_points, ...)
+            check_topology(type(self).__name__, pts, cells, self.facets, fixed,
+                           self._signed_measure)
         shape = self.shape
         if shape is not None:
             shape = _check_shape(shape)

@@ -64,9 +64,20 @@ def optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
     from .. import functionals as F
     if not isinstance(mesh, Mesh):
         raise GridError(f"optimize needs a gridjax Mesh, got {type(mesh).__name__}")
-    if solver not in _SOLVERS:
+    if not isinstance(solver, str) or solver not in _SOLVERS:
         raise GridError(f"unknown solver {solver!r}; installed: {names()}")
     functional = F.harmonic() if functional is None else functional
+    if not isinstance(functional, F.Functional):
+        raise GridError(f"functional must be a gridjax Functional (gj.functionals.harmonic(), "
+                        f"...), got {type(functional).__name__}")
+    from .drive import check_run_options
+    check_run_options(tol, max_iter)
+    import inspect
+    params = inspect.signature(_SOLVERS[solver]).parameters
+    unknown = sorted(set(options) - set(params))
+    if unknown and not any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        raise GridError(f"solver {solver!r} has no option {unknown[0]!r}; its options: "
+                        + ", ".join(k for k in params if k not in ("mesh", "functional")))
     return _SOLVERS[solver](mesh, functional, tol=tol, max_iter=max_iter, **options)
 
 

@@ -67,9 +67,12 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
     if not isinstance(mesh, Mesh):
         raise GridError(f"untangle needs a gridjax Mesh, got {type(mesh).__name__}")
     if not 0.3 <= alpha <= 0.7:
-        raise ValueError(f"alpha must be in [0.3, 0.7] (4.5), got {alpha}")
+        raise GridError(f"alpha must be in [0.3, 0.7] (4.5), got {alpha}")
     if method not in ("auto", "book", "gk"):
-        raise ValueError(f"method must be 'auto', 'book' or 'gk', got {method!r}")
+        raise GridError(f"method must be 'auto', 'book' or 'gk', got {method!r}")
+    from .drive import check_run_options
+    check_run_options(tol, max_iter)
+    check_run_options(tol, barrier_iter)
     functional = F.harmonic() if functional is None else functional
     t0 = time.perf_counter()
     prob, spec = asm.build(mesh, functional)

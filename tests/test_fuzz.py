@@ -1,0 +1,160 @@
+"""Malformed input to the public entry points: only GridError, no hang, inputs untouched."""
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import gridjax as gj
+from gridjax import errors
+
+SETTINGS = settings(max_examples=40, deadline=None,
+                    suppress_health_check=[HealthCheck.too_slow,
+                                           HealthCheck.function_scoped_fixture])
+
+
+def base(n=4):
+    g = np.stack(np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n), indexing="ij"), -1)
+    return gj.QuadMesh.structured(g)
+
+
+BASE = base()
+TRI = gj.TriMesh.from_quads(BASE)
+
+
+@st.composite
+def malformed(draw):
+    """(mesh class, points, cells, fixed) damaged in one or more ways."""
+    cls, m = draw(st.sampled_from([(gj.QuadMesh, BASE), (gj.TriMesh, TRI)]))
+    pts = m.points.copy()
+    cells = m.cells.copy()
+    fixed = None
+    for kind in draw(st.lists(st.sampled_from(
+            ["nan", "inf", "shape", "dtype", "index", "negative", "repeat", "flip",
+             "duplicate", "permute", "cell_shape", "fixed", "empty", "object",
+             "nonmanifold"]), min_size=1, max_size=3)):
+        i = draw(st.integers(0, len(pts) - 1))
+        c = draw(st.integers(0, max(len(cells), 1) - 1))
+        if len(cells) == 0 and kind not in ("nan", "inf", "shape", "object", "fixed"):
+            continue
+        if kind == "nan" and pts.dtype != object:
+            pts[i, draw(st.integers(0, 1))] = np.nan
+        elif kind == "inf" and pts.ndim == 2 and pts.dtype != object:
+            pts[i, 0] = np.inf
+        elif kind == "shape":
+            pts = np.zeros((len(pts), draw(st.sampled_from([1, 3]))))
+        elif kind == "dtype":
+            cells = cells.astype(draw(st.sampled_from([np.float64, np.complex128, bool])))
+        elif kind == "index" and cells.dtype.kind == "i":
+            cells[c, 0] = len(pts) + draw(st.integers(0, 5))
+        elif kind == "negative" and cells.dtype.kind == "i":
+            cells[c, 1] = -draw(st.integers(1, 5))
+        elif kind == "repeat" and cells.ndim == 2:
+            cells[c, 1] = cells[c, 0]
+        elif kind == "flip" and cells.ndim == 2:
+            cells[c] = cells[c, ::-1]
+        elif kind == "duplicate" and pts.ndim == 2 and pts.shape[1] == 2:
+            pts[5] = pts[draw(st.integers(0, len(pts) - 1))]
+        elif kind == "permute":
+            perm = np.random.default_rng(draw(st.integers(0, 99))).permutation(len(pts))
+            pts = pts[perm]
+        elif kind == "cell_shape":
+            cells = cells[:, :2]
+        elif kind == "fixed":
+            fixed = draw(st.sampled_from([np.ones(3, bool), np.zeros(len(pts)),
+                                          np.zeros((len(pts), 2), bool)]))
+        elif kind == "empty":
+            cells = cells[:0]
+        elif kind == "object":
+            pts = pts.astype(object)
+        elif kind == "nonmanifold" and cells.ndim == 2 and cells.dtype.kind == "i":
+            cells = np.concatenate([cells, cells[c:c + 1]])
+    return cls, pts, cells, fixed
+
+
+@SETTINGS
+@given(malformed())
+def test_constructors_raise_only_grid_errors(case):
+    cls, pts, cells, fixed = case
+    copies = [np.array(a, copy=True) for a in (pts, cells)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            m = cls(pts, cells, fixed=fixed)
+        except gj.GridError as exc:
+            assert str(exc)
+        else:
+            # accepted: then it is a valid mesh (finite, in-range ids, right shapes)
+            assert np.isfinite(m.points).all() and m.cells.max() < m.n_nodes
+            assert m.fixed.shape == (m.n_nodes,)
+    for a, b in zip((pts, cells), copies):
+        assert np.array_equal(a, b, equal_nan=True) if a.dtype != object else True
+
+
+BAD_OPTIONS = [
+    dict(tol=-1.0), dict(tol=float("nan")), dict(tol="1e-8"), dict(max_iter=-3),
+    dict(max_iter=2.5), dict(max_iter=True), dict(solver="nosuch"), dict(solver=3),
+    dict(tau_max=0.0), dict(tau_max=float("inf")), dict(accept="maybe"), dict(chunk=0),
+    dict(nonsense_option=1), dict(functional="harmonic"), dict(functional=3),
+    dict(checkpoint_every=0, checkpoint="x.npz"), dict(resume=True),
+]
+
+
+@pytest.mark.parametrize("opts", BAD_OPTIONS, ids=lambda o: ",".join(map(str, o)))
+def test_optimize_bad_options_raise_grid_error(opts):
+    m = BASE
+    pts = m.points.copy()
+    kw = dict(opts)
+    functional = kw.pop("functional", None)
+    with pytest.raises(gj.GridError) as info:
+        gj.optimize(m, functional, max_iter=kw.pop("max_iter", 2), **kw)
+    assert str(info.value)
+    assert np.array_equal(m.points, pts)
+
+
+@SETTINGS
+@given(obj=st.sampled_from([None, 3, "mesh", np.zeros((4, 2)), BASE.points]),
+       entry=st.sampled_from(["optimize", "untangle", "report", "write"]))
+def test_entry_points_reject_non_meshes(obj, entry, tmp_path_factory):
+    fn = {"optimize": lambda o: gj.optimize(o, max_iter=1),
+          "untangle": lambda o: gj.untangle(o, max_iter=1),
+          "report": gj.quality.report,
+          "write": lambda o: gj.io.write(tmp_path_factory.mktemp("w") / "m.vtu", o)}[entry]
+    with pytest.raises(gj.GridError):
+        fn(obj)
+
+
+@pytest.mark.parametrize("call", [
+    lambda: gj.untangle(BASE, max_iter=-1),
+    lambda: gj.untangle(BASE, alpha=2.0),
+    lambda: gj.untangle(BASE, method="magic"),
+    lambda: gj.domains.structured("nosuch", (5, 5)),
+    lambda: gj.domains.structured("square", (1, 5)),
+    lambda: gj.domains.structured("square", "big"),
+    lambda: gj.domains.from_contour(np.array([[0, 0], [1, 0.0]])),
+    lambda: gj.domains.from_contour(np.array([[0, 0], [np.nan, 0], [1, 1], [0, 1.0]])),
+    lambda: gj.functionals.adaptive(None),
+    lambda: gj.io.read("/nonexistent/mesh.vtu"),
+])
+def test_other_entry_points_raise_grid_error(call):
+    with pytest.raises(gj.GridError):
+        call()
+
+
+def test_mixed_orientation_duplicates_nonmanifold_are_named():
+    c = BASE.cells.copy()
+    c[4] = c[4, ::-1]
+    with pytest.raises(errors.OrientationError, match="cell 4"):
+        gj.QuadMesh(BASE.points, c)
+    p = BASE.points.copy()
+    p[5] = p[6]
+    with pytest.warns(errors.MeshWarning, match="nodes 5 and 6"):
+        gj.QuadMesh(p, BASE.cells)
+    with pytest.raises(errors.TopologyError, match=r"edge \(1, 5\) is used by 3 cells"):
+        gj.QuadMesh(BASE.points, np.concatenate([BASE.cells, BASE.cells[:1, [1, 0, 3, 2]]]))
+    two = np.concatenate([BASE.points, BASE.points + 5])
+    with pytest.warns(errors.MeshWarning, match="node 16 is in another piece"):
+        gj.QuadMesh(two, np.concatenate([BASE.cells, BASE.cells + 16]))
+    # coincident fixed nodes (a degenerate corner) stay allowed
+    assert gj.domains.structured("airfoil", (7, 7)).n_nodes == 49
