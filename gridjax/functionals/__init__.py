@@ -180,5 +180,9 @@ def target_references(mesh, simp: Simplices, target) -> np.ndarray:
     return C
 
 
+from . import orthogonal  # noqa: E402  (9.4: targets for orthogonality near the boundary)
+from .orthogonal import boundary_orthogonal, orthogonal_targets, orthogonalize  # noqa: E402
+
 __all__ = ["Functional", "harmonic", "adaptive", "energy_density", "densities",
-           "metric", "target_references", "REFERENCE"]
+           "metric", "target_references", "REFERENCE", "orthogonal",
+           "boundary_orthogonal", "orthogonal_targets", "orthogonalize"]
