@@ -18,7 +18,6 @@ Pictures:
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -33,13 +32,28 @@ def _log(msg):
     print(msg, flush=True)
 
 
+def shrink(out):
+    """Re-save every PNG in ``out`` with an adaptive 128-colour palette (line
+    drawings: a third of the size, no visible change), when Pillow is there."""
+    try:
+        from PIL import Image
+    except ImportError:  # pragma: no cover - Pillow comes with matplotlib
+        return
+    for f in sorted(os.listdir(out)):
+        if f.endswith(".png"):
+            p = os.path.join(out, f)
+            with Image.open(p) as im:
+                q = im.convert("RGB").quantize(colors=128)
+            q.save(p, optimize=True)
+
+
 def hard_domain(name, shape, out, history=False):
     start = gj.domains.structured(name, shape=shape)
     res = gj.untangle(start)
     folded = gj.count_folded(start)
     gj.plot.compare(start, res.mesh, os.path.join(out, f"{name}.png"),
                     titles=(f"{name}: TFI start", "untangled + optimised (harmonic, 4.12)"),
-                    dpi=90)
+                    dpi=75)
     if history:
         gj.plot.plot_history(res.history, os.path.join(out, f"{name}_history.png"),
                              title=f"{name}: untangling, then the barrier stage", dpi=80)
@@ -86,7 +100,7 @@ def mixed(n, out):
     res = gj.optimize(start, tol=1e-8)
     gj.plot.compare(start, res.mesh, os.path.join(out, "mixed.png"),
                     titles=("mixed quads/triangles, perturbed", "optimised (harmonic)"),
-                    dpi=90)
+                    dpi=75)
     _log(f"mixed {n}x{n}: converged={res.converged}, unfolded={gj.is_unfolded(res.mesh)}")
     return res
 
@@ -108,8 +122,7 @@ def main(argv=None):
     gj.plot.plot_quality_histogram(swan.mesh, ["min_angle", "shape", "aspect_ratio",
                                                "size_ratio"],
                                    path=os.path.join(args.out, "quality_hist.png"), dpi=80)
-    with open(os.path.join(args.out, "quality_swan3.json"), "w") as f:
-        json.dump(gj.quality.report(swan.mesh), f, indent=1)
+    shrink(args.out)
     _log(f"gallery written to {args.out} in {time.perf_counter() - t0:.1f} s")
     return 0
 

@@ -311,9 +311,10 @@ def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None
         ``"vtk42"``, ``"gmsh"`` / ``"gmsh41"`` (Gmsh 4.1, what ``.msh`` gives),
         ``"gmsh22"``, ``"xdmf"``, ``"obj"``, or any other meshio writer name.
     mesh:
-        a :class:`~gridjax.QuadMesh`, :class:`~gridjax.TriMesh` or
-        :class:`~gridjax.TetMesh`; cells are written as meshio ``quad``,
-        ``triangle`` or ``tetra``.
+        a :class:`~gridjax.QuadMesh`, :class:`~gridjax.TriMesh`,
+        :class:`~gridjax.TetMesh` or :class:`~gridjax.MixedMesh`; cells are
+        written as meshio ``quad``, ``triangle`` or ``tetra`` blocks (a mixed
+        mesh: a quad block, then a triangle block).
     point_data, cell_data:
         dicts of arrays with one row per node / per cell, shape (n,) or (n, k),
         integer, float or bool (stored as int8).  The names ``fixed``, ``i``
@@ -608,9 +609,11 @@ def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=
 
     Lower-dimensional cell blocks (Gmsh boundary lines and vertices, boundary
     triangles of a tetrahedral mesh) are ignored; the cells of the highest
-    dimension must all be ``quad``, ``triangle`` or ``tetra`` (a file mixing
-    quads and triangles raises :class:`UnsupportedMeshError`: mixed meshes are
-    not supported yet).
+    dimension must all be ``quad``, ``triangle`` or ``tetra``, or quads and
+    triangles together, which give a :class:`~gridjax.MixedMesh` (its quads
+    first, then its triangles, each in file order; cell data follow the same
+    order, so ``read(write(mixed))`` gives the mesh and its data back).  Other
+    mixes raise :class:`UnsupportedMeshError`.
 
     Parameters
     ----------

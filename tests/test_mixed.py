@@ -3,7 +3,6 @@ solvers, quality; the Fig. 4.2 barrier surface; the gallery script."""
 import os
 import subprocess
 import sys
-import warnings
 
 import jax
 
@@ -278,7 +277,7 @@ def test_gallery_script_quick(tmp_path):
     for name in ("swan3", "tie", "swan3_history", "adapted", "mixed", "barrier",
                  "quality_hist"):
         size, w, h = _png_ok(out / f"{name}.png")
-        assert size > 15_000 and w >= 300 and h >= 200, (name, size, w, h)
+        assert size > 4_000 and w >= 300 and h >= 200, (name, size, w, h)
     # the hard domains really were folded and came out unfolded
     assert "swan3 (9, 9): 7 folded simplices -> 0, unfolded=True" in r.stdout
     assert "unfolded=False" not in r.stdout and "converged=False" not in r.stdout
