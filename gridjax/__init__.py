@@ -17,6 +17,7 @@ from . import solvers  # noqa: E402
 from . import implicit  # noqa: E402
 from . import quality  # noqa: E402
 from .implicit import optimal_points  # noqa: E402
+from . import oned  # noqa: E402
 from .adapt import AdaptResult, adapt  # noqa: E402
 
 __version__ = "0.1.0"
@@ -25,6 +26,6 @@ __all__ = [
     "GridError", "Mesh", "LineMesh", "QuadMesh", "TriMesh", "TetMesh", "MixedMesh", "node_number", "cell_number",
     "simplices", "corner_triangles", "corner_jacobians", "min_jacobian", "is_unfolded",
     "count_folded", "folded_cells", "optimize", "untangle", "OptimizeResult", "optimal_points",
-    "implicit", "quality", "adapt", "AdaptResult",
+    "implicit", "quality", "oned", "adapt", "AdaptResult",
     "assemble", "cells", "domains", "errors", "fd", "functionals", "io", "plot", "solvers",
 ]
