@@ -390,9 +390,9 @@ def second_differences(x, u):
     at the interior nodes, (n-2,).
 
     The book (2.3) prints the bracket without the factor 2 / (x_{i+1} - x_{i-1}):
-    that is a difference of slopes, not an approximation of u_xx (it is
-    2 (x_{i+1}-x_{i-1})/2... for u = x^2 instead of 2); the factor is the one of
-    the finite-difference scheme of 1.4 and makes D^2 exact for quadratics.
+    that is a difference of slopes, not an approximation of u_xx (for u = x^2
+    it gives x_{i+1} - x_{i-1} instead of 2); the factor is the one of the
+    finite-difference scheme of 1.4 and makes D^2 exact for quadratics.
     """
     h = x[1:] - x[:-1]
     s = (u[1:] - u[:-1]) / h
