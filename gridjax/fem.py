@@ -1,0 +1,694 @@
+"""Host equations on curvilinear quadrilateral grids: the finite element methods of
+chapter 11 and the error measures of chapter 12 of Ivanenko's lectures.
+
+Problem (11.1)::
+
+    -d/dy(p du/dx) + d/dx(p du/dy) - div(r grad u) = f   in Omega,   u = g on Gamma
+
+(the book has g = 0; boundary values are optional here).  Expanding the first two
+terms gives the convection q . grad u with q = (q_x, q_y) = (-dp/dy, dp/dx),
+div q = 0 (11.2): p is a stream function.  The weak form (11.2) is
+a(u, v) = (f, v) with
+
+    a(u, v) = int r grad u . grad v + p (u_x v_y - u_y v_x).
+
+Discretisation (every cell a bilinear isoparametric element on the unit square,
+local vertices counter-clockwise 0:(0,0), 1:(1,0), 2:(1,1), 3:(0,1) in (xi, eta);
+the book's clockwise 1, 2, 3, 4 are our 0, 3, 2, 1):
+
+* ``A`` (11.5): r^h is piecewise constant, the mean of the four vertex values
+  (after (11.7)); the cell integral I_A uses the book's quadrature at the four
+  vertices of the parametric square, I_A^h = 1/4 sum_k grad u . grad v J |_k
+  (``quadrature="vertex"``, the default), or 2x2 Gauss points
+  (``quadrature="gauss"``, exact for parallelograms).  The vertex rule needs
+  J_k > 0 at every corner, i.e. strictly convex cells (Theorem 3.8); non-convex
+  or folded cells raise :class:`NonConvexCellError`.
+* ``B`` (11.6): p^h piecewise constant as r^h, so the cell block is p_cell times
+  the exact boundary integral I_B = int_Q (u_x v_y - u_y v_x) = oint_dQ u dv
+  (anticlockwise), independent of the cell's geometry.  With rows = test
+  function, columns = trial function, the block is
+  ``B0[b, a] = +1/2, B0[a, b] = -1/2`` for each anticlockwise edge a -> b, which in
+  the book's numbering is its b_12 = 1/2, b_14 = -1/2, b_23 = 1/2, b_34 = 1/2
+  (b_ij = d^2 I_B / (dv_i du_j)).  B is skew-symmetric.
+* load (11.7): f_a = int f psi_a by the same quadrature as ``A`` (vertex rule:
+  f_a J_a / 4 per cell, i.e. lumped; Gauss: f at the mapped Gauss points, a
+  nodal f interpolated bilinearly).
+* ``C`` (upstream scheme, 11.8)-(11.12): the box method on the dual polygon E_ij
+  (cell centres and edge midpoints around the node) gives the outflow
+  q_{a->b} = p_right - p_left through the part of dE_a crossing the edge a-b
+  (the two cells sharing that edge, seen from a; (11.9)), and (11.12) splits the
+  upwind value into the centred part, which is exactly ``B`` (B[a, b] =
+  q_{a->b} / 2), and C u = sum_b |q_ab| / 2 (u_a - u_b): a weighted graph
+  Laplacian, symmetric positive *semi*-definite (C = 0 where p is constant).
+  On an unstructured mesh E_ij has 2 x valence vertices; the formulas are the
+  same.
+
+The scheme ``"standard"`` solves (A + B) u = f (11.4), ``"upstream"`` solves
+(A + B + C) u = f (11.11).  Every node on the mesh boundary (and any node no
+cell uses) is a Dirichlet node.
+
+Everything is JAX: per-cell 4x4 blocks vectorised over cells, summed into a
+fixed sparsity pattern (the union of the cell blocks) with ``segment_sum``; the
+topology is static (numpy, cached per connectivity) and the values are
+traceable in the points and the coefficients, so ``solve(mesh, ..., points=x)``
+can be differentiated in ``x`` and run under ``jax.jit``.  The linear solve is
+:func:`jax.lax.custom_linear_solve` whose forward and transposed solves call
+SciPy's sparse LU (``splu``) through :func:`jax.pure_callback` (CPU, host).
+Input checks (convexity, finiteness) run only on concrete values; traced
+values are not inspected.
+
+Chapter 12: :func:`chapter12_errors` computes E0, E1, E2, E3 as defined there,
+the sup norms sampled on an s x s tensor grid of (xi, eta) in every cell
+(edges and vertices included); :func:`problem_12` gives the test problem
+(12.1) and its solution (12.2) in the form (11.1); :func:`integral_errors`
+gives the L2 and H1 errors (and the book's ||.||_1 of 11.1, which has no
+square root).
+"""
+from __future__ import annotations
+
+import hashlib
+from collections import OrderedDict
+from functools import partial
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from jax.experimental import sparse as jsparse
+
+from .errors import FoldedMeshError, GridError, NonFiniteError, ShapeError
+from .mesh import QuadMesh
+
+__all__ = ["assemble", "solve", "sparse_solve", "FEMSystem", "chapter12_errors",
+           "integral_errors", "problem_12", "Problem12", "NonConvexCellError",
+           "FEMParameterError", "SCHEMES", "QUADRATURES", "B_LOCAL"]
+
+SCHEMES = ("standard", "upstream")
+
+
+class NonConvexCellError(FoldedMeshError):
+    """A cell is not strictly convex (some corner Jacobian J_k <= 0): the
+    isoparametric formulas of 11.1 do not apply."""
+
+
+class FEMParameterError(GridError):
+    """An FEM option (scheme, quadrature, samples) is not one of the allowed values."""
+
+
+# ---------------------------------------------------------------- reference cell
+def _shape(xi, eta):
+    """Bilinear shape functions and their (xi, eta) derivatives, each (..., 4)."""
+    xi, eta = np.asarray(xi, float), np.asarray(eta, float)
+    N = np.stack([(1 - xi) * (1 - eta), xi * (1 - eta), xi * eta, (1 - xi) * eta], -1)
+    Nx = np.stack([-(1 - eta), 1 - eta, eta, -eta], -1)
+    Ne = np.stack([-(1 - xi), -xi, xi, 1 - xi], -1)
+    return N, Nx, Ne
+
+
+_G = 0.5 / np.sqrt(3.0)
+#: quadrature rules on the unit square: (xi, eta, weights)
+QUADRATURES = {
+    "vertex": (np.array([0.0, 1.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0, 1.0]),
+               np.full(4, 0.25)),                         # I_A^h of 11.1
+    "gauss": (0.5 + _G * np.array([-1.0, 1.0, 1.0, -1.0]),
+              0.5 + _G * np.array([-1.0, -1.0, 1.0, 1.0]), np.full(4, 0.25)),
+}
+
+#: local I_B block (rows: test v, columns: trial u), counter-clockwise vertices:
+#: B0[b, a] = 1/2 for every anticlockwise edge a -> b (exact, 11.1)
+B_LOCAL = np.zeros((4, 4))
+for _a in range(4):
+    B_LOCAL[(_a + 1) % 4, _a] = 0.5
+    B_LOCAL[_a, (_a + 1) % 4] = -0.5
+B_LOCAL.setflags(write=False)
+
+
+# ---------------------------------------------------------------- topology
+class _Topology:
+    """Static index data of a quad mesh: sparsity pattern and edge slots.
+
+    Hashable by content so that jitted kernels compile once per connectivity.
+    """
+
+    def __init__(self, cells: np.ndarray, n: int, boundary: np.ndarray):
+        cells = np.asarray(cells, np.int64)
+        m = cells.shape[0]
+        self.n, self.m = int(n), int(m)
+        self.cells = cells
+        rl = np.broadcast_to(cells[:, :, None], (m, 4, 4)).ravel()
+        cl = np.broadcast_to(cells[:, None, :], (m, 4, 4)).ravel()
+        diag = np.arange(n, dtype=np.int64)
+        keys = np.concatenate([rl * n + cl, diag * n + diag])
+        uniq = np.unique(keys)
+        self.rows = (uniq // n).astype(np.int64)
+        self.cols = (uniq % n).astype(np.int64)
+        self.nnz = int(uniq.size)
+        slot = lambda r, c: np.searchsorted(uniq, r * n + c)  # noqa: E731
+        self.cell_slots = slot(rl, cl).reshape(m, 16)
+        # undirected edges (local k -> k+1 of every cell), with their cell count
+        e = np.stack([cells, np.roll(cells, -1, axis=1)], -1).reshape(-1, 2)
+        lo, hi = e.min(1), e.max(1)
+        ek, cnt = np.unique(lo * n + hi, return_counts=True)
+        lo, hi = ek // n, ek % n
+        self.edge_slots = np.stack([slot(lo, hi), slot(hi, lo), slot(lo, lo),
+                                    slot(hi, hi)], 1)
+        self.edge_interior = cnt == 2
+        used = np.zeros(n, bool)
+        used[cells.ravel()] = True
+        dirichlet = np.zeros(n, bool)
+        dirichlet[boundary] = True
+        dirichlet |= ~used
+        self.dirichlet = dirichlet
+        self.is_diag = self.rows == self.cols
+        for a in (self.rows, self.cols, self.cell_slots, self.edge_slots,
+                  self.edge_interior, self.dirichlet, self.is_diag):
+            a.setflags(write=False)
+        h = hashlib.sha1()
+        h.update(np.int64([n, m]).tobytes())
+        h.update(cells.tobytes())
+        h.update(np.packbits(dirichlet).tobytes())
+        self.key = h.hexdigest()
+
+    def __hash__(self):
+        return hash(self.key)
+
+    def __eq__(self, other):
+        return isinstance(other, _Topology) and other.key == self.key
+
+
+_TOPO_CACHE: "OrderedDict[str, _Topology]" = OrderedDict()
+
+
+def _topology(mesh: QuadMesh) -> _Topology:
+    h = hashlib.sha1(np.int64([mesh.n_nodes]).tobytes() + mesh.cells.tobytes()).hexdigest()
+    t = _TOPO_CACHE.get(h)
+    if t is None:
+        t = _Topology(mesh.cells, mesh.n_nodes, mesh.boundary_nodes())
+        _TOPO_CACHE[h] = t
+        while len(_TOPO_CACHE) > 32:
+            _TOPO_CACHE.popitem(last=False)
+    else:
+        _TOPO_CACHE.move_to_end(h)
+    return t
+
+
+# ---------------------------------------------------------------- input handling
+def _is_concrete(*xs) -> bool:
+    return not any(isinstance(x, jax.core.Tracer) for x in xs)
+
+
+def _check_mesh(mesh):
+    if not isinstance(mesh, QuadMesh):
+        raise ShapeError(f"mesh must be a gridjax.QuadMesh, got {type(mesh).__name__}")
+
+
+def _check_option(name, value, allowed):
+    if value not in allowed:
+        raise FEMParameterError(f"{name} must be one of {allowed}, got {value!r}")
+
+
+def _points(mesh, points):
+    if points is None:
+        return jnp.asarray(mesh.points)
+    x = jnp.asarray(points)
+    if x.shape != (mesh.n_nodes, 2):
+        raise ShapeError(f"points must have shape ({mesh.n_nodes}, 2), got {x.shape}")
+    if not jnp.issubdtype(x.dtype, jnp.floating):
+        x = x.astype(jnp.float64)
+    if _is_concrete(x):
+        xv = np.asarray(x)
+        bad = ~np.isfinite(xv).all(1)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise NonFiniteError(f"points: node {i} has non-finite coordinates "
+                                 f"{xv[i].tolist()}")
+    return x
+
+
+def _check_convex(x, cells):
+    """Raise NonConvexCellError naming the first cell with a corner J_k <= 0."""
+    if not _is_concrete(x):
+        return
+    xv = np.asarray(x)[np.asarray(cells)]                   # (m, 4, 2)
+    e1 = np.roll(xv, -1, axis=1) - xv                       # x_{k+1} - x_k
+    e2 = np.roll(xv, 1, axis=1) - xv                        # x_{k-1} - x_k
+    J = e1[..., 0] * e2[..., 1] - e1[..., 1] * e2[..., 0]   # (3.9) corner Jacobians
+    bad = J <= 0
+    if bad.any():
+        c, k = (int(v) for v in np.argwhere(bad)[0])
+        nbad = int(bad.any(1).sum())
+        raise NonConvexCellError(
+            f"cell {c} is not strictly convex: corner Jacobian J_{k} = {J[c, k]:.3g} <= 0 "
+            f"at node {int(cells[c, k])}" + (f" ({nbad} such cells)" if nbad > 1 else "")
+            + "; the isoparametric formulas of 11.1 need convex cells (see gridjax.untangle)")
+
+
+def _real(name, v):
+    dt = getattr(v, "dtype", None)
+    if dt is None:
+        dt = np.asarray(v).dtype
+    if dt == np.bool_ or not (np.issubdtype(dt, np.floating) or np.issubdtype(dt, np.integer)):
+        raise ShapeError(f"{name} must be real numbers, got dtype {dt}")
+    return jnp.asarray(v, jnp.float64)
+
+
+@jax.jit
+def _interp(v, cells, Nt):
+    """Bilinear interpolation of nodal v at points given by shape values Nt (4, G)."""
+    return v[cells] @ Nt
+
+
+def _check_finite(name, v, where):
+    if not _is_concrete(v):
+        return
+    a = np.asarray(v)
+    bad = ~np.isfinite(a)
+    if bad.any():
+        idx = np.argwhere(bad)[0]
+        raise NonFiniteError(f"{name} is not finite {where(idx)} (value {a[tuple(idx)]})"
+                             + (f" ({int(bad.sum())} such values)" if bad.sum() > 1 else ""))
+
+
+def _nodal(name, c, x):
+    """A coefficient (scalar, (n,) nodal values, or callable of (x, y)) -> (n,)."""
+    n = x.shape[0]
+    if callable(c):
+        v = _real(name, c(x[:, 0], x[:, 1]))
+        if v.ndim == 0 or v.shape == (n,):
+            v = jnp.broadcast_to(v, (n,))
+        else:
+            raise ShapeError(f"{name}(x, y) must return a scalar or shape ({n},), "
+                             f"got shape {v.shape}")
+    else:
+        v = _real(name, c)
+        if v.ndim == 0:
+            v = jnp.broadcast_to(v, (n,))
+        elif v.shape != (n,):
+            raise ShapeError(f"{name} must be a scalar, a callable of (x, y) or nodal "
+                             f"values of shape ({n},), got shape {v.shape}")
+    _check_finite(name, v, lambda i: f"at node {int(i[0])}")
+    return v
+
+
+def _at_quadrature(name, f, x, cells, quadrature):
+    """f at the quadrature points of every cell: (m, 4)."""
+    xi, eta, _ = QUADRATURES[quadrature]
+    N, _, _ = _shape(xi, eta)                                # (G, 4)
+    cells = jnp.asarray(cells)
+    Nt = jnp.asarray(N.T)
+    if callable(f) and quadrature == "gauss":
+        xq = _interp(x[:, 0], cells, Nt), _interp(x[:, 1], cells, Nt)    # (m, G)
+        v = _real(name, f(*xq))
+        m = cells.shape[0]
+        if v.ndim == 0 or v.shape == xq[0].shape:
+            v = jnp.broadcast_to(v, xq[0].shape)
+        else:
+            raise ShapeError(f"{name}(x, y) must return a scalar or the shape of its "
+                             f"arguments ({m}, 4), got shape {v.shape}")
+        _check_finite(name, v, lambda i: f"at Gauss point {int(i[1])} of cell {int(i[0])}")
+        return v
+    return _interp(_nodal(name, f, x), cells, Nt)
+
+
+# ---------------------------------------------------------------- kernels
+def _shape_j(xi, eta):
+    """:func:`_shape` on JAX arrays (traced quadrature points)."""
+    N = jnp.stack([(1 - xi) * (1 - eta), xi * (1 - eta), xi * eta, (1 - xi) * eta], -1)
+    Nx = jnp.stack([-(1 - eta), 1 - eta, eta, -eta], -1)
+    Ne = jnp.stack([-(1 - xi), -xi, xi, 1 - xi], -1)
+    return N, Nx, Ne
+
+
+def _cell_geometry(X, Y, xi, eta):
+    """Jacobian and physical shape-function gradients at the points (xi, eta).
+
+    X, Y: (m, 4); returns J (m, G) and gx, gy (m, G, 4), using the book's
+    u_x = (u_xi y_eta - u_eta y_xi)/J, u_y = (-u_xi x_eta + u_eta x_xi)/J (11.1).
+    """
+    _, Nx, Ne = _shape_j(jnp.asarray(xi), jnp.asarray(eta))   # (G, 4)
+    xx, xe, yx, ye = X @ Nx.T, X @ Ne.T, Y @ Nx.T, Y @ Ne.T   # (m, G)
+    J = xx * ye - xe * yx
+    gx = (Nx[None] * ye[..., None] - Ne[None] * yx[..., None]) / J[..., None]
+    gy = (-Nx[None] * xe[..., None] + Ne[None] * xx[..., None]) / J[..., None]
+    return J, gx, gy
+
+
+def _topo_args(topo: _Topology):
+    return (topo.cells, topo.cell_slots, topo.edge_slots, topo.edge_interior.astype(float),
+            topo.rows, topo.cols, topo.dirichlet, topo.is_diag)
+
+
+def _quad_args(quadrature):
+    return QUADRATURES[quadrature]
+
+
+def _values(T, Q, upstream, x, rv, pv, fq, n, nnz):
+    """(A, B, C) values on the pattern and the load vector (11.5)-(11.7), (11.12).
+
+    ``T``: topology arrays (:func:`_topo_args`), ``Q``: quadrature (xi, eta, w),
+    ``upstream``: 1.0 adds C, 0.0 leaves it zero (one compiled kernel for both).
+    """
+    cells, cell_slots, edge_slots, edge_interior = T[:4]
+    xi, eta, w = Q
+    N, _, _ = _shape_j(xi, eta)
+    X, Y = x[cells, 0], x[cells, 1]
+    J, gx, gy = _cell_geometry(X, Y, xi, eta)
+    rc = rv[cells].mean(1)                                    # r_{i+1/2,j+1/2}
+    pc = pv[cells].mean(1)                                    # p_{i+1/2,j+1/2}
+    wJ = (w[None] * J)[:, :, None, None]                      # (m, G, 1, 1)
+    Aloc = (wJ * (gx[..., :, None] * gx[..., None, :]
+                  + gy[..., :, None] * gy[..., None, :])).sum(1)
+    Aloc = rc[:, None, None] * Aloc
+    Bloc = pc[:, None, None] * jnp.asarray(B_LOCAL)[None]
+    slots = cell_slots.reshape(-1)
+    A = jax.ops.segment_sum(Aloc.reshape(-1), slots, num_segments=nnz)
+    B = jax.ops.segment_sum(Bloc.reshape(-1), slots, num_segments=nnz)
+    Floc = ((w[None] * J * fq)[:, :, None] * N[None]).sum(1)
+    load = jax.ops.segment_sum(Floc.reshape(-1), cells.reshape(-1), num_segments=n)
+    half_q = upstream * jnp.abs(B[edge_slots[:, 0]]) * edge_interior     # |q_ab| / 2
+    C = jax.ops.segment_sum(jnp.concatenate([-half_q, -half_q, half_q, half_q]),
+                            edge_slots.T.reshape(-1), num_segments=nnz)
+    return A, B, C, load
+
+
+def _dirichlet(T, K, load, g, n):
+    """Dirichlet rows -> identity, Dirichlet columns moved to the right-hand side."""
+    rows, cols, D, is_diag = T[4:]
+    Dr, Dc = D[rows], D[cols]
+    vals = jnp.where(~Dr & ~Dc, K, 0.0) + jnp.where(is_diag & Dr, 1.0, 0.0)
+    lift = jax.ops.segment_sum(jnp.where(~Dr & Dc, K * g[cols], 0.0), rows,
+                               num_segments=n)
+    rhs = jnp.where(D, g, load - lift)
+    return vals, rhs
+
+
+@partial(jax.jit, static_argnums=(7, 8))
+def _system_kernel(T, Q, upstream, x, rv, pv, fq, n, nnz):
+    A, B, C, load = _values(T, Q, upstream, x, rv, pv, fq, n, nnz)
+    return A, B, C, load
+
+
+@partial(jax.jit, static_argnums=(5,))
+def _reduce_kernel(T, A, B, C, load, n, g):
+    return _dirichlet(T, A + B + C, load, g, n)
+
+
+# ---------------------------------------------------------------- sparse solve
+def _host_lu_solve(n, trans, rows, cols, vals, rhs):
+    M = sp.csc_matrix((np.asarray(vals), (np.asarray(rows), np.asarray(cols))),
+                      shape=(n, n))
+    lu = spla.splu(M)
+    return np.asarray(lu.solve(np.asarray(rhs, np.float64), trans=trans), np.float64)
+
+
+def sparse_solve(rows, cols, vals, rhs):
+    """Solve M u = rhs, M the COO matrix (``rows``, ``cols``, ``vals``), n = len(rhs).
+
+    Differentiable in ``vals`` and ``rhs`` (forward and reverse mode, by
+    :func:`jax.lax.custom_linear_solve`: du = M^{-1}(drhs - dM u), adjoints by
+    M^T), jittable; the factorisations are SciPy ``splu`` on the host through
+    :func:`jax.pure_callback` (one factorisation per solve and per transposed
+    solve).  Duplicate (row, col) entries are summed.
+    """
+    n = int(rhs.shape[0])
+    rows = jnp.asarray(rows)
+    cols = jnp.asarray(cols)
+    vals = jnp.asarray(vals, jnp.float64)
+    rhs = jnp.asarray(rhs, jnp.float64)
+    out = jax.ShapeDtypeStruct((n,), jnp.float64)
+
+    def matvec(u):
+        return jax.ops.segment_sum(vals * u[cols], rows, num_segments=n)
+
+    def _solve(trans):
+        def s(_matvec, b):
+            return jax.pure_callback(partial(_host_lu_solve, n, trans), out, rows, cols,
+                                     jax.lax.stop_gradient(vals), b,
+                                     vmap_method="sequential")
+        return s
+
+    return jax.lax.custom_linear_solve(matvec, rhs, _solve("N"), _solve("T"))
+
+
+# ---------------------------------------------------------------- public API
+class FEMSystem:
+    """The assembled system of (11.4) / (11.11) on a fixed sparsity pattern.
+
+    ``rows``, ``cols`` (nnz,) static indices; ``A``, ``B``, ``C`` (nnz,) values of
+    the full (all-node) matrices (11.5), (11.6), (11.12) (``C`` is zero for the
+    standard scheme); ``load`` (n,) the vector (11.7); ``values``, ``rhs`` the
+    system with Dirichlet rows replaced by the identity and Dirichlet columns
+    moved to the right-hand side; ``dirichlet`` (n,) bool.  A pytree (the
+    arrays are its leaves).
+    """
+
+    def __init__(self, topo, scheme, quadrature, A, B, C, load, values, rhs):
+        self._topo, self.scheme, self.quadrature = topo, scheme, quadrature
+        self.A, self.B, self.C, self.load, self.values, self.rhs = A, B, C, load, values, rhs
+
+    rows = property(lambda self: self._topo.rows)
+    cols = property(lambda self: self._topo.cols)
+    dirichlet = property(lambda self: self._topo.dirichlet)
+    n = property(lambda self: self._topo.n)
+
+    def _vals(self, which):
+        d = {"system": self.values, "A": self.A, "B": self.B, "C": self.C,
+             "K": self.A + self.B + self.C}
+        if which not in d:
+            raise FEMParameterError(f"which must be one of {tuple(d)}, got {which!r}")
+        return d[which]
+
+    def bcoo(self, which="system"):
+        """``which`` ("system", "K" = A+B+C, "A", "B", "C") as a BCOO matrix."""
+        idx = jnp.asarray(np.stack([self.rows, self.cols], 1))
+        return jsparse.BCOO((self._vals(which), idx), shape=(self.n, self.n))
+
+    def dense(self, which="system"):
+        return self.bcoo(which).todense()
+
+    def scipy(self, which="system"):
+        return sp.csr_matrix((np.asarray(self._vals(which)), (self.rows, self.cols)),
+                             shape=(self.n, self.n))
+
+    def solve(self):
+        """Nodal u (n,) of the Dirichlet system (differentiable, jittable)."""
+        return _sparse_solve_jit(self.rows, self.cols, self.values, self.rhs)
+
+
+jax.tree_util.register_pytree_node(
+    FEMSystem,
+    lambda s: ((s.A, s.B, s.C, s.load, s.values, s.rhs), (s._topo, s.scheme, s.quadrature)),
+    lambda aux, ch: FEMSystem(*aux, *ch))
+
+
+_sparse_solve_jit = jax.jit(sparse_solve)
+
+
+def _prepare(mesh, r, p, f, boundary, scheme, quadrature, points):
+    _check_mesh(mesh)
+    _check_option("scheme", scheme, SCHEMES)
+    _check_option("quadrature", quadrature, tuple(QUADRATURES))
+    topo = _topology(mesh)
+    x = _points(mesh, points)
+    _check_convex(x, topo.cells)
+    rv = _nodal("r", r, x)
+    pv = _nodal("p", p, x)
+    fq = _at_quadrature("f", f, x, topo.cells, quadrature)
+    g = jnp.where(topo.dirichlet, _nodal("boundary", boundary, x), 0.0)
+    return topo, x, rv, pv, fq, g
+
+
+def assemble(mesh, r=1.0, p=0.0, f=0.0, scheme="standard", *, boundary=0.0,
+             quadrature="vertex", points=None) -> FEMSystem:
+    """Assemble (11.4) (``scheme="standard"``) or (11.11) (``"upstream"``).
+
+    ``r``, ``p``, ``f``, ``boundary``: scalars, nodal values (n,), or callables
+    ``c(x, y)`` of coordinate arrays (JAX-traceable if gradients are wanted);
+    r^h, p^h are cell means of the vertex values (11.7).  ``quadrature`` is the
+    rule of ``A`` and the load: ``"vertex"`` (the book's I_A^h) or ``"gauss"``
+    (2x2).  ``points`` (n, 2) overrides ``mesh.points`` (traceable).
+    """
+    topo, vals, rhs, A, B, C, load = _run(mesh, r, p, f, boundary, scheme, quadrature,
+                                          points)
+    return FEMSystem(topo, scheme, quadrature, A, B, C, load, vals, rhs)
+
+
+def solve(mesh, r=1.0, p=0.0, f=0.0, scheme="standard", *, boundary=0.0,
+          quadrature="vertex", points=None):
+    """Nodal solution u (n,) of (11.1) by the standard (11.4) or upstream (11.11)
+    FEM; arguments as :func:`assemble`.  The kernels compile once per array
+    shapes (nodes, cells, pattern size), not per scheme or quadrature;
+    differentiable in ``points`` and in the coefficient values (through the
+    implicit-function rule of :func:`sparse_solve`)."""
+    topo, vals, rhs = _run(mesh, r, p, f, boundary, scheme, quadrature, points)[:3]
+    return _sparse_solve_jit(topo.rows, topo.cols, vals, rhs)
+
+
+def _run(mesh, r, p, f, boundary, scheme, quadrature, points):
+    topo, x, rv, pv, fq, g = _prepare(mesh, r, p, f, boundary, scheme, quadrature, points)
+    T = _topo_args(topo)
+    A, B, C, load = _system_kernel(T, _quad_args(quadrature),
+                                   1.0 if scheme == "upstream" else 0.0,
+                                   x, rv, pv, fq, topo.n, topo.nnz)
+    vals, rhs = _reduce_kernel(T, A, B, C, load, topo.n, g)
+    return topo, vals, rhs, A, B, C, load
+
+
+# ---------------------------------------------------------------- chapter 12
+class Problem12(NamedTuple):
+    """Test problem (12.1) in the form (11.1), with its exact solution (12.2)."""
+    eps: float
+    r: object
+    p: Callable
+    f: Callable
+    u: Callable
+    grad: Callable
+
+
+def problem_12(eps) -> Problem12:
+    """eps (u_xx + u_yy) + u_x = pi sin(pi y) on the unit square, u = 0 on the
+    boundary (12.1), written as (11.1): multiply by -1, then
+    -div(eps grad u) + q . grad u = -pi sin(pi y) with q = (-1, 0) = (-p_y, p_x),
+    so r = eps, p = y, f = -pi sin(pi y) (q points to -x: the boundary layer
+    is at x = 0).
+
+    u = sin(pi y) [(1-c) e^{ax} + c e^{bx} - 1] / (pi eps) (12.2), with
+    a, b = (-1 +- sqrt(1 + 4 pi^2 eps^2)) / (2 eps), c = (e^a - 1)/(e^a - e^b),
+    evaluated as [(1-c) expm1(ax) + c expm1(bx)] to avoid cancellation.
+    ``eps`` may be a JAX tracer.
+    """
+    s = jnp.sqrt(1.0 + 4.0 * jnp.pi ** 2 * eps ** 2)
+    a = (-1.0 + s) / (2.0 * eps)
+    b = (-1.0 - s) / (2.0 * eps)
+    c = jnp.expm1(a) / (jnp.exp(a) - jnp.exp(b))
+
+    def g(x):
+        return (1.0 - c) * jnp.expm1(a * x) + c * jnp.expm1(b * x)
+
+    def u(x, y):
+        return jnp.sin(jnp.pi * y) * g(x) / (jnp.pi * eps)
+
+    def grad(x, y):
+        gx = (1.0 - c) * a * jnp.exp(a * x) + c * b * jnp.exp(b * x)
+        return (jnp.sin(jnp.pi * y) * gx / (jnp.pi * eps),
+                jnp.cos(jnp.pi * y) * g(x) / eps)
+
+    if _is_concrete(eps):
+        u, grad = jax.jit(u), jax.jit(grad)
+    return Problem12(eps=eps, r=eps, p=lambda x, y: y,
+                     f=lambda x, y: -jnp.pi * jnp.sin(jnp.pi * y), u=u, grad=grad)
+
+
+def _nodal_u(mesh, u_nodal):
+    u = _real("u_nodal", u_nodal)
+    if u.shape != (mesh.n_nodes,):
+        raise ShapeError(f"u_nodal must have shape ({mesh.n_nodes},), got {u.shape}")
+    _check_finite("u_nodal", u, lambda i: f"at node {int(i[0])}")
+    return u
+
+
+def _grad_pair(grad_exact, xs, ys):
+    g = grad_exact(xs, ys)
+    b = lambda v: jnp.broadcast_to(jnp.asarray(v, jnp.float64), xs.shape)  # noqa: E731
+    if isinstance(g, (tuple, list)) and len(g) == 2:
+        return b(g[0]), b(g[1])
+    g = jnp.asarray(g)
+    if g.ndim >= 1 and g.shape[-1] == 2 and g.shape[:-1] == xs.shape:
+        return b(g[..., 0]), b(g[..., 1])
+    raise ShapeError("grad_exact(x, y) must return (u_x, u_y) or an array (..., 2)")
+
+
+def chapter12_errors(mesh, u_nodal, u_exact, grad_exact=None, samples=8, points=None):
+    """The error measures E0, E1, E2, E3 of chapter 12 (dict of 0-d arrays).
+
+    E0 = max |u - u_0^h| / (u_max - u_min), u_0^h the cell mean of the four
+    vertex values; E1 = max |u - u^h| / (u_max - u_min), u^h the bilinear
+    isoparametric interpolant of the nodal values; E2 = max over nodes of
+    |u(x_ij) - u_ij| / (u_max - u_min); E3 = max(|u_x - u^h_x|, |u_y - u^h_y|) /
+    max |grad u| (only when ``grad_exact(x, y) -> (u_x, u_y)`` is given).
+    The maxima over (x, y), and u_max, u_min, max |grad u|, are taken over an
+    ``samples`` x ``samples`` tensor grid of (xi, eta) in [0, 1]^2 (edges and
+    vertices included) mapped into every cell; on cell edges the cell's own
+    u_0^h and grad u^h are used (both are discontinuous there).
+    """
+    _check_mesh(mesh)
+    if not isinstance(samples, (int, np.integer)) or isinstance(samples, bool) \
+            or samples < 2:
+        raise FEMParameterError(f"samples must be an integer >= 2, got {samples!r}")
+    x = _points(mesh, points)
+    _check_convex(x, mesh.cells)
+    u = _nodal_u(mesh, u_nodal)
+    t = np.linspace(0.0, 1.0, int(samples))
+    xi, eta = (jnp.asarray(a.ravel()) for a in np.meshgrid(t, t, indexing="ij"))
+    cells = jnp.asarray(mesh.cells)
+    xs, ys = _sample_points(x, cells, xi, eta)                 # (m, S)
+    ue = jnp.broadcast_to(jnp.asarray(u_exact(xs, ys), jnp.float64), xs.shape)
+    un = jnp.broadcast_to(jnp.asarray(u_exact(x[:, 0], x[:, 1]), jnp.float64), u.shape)
+    if grad_exact is None:
+        return _c12_kernel(x, u, cells, xi, eta, ue, un)
+    ux, uy = _grad_pair(grad_exact, xs, ys)
+    return _c12_kernel(x, u, cells, xi, eta, ue, un, ux, uy)
+
+
+@jax.jit
+def _sample_points(x, cells, xi, eta):
+    N, _, _ = _shape_j(xi, eta)
+    return x[cells, 0] @ N.T, x[cells, 1] @ N.T
+
+
+@jax.jit
+def _c12_kernel(x, u, cells, xi, eta, ue, un, ux=None, uy=None):
+    N, _, _ = _shape_j(xi, eta)
+    X, Y, U = x[cells, 0], x[cells, 1], u[cells]               # (m, 4)
+    rng = ue.max() - ue.min()
+    out = {"E0": jnp.abs(ue - U.mean(1, keepdims=True)).max() / rng,
+           "E1": jnp.abs(ue - U @ N.T).max() / rng,
+           "E2": jnp.abs(un - u).max() / rng}
+    if ux is not None:
+        _, gx, gy = _cell_geometry(X, Y, xi, eta)              # (m, S, 4)
+        uxh = (gx * U[:, None, :]).sum(-1)
+        uyh = (gy * U[:, None, :]).sum(-1)
+        gmax = jnp.sqrt(ux ** 2 + uy ** 2).max()
+        out["E3"] = jnp.maximum(jnp.abs(ux - uxh).max(), jnp.abs(uy - uyh).max()) / gmax
+    return out
+
+
+def integral_errors(mesh, u_nodal, u_exact, grad_exact, order=4, points=None):
+    """Integral norms of e = u - u^h (u^h bilinear isoparametric), by an
+    ``order`` x ``order`` Gauss-Legendre rule in every cell.
+
+    Returns L2 = sqrt(int e^2), H1_semi = sqrt(int |grad e|^2),
+    H1 = sqrt(int e^2 + |grad e|^2), and ``norm1_book`` = int (e^2 + e_x^2 + e_y^2),
+    the book's ||.||_1 of 11.1 exactly as printed (no square root, so it
+    behaves as the square of the H1 norm).
+    """
+    _check_mesh(mesh)
+    x = _points(mesh, points)
+    _check_convex(x, mesh.cells)
+    u = _nodal_u(mesh, u_nodal)
+    gp, gw = np.polynomial.legendre.leggauss(int(order))
+    gp, gw = 0.5 * (gp + 1.0), 0.5 * gw
+    xi, eta = (jnp.asarray(a.ravel()) for a in np.meshgrid(gp, gp, indexing="ij"))
+    w = jnp.asarray(np.outer(gw, gw).ravel())
+    cells = jnp.asarray(mesh.cells)
+    xs, ys = _sample_points(x, cells, xi, eta)
+    ue = jnp.broadcast_to(jnp.asarray(u_exact(xs, ys), jnp.float64), xs.shape)
+    ux, uy = _grad_pair(grad_exact, xs, ys)
+    return _integral_kernel(x, u, cells, xi, eta, w, ue, ux, uy)
+
+
+@jax.jit
+def _integral_kernel(x, u, cells, xi, eta, w, ue, ux, uy):
+    N, _, _ = _shape_j(xi, eta)
+    X, Y, U = x[cells, 0], x[cells, 1], u[cells]
+    J, gx, gy = _cell_geometry(X, Y, xi, eta)
+    e = ue - U @ N.T
+    ex = ux - (gx * U[:, None, :]).sum(-1)
+    ey = uy - (gy * U[:, None, :]).sum(-1)
+    wJ = w[None] * J
+    l2 = (wJ * e ** 2).sum()
+    h1 = (wJ * (ex ** 2 + ey ** 2)).sum()
+    return {"L2": jnp.sqrt(l2), "H1_semi": jnp.sqrt(h1), "H1": jnp.sqrt(l2 + h1),
+            "norm1_book": l2 + h1}
