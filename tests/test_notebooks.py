@@ -7,6 +7,8 @@ import pytest
 
 matplotlib.use("Agg")
 NB = pathlib.Path(__file__).resolve().parent.parent / "notebooks"
+# default grid sizes in the notebooks -> the small size the default run uses
+SMALL = {"shape=(41, 41)": "shape=(13, 13)", "shape=(33, 33)": "shape=(13, 13)"}
 
 
 @pytest.mark.parametrize("path", sorted(NB.glob("*.ipynb")), ids=lambda p: p.name)
@@ -15,5 +17,7 @@ def test_notebook_runs(path):
     env = {}
     for cell in nb["cells"]:
         if cell["cell_type"] == "code":
-            src = "".join(cell["source"]).replace("shape=(41, 41)", "shape=(13, 13)")
+            src = "".join(cell["source"])
+            for big, small in SMALL.items():
+                src = src.replace(big, small)
             exec(compile(src, f"{path.name}", "exec"), env)
