@@ -17,6 +17,7 @@ from . import solvers  # noqa: E402
 from . import implicit  # noqa: E402
 from . import quality  # noqa: E402
 from . import fem  # noqa: E402
+from . import boundary  # noqa: E402
 from .implicit import optimal_points  # noqa: E402
 from . import oned  # noqa: E402
 from .adapt import AdaptResult, adapt  # noqa: E402

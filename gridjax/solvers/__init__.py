@@ -59,7 +59,10 @@ def optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
     quasi-Newton step measured in mean cell sizes h) falls below ``tol``.
     Options of ``block_jacobi``: ``accept`` ("energy" | "barrier"),
     ``tau_max`` (1.0), ``chunk`` (iterations per jitted call), ``progress``
-    (callable receiving a dict after each chunk).
+    (callable receiving a dict after each chunk), ``boundary`` (None/"fixed",
+    "project", "oned", "constrained", "parametric" with curves derived from the
+    mesh, or a ``gridjax.boundary.Boundary``: boundary nodes slide on their
+    curves, the book's Appendix, (A.1)-(A.5)).
     """
     from .. import functionals as F
     if not isinstance(mesh, Mesh):

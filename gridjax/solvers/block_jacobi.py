@@ -104,17 +104,26 @@ def _book_eps(J, alpha, eps1):
     return jnp.maximum(alpha * s_neg / (n_neg + 0.01), eps1)
 
 
-@partial(jax.jit, static_argnames=("spec", "chunk", "accept", "mode", "eps_rule"))
+@partial(jax.jit, static_argnames=("spec", "chunk", "accept", "mode", "eps_rule", "bspec"))
 def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
-              *, chunk, accept="energy", mode="barrier", eps_rule="fixed"):
+              *, chunk, accept="energy", mode="barrier", eps_rule="fixed",
+              bspec=None, bdata=None):
     """Up to ``min(chunk, n_iter)`` block-Jacobi iterations.
 
     Returns (x, tau, eps, iterations done, converged, stalled, history (chunk, 7)).
     ``mode`` picks the denominator (barrier / book / chi, see assemble.make_denom);
     ``accept``: "energy" (barrier + no energy rise), "barrier" (J > 0 only) or
     "book" (energy if possible, else the smallest step: untangling).
+    ``bspec``/``bdata`` (from :func:`gridjax.boundary.prepare`): the boundary
+    nodes of the segments slide on their curves by the chosen method of the
+    Appendix; they take the same halved step factor, so no cell folds.
     """
     barrier = mode == "barrier"
+    if bspec is not None:
+        from .. import boundary as _bnd
+        bstate0 = _bnd.init_state(bspec, bdata, x)
+    else:
+        bstate0 = ()
     hist0 = jnp.full((chunk, len(COLUMNS)), jnp.nan)
     if mode != "book":
         # cap tau so that tau lambda_max(B^-1 H) <= 1.8: a fixed-tau Jacobi sweep
@@ -128,43 +137,61 @@ def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
         tau_cap = tau_max
 
     def cond(s):
-        it, x, tau, eps, hist, conv, stall = s
+        it, x, tau, eps, hist, conv, stall, bst = s
         return (it < jnp.minimum(n_iter, chunk)) & ~conv & ~stall
 
     def body(s):
-        it, x, tau, eps, hist, conv, stall = s
+        it, x, tau, eps, hist, conv, stall, bst = s
         if eps_rule == "book":
             eps = _book_eps(simplex_jacobians(x, prob.nodes), alpha, eps1)
         metric = asm.nodal_metric(x, prob, spec)
         E, R, B, J = asm.energy_residual_blocks(x, prob, spec, metric, mode, eps,
                                                 with_jacobians=True)
         delta = solve_blocks(B, R)
-        rel = jnp.max(jnp.linalg.norm(delta, axis=1)) / prob.h
+        t0 = jnp.minimum(tau_cap, 2.0 * tau)
+        if bspec is not None:
+            bplan = _bnd.plan(bspec, bdata, bst, x, R, B, delta, prob, spec, t0)
+            ids = jnp.concatenate([d["ids"] for d in bdata["segs"]])
+            conv_step = delta.at[ids].set(bplan.unit[ids])
+
+            def move(t):
+                return bplan.move(x + t * delta, t)
+        else:
+            conv_step = delta
+
+            def move(t):
+                return x + t * delta, bst
+        rel = jnp.max(jnp.linalg.norm(conv_step, axis=1)) / prob.h
         folded = jnp.sum(J <= 0)
         conv = (rel < tol) & (folded == 0) if barrier else folded == 0
         noise = 1e-13 * jnp.abs(E)
 
-        def trial(t):
-            xt = x + t * delta
+        def trial(xt):
             # barrier: the energy is +inf as soon as one active J <= 0, so a
             # finite trial energy *is* the positivity test (3.10)
             Et = asm.energy(xt, prob, spec, metric, mode, eps)
             ok = jnp.isfinite(Et)
-            if accept in ("energy", "book"):
+            if accept in ("energy", "book") and bspec is not None and bspec.method == "oned":
+                # 1D boundary + 2D interior minimise no common functional: the
+                # interior step must not raise the 2D energy with the boundary kept
+                Ei = asm.energy(xt.at[ids].set(x[ids]), prob, spec, metric, mode, eps)
+                ok = ok & (Ei <= E + noise)
+            elif accept in ("energy", "book"):
                 ok = ok & (Et <= E + noise)
             return ok
 
         def ls_cond(c):
-            t, k, ok = c
+            t, k, ok = c[:3]
             return ~ok & (k < MAX_HALVINGS)
 
         def ls_body(c):
-            t, k, ok = c
+            t, k = c[:2]
             t = jnp.where(k > 0, 0.5 * t, t)
-            return t, k + 1, trial(t)
+            xt, bt = move(t)          # the trial grid is carried: traced once
+            return t, k + 1, trial(xt), xt, bt
 
-        t0 = jnp.minimum(tau_cap, 2.0 * tau)
-        t, _, ok = jax.lax.while_loop(ls_cond, ls_body, (t0, jnp.array(0), jnp.array(False)))
+        t, _, ok, xt, bt = jax.lax.while_loop(
+            ls_cond, ls_body, (t0, jnp.array(0), jnp.array(False), x, bst))
         if accept == "book":
             # the book's untangling step takes the step whatever the energy does
             t = jnp.where(ok, t, t0 * 0.5 ** 12)
@@ -172,16 +199,29 @@ def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
         # a NaN/inf energy or residual (e.g. a control returning NaN) stops the chunk
         # here without moving; the driver names the iteration (drive.iterate)
         bad = ~(jnp.isfinite(E) & jnp.isfinite(rel))
-        t = jnp.where(ok & ~conv & ~bad, t, 0.0)
-        x_new = jnp.where(bad, x, x + t * delta)
+        acc = ok & ~conv & ~bad
+        t = jnp.where(acc, t, 0.0)
+        if accept == "book":
+            x_move, bst_new = move(t)
+        else:
+            keep = x
+            if bspec is not None and not bspec.barrier:
+                # Boundary(barrier=False): the boundary nodes take their step even
+                # when it folds a cell (the book's methods, for measurements)
+                keep = x.at[ids].set(xt[ids])
+                bst = bt
+            x_move = jnp.where(acc, xt, keep)
+            bst_new = jax.tree_util.tree_map(lambda a, b: jnp.where(acc, a, b), bt, bst)
+        x_new = jnp.where(bad, x, x_move)
         maxr = jnp.max(jnp.linalg.norm(R, axis=1))
         row = jnp.stack([E, rel, maxr, jnp.min(J), t, folded.astype(x.dtype), eps,
                          jnp.asarray(tau_cap, x.dtype)])
         hist = hist.at[it].set(row)
         stall = (~ok & ~conv) | bad
         tau_next = jnp.where(t > 0, t, tau)
-        return it + 1, x_new, tau_next, eps, hist, conv, stall
+        return it + 1, x_new, tau_next, eps, hist, conv, stall, bst_new
 
-    it, x, tau, eps, hist, conv, stall = jax.lax.while_loop(
-        cond, body, (jnp.array(0), x, tau, eps, hist0, jnp.array(False), jnp.array(False)))
+    it, x, tau, eps, hist, conv, stall, _ = jax.lax.while_loop(
+        cond, body, (jnp.array(0), x, tau, eps, hist0, jnp.array(False), jnp.array(False),
+                     bstate0))
     return x, tau, eps, it, conv, stall, hist

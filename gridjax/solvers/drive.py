@@ -53,7 +53,7 @@ def check_unfolded_start(mesh, prob):
 def iterate(x, prob, spec, *, max_iter, tol, accept="energy", mode="barrier",
             eps_rule="fixed", eps=0.0, alpha=0.5, eps1=0.0, tau=0.5, tau_max=1.0,
             chunk=DEFAULT_CHUNK, progress=None, stage=2, stop=None, done=0,
-            history=None, on_chunk=None):
+            history=None, on_chunk=None, boundary=None):
     """Run block-Jacobi chunks until convergence, a stall or ``max_iter``.
 
     Returns (x, tau, eps, iterations, converged, stalled, history dict).
@@ -77,7 +77,8 @@ def iterate(x, prob, spec, *, max_iter, tol, accept="energy", mode="barrier",
     try:
         x, tau, eps, done, conv, stall, parts = _loop(
             x, tau, eps, done, parts, prob, spec, max_iter, tol, accept, mode, eps_rule,
-            alpha, eps1, tau_max, chunk, progress, stage, stop, on_chunk, t0)
+            alpha, eps1, tau_max, chunk, progress, stage, stop, on_chunk, t0,
+            boundary=boundary)
     except _Stop as exc:
         x, tau, eps, done, parts = exc.state[:5]
         hist = _history(parts, stage)
@@ -100,7 +101,7 @@ class _Stop(Exception):
 
 
 def _loop(x, tau, eps, done, parts, prob, spec, max_iter, tol, accept, mode, eps_rule,
-          alpha, eps1, tau_max, chunk, progress, stage, stop, on_chunk, t0):
+          alpha, eps1, tau_max, chunk, progress, stage, stop, on_chunk, t0, boundary=None):
     """The chunk loop of :func:`iterate`; state is committed once per chunk."""
     conv = stall = False
     state = (x, tau, eps, done, parts)
@@ -111,7 +112,8 @@ def _loop(x, tau, eps, done, parts, prob, spec, max_iter, tol, accept, mode, eps
                 x, tau, prob, spec, jnp.asarray(max_iter - done), jnp.asarray(tol, x.dtype),
                 jnp.asarray(tau_max, x.dtype), eps, jnp.asarray(alpha, x.dtype),
                 jnp.asarray(eps1, x.dtype), chunk=chunk, accept=accept, mode=mode,
-                eps_rule=eps_rule)
+                eps_rule=eps_rule, bspec=None if boundary is None else boundary[0],
+                bdata=None if boundary is None else boundary[1])
             it = int(it)
             conv, stall = bool(c), bool(s)
             h = np.asarray(h)[:it]
@@ -161,7 +163,7 @@ def optimize_block_jacobi(mesh, functional, *, tol=1e-8, max_iter=50_000,
                           accept="energy", tau_max=1.0, chunk=DEFAULT_CHUNK,
                           progress=None, devices=None, checkpoint=None,
                           checkpoint_every=DEFAULT_CHECKPOINT_EVERY,
-                          resume=False) -> OptimizeResult:
+                          resume=False, boundary=None) -> OptimizeResult:
     """``devices``: shard nodes and simplices over these devices (gridjax.sharding).
 
     ``checkpoint``: a ``.npz`` path; the state is saved there atomically every
@@ -173,6 +175,10 @@ def optimize_block_jacobi(mesh, functional, *, tol=1e-8, max_iter=50_000,
     Faults: Ctrl-C returns the last completed iterate with ``status="interrupted"``;
     a NaN/inf energy raises :class:`NonFiniteEnergyError` whose ``.result`` holds
     the last finite, unfolded iterate (``status="nonfinite"``).
+
+    ``boundary``: None / "fixed" (boundary nodes fixed), a method name of
+    ``gridjax.boundary.METHODS`` (curves derived from the mesh) or a
+    ``gridjax.boundary.Boundary`` (the Appendix; see gridjax.boundary).
     """
     if accept not in ("energy", "barrier"):
         raise GridError(f"accept must be 'energy' or 'barrier', got {accept!r}")
@@ -184,10 +190,13 @@ def optimize_block_jacobi(mesh, functional, *, tol=1e-8, max_iter=50_000,
     if checkpoint is not None and (isinstance(checkpoint_every, bool) or not isinstance(
             checkpoint_every, (int, np.integer)) or checkpoint_every < 1):
         raise GridError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
-    prob, spec = asm.build(mesh, functional)
-    check_unfolded_start(mesh, prob)
+    from ..boundary import prepare as _prepare_boundary
+    work, prob, spec, bargs = _prepare_boundary(boundary, mesh, functional)
+    check_unfolded_start(work, prob)
     t0 = time.perf_counter()
-    x0, n_real = mesh.points, mesh.n_nodes
+    x0, n_real = work.points, mesh.n_nodes
+    if devices is not None and len(devices) > 1 and bargs is not None:
+        raise GridError("boundary redistribution does not run sharded (devices=) yet")
     if devices is not None and len(devices) > 1:
         from ..sharding import shard
         x0, prob, n_real = shard(x0, prob, devices)
@@ -239,7 +248,7 @@ def optimize_block_jacobi(mesh, functional, *, tol=1e-8, max_iter=50_000,
         x, tau, eps, n, conv, stall, hist = iterate(
             x0, prob, spec, max_iter=max_iter, tol=tol, accept=accept,
             tau_max=tau_max, tau=tau0, eps=eps0, chunk=chunk, progress=progress,
-            done=done0, history=rows0, on_chunk=saver)
+            done=done0, history=rows0, on_chunk=saver, boundary=bargs)
     except Interrupted as exc:
         x, tau, eps, n, hist = exc.state
         if saver is not None:
