@@ -81,7 +81,9 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
     e = np.asarray(x)[simp.nodes[:, 1:]] - np.asarray(x)[simp.nodes[:, :1]]
     detA = np.abs(np.linalg.det(np.swapaxes(e, 1, 2)))  # numpy: build may run under a trace
     wsum = simp.weight[act].sum() if act.any() else 1.0
-    h = float(np.sqrt(max((simp.weight * detA).sum() / max(wsum, 1e-300), 1e-300)))
+    # mean cell size: (mean simplex measure)^(1/d)
+    d = simp.dim
+    h = float(max((simp.weight * detA).sum() / max(wsum, 1e-300), 1e-300) ** (1.0 / d))
     if not act.any():
         h = 1.0
     prob = Problem(
