@@ -43,8 +43,27 @@ from .solvers.block_jacobi import _block_solve
 from .solvers.gradient_based import newton_iteration
 
 
-def _problem_for(prob: asm.Problem, params: dict) -> asm.Problem:
-    """Problem arrays with the differentiable parameters substituted."""
+def _control_scale(f, xref, scale):
+    """:func:`gridjax.assemble.control_scale` in jnp (traceable in f)."""
+    f = jnp.asarray(f)
+    f = f[:, None] if f.ndim == 1 else f
+    if not scale:
+        return jnp.ones(f.shape[1], f.dtype)
+    diag = float(np.sqrt((np.ptp(np.asarray(xref), axis=0) ** 2).sum()))
+    rng = jnp.ptp(f, axis=0)
+    return jnp.where(rng > 0, diag / jnp.where(rng > 0, rng, 1.0), 1.0)
+
+
+def _problem_for(prob: asm.Problem, params: dict, spec=None, xref=None) -> asm.Problem:
+    """Problem arrays with the differentiable parameters substituted.
+
+    With the consistent metric and a control ``f(x, p)``, the 9.5 scaling of f
+    is recomputed from ``p`` on the fixed reference grid ``xref`` (the mesh's
+    points), so it is part of the differentiated map theta -> x*.
+    """
+    if spec is not None and spec.consistent and "control" in params:
+        f0 = spec.control_fn(jnp.asarray(xref), params["control"])
+        prob = prob._replace(fscale=_control_scale(f0, xref, spec.scale))
     if "c_a" in params:
         q = prob.c.shape[0]
         prob = prob._replace(c=jnp.broadcast_to(jnp.asarray(params["c_a"]), (q,)))
@@ -88,19 +107,19 @@ def newton_solve(x, prob, spec, tol, max_iter, cg_steps=400):
     return x
 
 
-def _make_solver(prob0, spec, fixed_idx, boundary, tol, max_iter, symmetric):
+def _make_solver(prob0, spec, fixed_idx, boundary, tol, max_iter, symmetric, xref):
     mov = prob0.movable[:, None]   # numpy-backed constant
 
     def G(x, params, prob0):
         # the fixed nodes come from the parameters, the movable ones from x
         return residual(_points_for(x, fixed_idx, params, boundary),
-                        _problem_for(prob0, params), spec)
+                        _problem_for(prob0, params, spec, xref), spec)
 
     # prob0 is an argument, not a closure: under an outer jit its arrays are
     # tracers, which a custom_vjp may not close over
     @jax.custom_vjp
     def solve(x_start, params, prob0):
-        return newton_solve(x_start, _problem_for(prob0, params), spec, tol, max_iter)
+        return newton_solve(x_start, _problem_for(prob0, params, spec, xref), spec, tol, max_iter)
 
     def fwd(x_start, params, prob0):
         x = solve(x_start, params, prob0)
@@ -108,7 +127,7 @@ def _make_solver(prob0, spec, fixed_idx, boundary, tol, max_iter, symmetric):
 
     def bwd(res, g):
         x, params, prob0 = res
-        prob = _problem_for(prob0, params)
+        prob = _problem_for(prob0, params, spec, xref)
         mov = prob0.movable[:, None]
         g = jnp.where(mov, g, 0.0)
         _, vjp_x = jax.vjp(lambda y: G(y, params, prob0), x)
@@ -138,7 +157,7 @@ def _make_solver(prob0, spec, fixed_idx, boundary, tol, max_iter, symmetric):
         # a folded start (the boundary moved past the first interior row) or a
         # solve that did not converge gives NaN, never a silently wrong grid
         xs = jax.lax.stop_gradient(x)
-        prob = _problem_for(prob0, jax.lax.stop_gradient(params))
+        prob = _problem_for(prob0, jax.lax.stop_gradient(params), spec, xref)
         metric = asm.nodal_metric(xs, prob, spec)
         _, R, B = asm.energy_residual_blocks(xs, prob, spec, metric)
         rel = jnp.max(jnp.linalg.norm(_block_solve(B, R), axis=1)) / prob.h
@@ -169,19 +188,25 @@ def optimal_points(mesh: Mesh, functional: Functional, params: dict | None = Non
         p0 = jax.tree_util.tree_map(lambda a: jnp.asarray(a), params["control"])
         shape = jax.eval_shape(lambda x: ctrl(x, p0), jnp.asarray(mesh.points)).shape
         q = 1 if len(shape) == 1 else shape[1]
-        probe = dataclasses.replace(functional, control=lambda x: jnp.zeros((x.shape[0], q)))
+        # built as frozen: asm.build would evaluate the scaling in numpy, which
+        # fails on traced values (under jit or grad); _problem_for sets it
+        probe = dataclasses.replace(functional, control=lambda x: jnp.zeros((x.shape[0], q)),
+                                    metric="frozen")
         prob0, spec = asm.build(mesh, probe)
-        spec = dataclasses.replace(spec, control_fn=ctrl)
+        spec = dataclasses.replace(spec, control_fn=ctrl,
+                                   consistent=functional.metric == "consistent")
         prob0 = prob0._replace(cparams=p0)
-        if spec.consistent:
-            f0 = ctrl(jnp.asarray(mesh.points), p0)
-            prob0 = prob0._replace(fscale=jnp.asarray(
-                asm.control_scale(f0, mesh.points, functional.scale)))
+    elif functional.metric == "consistent":
+        prob0, spec = asm.build(mesh, dataclasses.replace(functional, metric="frozen"))
+        spec = dataclasses.replace(spec, consistent=True)
+        prob0 = prob0._replace(fscale=_control_scale(
+            ctrl(jnp.asarray(mesh.points)), mesh.points, functional.scale))
     else:
         prob0, spec = asm.build(mesh, functional)
     fixed_idx = np.flatnonzero(mesh.fixed)   # numpy: never a tracer (custom_vjp closure)
     # the frozen metric makes dG/dx non-symmetric; the consistent one is a true Hessian
     symmetric = not spec.has_control or spec.consistent
-    fn = _make_solver(prob0, spec, fixed_idx, boundary, tol, max_iter, symmetric)
+    xref = np.array(mesh.points)   # numpy constant: the consistent metric's 9.5 scaling
+    fn = _make_solver(prob0, spec, fixed_idx, boundary, tol, max_iter, symmetric, xref)
     x0 = jnp.asarray(mesh.points) if start is None else jnp.asarray(start)
     return fn(params, x0)
