@@ -103,12 +103,29 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
     )
     consistent = functional.metric == "consistent"
     if consistent:
+        _check_pointwise(functional.control, x)
         f0 = functional.control(jnp.asarray(x))
         prob = prob._replace(fscale=jnp.asarray(control_scale(f0, x, functional.scale)))
     spec = Spec(functional.density,
                 control_fn=functional.control if callable(functional.control) else None,
                 has_control=has_control, scale=functional.scale, consistent=consistent)
     return prob, spec
+
+
+def _check_pointwise(control, x):
+    """The consistent metric evaluates f at the simplices' corners, not at the
+    nodes: f must accept any number of points, row by row."""
+    from .errors import ShapeError
+    P = jnp.asarray(np.asarray(x)[:3])
+    try:
+        shape = jax.eval_shape(control, P).shape
+    except Exception as e:  # noqa: BLE001 - any failure means "not pointwise"
+        raise ShapeError("metric='consistent' needs a pointwise control: f(points) must "
+                         "accept any number of points (row k of f(P) from row k of P), "
+                         f"but f(3 points) failed: {e}") from None
+    if shape[:1] != (3,) or len(shape) > 2:
+        raise ShapeError("metric='consistent' needs a pointwise control: f of 3 points "
+                         f"returned shape {shape}, expected (3,) or (3, q)")
 
 
 def control_scale(f, x, scale=True):

@@ -178,6 +178,9 @@ def test_adapt_bad_input(square13):
         gj.adapt(square13, np.zeros(square13.n_nodes), metric="consistent")
     with pytest.raises(ShapeError, match="metric"):
         gj.functionals.adaptive(circle, metric="lagged")
+    # a control that is not pointwise (e.g. a host solve on the whole grid)
+    with pytest.raises(ShapeError, match="pointwise"):
+        gj.adapt(square13, lambda x: jnp.zeros(169) + x[:, 0].sum(), metric="consistent")
     with pytest.raises(GridError, match="host_every"):
         gj.adapt(square13, host=lambda m: np.zeros(m.n_nodes), host_every=0)
     with pytest.raises(GridError, match="Mesh"):
