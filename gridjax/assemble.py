@@ -158,6 +158,19 @@ def make_denom(mode: str, eps):
     raise ValueError(f"unknown denominator mode {mode!r}")
 
 
+def control_at_nodes(x, prob: Problem, spec: Spec):
+    """Nodal control values f (n, q) on the grid x: the given values, or the
+    callable evaluated at the nodes (with its parameters, if any)."""
+    if spec.control_fn is None:
+        f = prob.fvals
+    elif prob.cparams is not None:
+        f = spec.control_fn(x, prob.cparams)
+    else:
+        f = spec.control_fn(x)
+    f = jnp.asarray(f, x.dtype)
+    return f[:, None] if f.ndim == 1 else f
+
+
 def nodal_metric(x, prob: Problem, spec: Spec):
     """Per-simplex frozen metric (d, d, S) (entry-major), or None without a control.
 
@@ -166,15 +179,7 @@ def nodal_metric(x, prob: Problem, spec: Spec):
     """
     if not spec.has_control or spec.consistent:
         return None
-    if spec.control_fn is None:
-        f = prob.fvals
-    elif prob.cparams is not None:
-        f = spec.control_fn(x, prob.cparams)
-    else:
-        f = spec.control_fn(x)
-    f = jnp.asarray(f, x.dtype)
-    if f.ndim == 1:
-        f = f[:, None]
+    f = control_at_nodes(x, prob, spec)
     g = control_metric(x, f, prob.c, prob.deriv_nodes, prob.deriv_owners,
                        x.shape[0], scale=spec.scale)                 # (n, d, d)
     gs = jnp.mean(g[prob.metric_nodes], axis=1)                      # (S, d, d)

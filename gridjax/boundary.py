@@ -742,15 +742,8 @@ def _control_metric_c(x, prob, spec, c):
     n, dd = x.shape
     if not spec.has_control:
         return jnp.broadcast_to(jnp.eye(dd, dtype=x.dtype), (n, dd, dd))
-    if spec.control_fn is None:
-        f = prob.fvals
-    elif prob.cparams is not None:
-        f = spec.control_fn(x, prob.cparams)
-    else:
-        f = spec.control_fn(x)
-    f = jnp.asarray(f, x.dtype)
-    if f.ndim == 1:
-        f = f[:, None]
+    from .assemble import control_at_nodes
+    f = control_at_nodes(x, prob, spec)
     c = jnp.broadcast_to(c, (f.shape[1],))
     return control_metric(x, f, c, prob.deriv_nodes, prob.deriv_owners, n, scale=spec.scale)
 
