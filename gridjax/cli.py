@@ -5,7 +5,7 @@
     gridjax [--debug] demo [--domain NAME] [--shape I J] [--out DIR] [--max-iter N] [--tol T]
     gridjax [--debug] domains
     gridjax [--debug] smooth IN OUT [--functional harmonic|energy_density] [--solver NAME]
-                                    [--tol T] [--max-iter N] [--boundary fixed] [--quiet]
+                                    [--tol T] [--max-iter N] [--boundary METHOD] [--quiet]
     gridjax [--debug] untangle IN OUT [--no-optimize] [same options as smooth]
     gridjax [--debug] adapt IN OUT --control EXPR [--c-a C] [--no-scale] [smooth's options]
     gridjax [--debug] quality IN [--png PATH] [--json PATH|-] [--map PATH] [--measure NAME]
@@ -346,10 +346,13 @@ def _check_options(args):
     import math
 
     import gridjax as gj
-    if args.boundary != "fixed":
-        raise CommandLineError(
-            f"--boundary {args.boundary!r} is not supported: only 'fixed' exists (the "
-            "boundary nodes, and nodes the file marks 'fixed', stay where they are)")
+    from .boundary import METHODS
+    if args.boundary not in METHODS:
+        raise CommandLineError(f"unknown --boundary {args.boundary!r}; choose from "
+                               + ", ".join(METHODS))
+    if args.boundary != "fixed" and args.solver != "block_jacobi":
+        raise CommandLineError(f"--boundary {args.boundary} needs --solver block_jacobi "
+                               "(boundary redistribution runs inside its iteration)")
     if args.solver not in gj.solvers.names():
         raise CommandLineError(f"unknown solver {args.solver!r}; installed: "
                                + ", ".join(gj.solvers.names()))
@@ -360,6 +363,10 @@ def _check_options(args):
     c_a = getattr(args, "c_a", None)
     if c_a is not None and not (math.isfinite(c_a) and c_a >= 0):
         raise CommandLineError(f"--c-a must be a non-negative number, got {c_a}")
+
+
+def _boundary_kw(args):
+    return {} if args.boundary == "fixed" else {"boundary": args.boundary}
 
 
 def _progress(args):
@@ -459,7 +466,7 @@ def smooth_cmd(args) -> int:
     try:
         return _run_solver(args, "smooth", mesh, lambda: gj.optimize(
             mesh, _functional(args.functional), solver=args.solver, tol=args.tol,
-            max_iter=args.max_iter, progress=prog, **ckw))
+            max_iter=args.max_iter, progress=prog, **_boundary_kw(args), **ckw))
     finally:
         if prog is not None:
             prog.close()
@@ -495,7 +502,7 @@ def adapt_cmd(args) -> int:
         return _run_solver(args, "adapt", mesh, lambda: gj.optimize(
             mesh, _functional(args.functional, control, args.c_a, args.scale),
             solver=args.solver, tol=args.tol, max_iter=args.max_iter, progress=prog,
-            **ckw), extra=f"; control {args.control!r}, c_a {args.c_a:g}")
+            **_boundary_kw(args), **ckw), extra=f"; control {args.control!r}, c_a {args.c_a:g}")
     finally:
         if prog is not None:
             prog.close()
@@ -565,9 +572,11 @@ def _iterative_options(sp, what):
                     help="scale-free residual tolerance (default 1e-8)")
     sp.add_argument("--max-iter", type=int, default=20_000,
                     help=f"{what} iterations at most (default 20000)")
-    sp.add_argument("--boundary", default="fixed", metavar="fixed",
-                    help="boundary treatment; only 'fixed' exists: boundary nodes (and nodes "
-                    "the file marks 'fixed') do not move")
+    sp.add_argument("--boundary", default="fixed", metavar="METHOD",
+                    help="boundary nodes: fixed (default; also nodes the file marks "
+                    "'fixed'), or slide along the boundary by project, oned, constrained "
+                    "(A.1)-(A.4) or parametric (A.5) (Appendix; block_jacobi only; the "
+                    "curves are the sides between corners, straight or splines)")
     sp.add_argument("--quiet", action="store_true", help="no progress line on stderr")
 
 

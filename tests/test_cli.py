@@ -219,7 +219,9 @@ def run_main(capsys, *args):
     (["adapt", "{src}", "{out}", "--control", "sin(x, y, y)"], "cannot be evaluated"),
     (["adapt", "{src}", "{out}"], "required: --control"),
     (["smooth", "{src}", "{out}", "--solver", "nosuch"], "unknown solver 'nosuch'"),
-    (["smooth", "{src}", "{out}", "--boundary", "sliding"], "only 'fixed'"),
+    (["smooth", "{src}", "{out}", "--boundary", "sliding"], "unknown --boundary 'sliding'"),
+    (["smooth", "{src}", "{out}", "--boundary", "project", "--solver", "newton"],
+     "needs --solver block_jacobi"),
     (["smooth", "{src}", "{out}", "--tol", "-1"], "--tol must be a positive"),
     (["smooth", "{src}", "{out}", "--functional", "winslow"], "invalid choice: 'winslow'"),
     (["smooth", "{src}", "{dir}/out.unknownext"], "unknown mesh format"),
@@ -240,6 +242,24 @@ def test_bad_input_exit_2_one_line(capsys, tmp_path, noisy, swan3, args, expect)
     assert len(err) == 1 and err[0].startswith("gridjax: error: "), err
     assert expect in err[0]
     assert not (tmp_path / "out.vtu").exists()
+
+
+def test_adapt_with_sliding_boundary(capsys, tmp_path):
+    """--boundary constrained: boundary nodes slide along the square's sides (A.1)."""
+    src, out = tmp_path / "sq.vtu", tmp_path / "out.vtu"
+    m = gj.domains.structured("square", shape=(9, 9))
+    gj.io.write(src, m)
+    rc, _, err = run_main(capsys, "adapt", src, out, "--control", "tanh(10*(x-0.4))",
+                          "--c-a", "0.5", "--boundary", "constrained", "--quiet",
+                          "--max-iter", "3000", "--tol", "1e-6")
+    assert rc == 0 and not err
+    res = gj.io.read(out)
+    assert gj.is_unfolded(res)
+    b = m.boundary_nodes()
+    p = res.points[b]
+    on_side = np.min(np.abs(np.concatenate([p, 1 - p], axis=1)), axis=1)
+    assert on_side.max() < 1e-12                       # still on the boundary
+    assert np.abs(res.points[b] - m.points[b]).max() > 0.02   # and it moved along it
 
 
 def test_quality_of_folded_mesh_exits_1(capsys, swan3, tmp_path):
