@@ -550,6 +550,8 @@ def _curve_through(pts, rtol=1e-12):
     a, b = pts[0], pts[-1]
     d = b - a
     L = np.hypot(*d)
+    if not L > 0:                  # a closed side (first node = last): no line
+        return Spline(pts, "clamped")
     dev = np.abs(d[0] * (pts[:, 1] - a[1]) - d[1] * (pts[:, 0] - a[0])) / L
     if dev.max() <= rtol * L:
         return Line(a, b)
