@@ -22,7 +22,8 @@ def circle(x):
 
 @pytest.fixture(scope="module")
 def square13():
-    return gj.domains.structured("square", shape=(13, 13))
+    """A small square grid (9 x 9: cheap to compile, enough nodes to adapt)."""
+    return gj.domains.structured("square", shape=(9, 9))
 
 
 def perturbed(mesh, amp=0.25, seed=0):
@@ -35,7 +36,7 @@ def perturbed(mesh, amp=0.25, seed=0):
 
 # -- the consistent metric: one fixed function of the grid -------------------
 def test_consistent_residual_and_blocks_are_autodiff_of_full_energy(square13):
-    mesh = perturbed(gj.domains.structured("square", shape=(7, 7)))
+    mesh = perturbed(gj.domains.structured("square", shape=(5, 5)))
     fun = gj.functionals.adaptive(circle, c_a=0.4, metric="consistent")
     prob, spec = asm.build(mesh, fun)
     x = jnp.asarray(mesh.points)
@@ -180,7 +181,7 @@ def test_adapt_bad_input(square13):
         gj.functionals.adaptive(circle, metric="lagged")
     # a control that is not pointwise (e.g. a host solve on the whole grid)
     with pytest.raises(ShapeError, match="pointwise"):
-        gj.adapt(square13, lambda x: jnp.zeros(169) + x[:, 0].sum(), metric="consistent")
+        gj.adapt(square13, lambda x: jnp.zeros(81) + x[:, 0].sum(), metric="consistent")
     with pytest.raises(GridError, match="host_every"):
         gj.adapt(square13, host=lambda m: np.zeros(m.n_nodes), host_every=0)
     with pytest.raises(GridError, match="Mesh"):

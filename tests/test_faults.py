@@ -160,7 +160,7 @@ def cli(*args, env=None):
 
 def test_cli_ctrl_c_checkpoint_and_resume(tmp_path, monkeypatch, capsys, request):
     from gridjax import cli as cli_mod
-    cache = request.config.cache.mkdir("gridjax-jax-cache") if request.config.cache \
+    cache = request.config.cache.mkdir("gridjax-jax-cache") if getattr(request.config, "cache", None) \
         else tmp_path / "cache"
     env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(cache),
                JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
