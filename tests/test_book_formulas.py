@@ -983,3 +983,23 @@ def test_3d_optimize_returns_to_symmetric_position(kind):
     assert np.abs(res.mesh.points[0]).max() < 1e-10
     assert np.array_equal(res.mesh.points[1:], mesh.points[1:])
     assert asm.assemble(res.mesh, functional)[0] < E0
+
+
+def test_sqrt_det_of_steep_metric_has_no_cancellation():
+    """gbar = I + c^2 grad f grad f^T with |c grad f| = 2e8: det gbar = 1 + 4e16
+    exactly, while g11 g22 - g12^2 loses it to cancellation (the NaN energies
+    seen at A.2's degenerate boundary cells)."""
+    import jax.numpy as jnp
+    from gridjax.functionals import densities
+    v = jnp.array([1.4e8, -1.43e8])
+    g = jnp.eye(2) + jnp.outer(v, v)
+    exact = np.sqrt(1.0 + float(v @ v))
+    naive = float(g[0, 0] * g[1, 1] - g[0, 1] * g[1, 0])
+    assert abs(np.sqrt(max(naive, 0.0)) - exact) > 1e-3 * exact   # the naive value is off
+    got = float(densities._sqrt_det(densities.small.as_lists(g)))
+    assert got == pytest.approx(exact, rel=1e-14)
+    # and a full-rank metric (two components) is unchanged
+    u, w = jnp.array([0.5, 0.5]), jnp.array([0.3, 0.8])
+    g2 = jnp.eye(2) + jnp.outer(u, u) + jnp.outer(w, w)
+    assert float(densities._sqrt_det(densities.small.as_lists(g2))) == pytest.approx(
+        float(np.sqrt(np.linalg.det(np.asarray(g2)))), rel=1e-14)

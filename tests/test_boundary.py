@@ -174,37 +174,20 @@ def test_a2_without_boundary_barrier(method):
                                     pytest.param("constrained", marks=pytest.mark.slow)])
 def test_a2_with_barrier(method):
     """With step halving on the boundary too nothing folds; project then survives
-    only while its boundary cells degenerate, until the energy is NaN."""
-    from gridjax import assemble as asm
-    from gridjax.errors import NonFiniteEnergyError
+    only while its boundary cells degenerate."""
     if method == "project":
-        with pytest.raises(NonFiniteEnergyError, match="at iteration 313") as ei:
-            _a2(N_A, method, 500, barrier=True)
-        # measured at 25x25: tau halved down to 2e-4 (iteration 168), the boundary
-        # cells thin to J = 8e-14; every accepted trial had a finite energy
-        # (accept="barrier" rejects non-finite trials: a finite energy is the
-        # positivity test) -- the NaN appears when the control metric is
-        # re-frozen on the accepted grid: nodal gradients of f (area-weighted
-        # over corner triangles with J ~ 1e-13) reach 1e8, the metric 4e16, and
-        # the energies of the adjacent cells become +inf and -inf (cancellation
-        # in the nearly rank-one metric).  The solver stops, names the
-        # iteration and keeps that grid (finite, unfolded).
-        exc = ei.value
-        res = exc.result
-        assert exc.iteration == res.iterations - 1 == 313 and res.status == "nonfinite"
+        res = _a2(N_A, method, 500, barrier=True)
+        # measured at 25x25: tau halved down to 2e-4, the boundary cells thin to
+        # J = 1e-16, every energy finite, the grid unfolded after 500 iterations.
+        # (Before sqrt(det gbar) was taken as max(det, tr gbar - 1), the metric
+        # re-frozen on such a grid (4e16: nodal gradients over corner triangles
+        # with J ~ 1e-13) lost its determinant to cancellation and the energy
+        # became NaN at iteration 313.)
         h = res.history
-        assert np.isfinite(h["energy"][:-1]).all() and np.isnan(h["energy"][-1])
-        assert h["tau"][:-1].min() < 1e-3
+        assert res.iterations == 500 and res.status == "max_iter"
+        assert np.isfinite(h["energy"]).all() and (h["folded"] == 0).all()
+        assert h["tau"].min() < 1e-3
         assert gj.is_unfolded(res.mesh) and 0 < gj.min_jacobian(res.mesh) < 1e-8
-        import jax.numpy as jnp
-        x0, x = square_mesh(N_A).points, res.mesh.points       # f: nodal values of the start
-        _, prob, spec, _ = bd.prepare(
-            bd.square(res.mesh).with_method(method), res.mesh,
-            gj.functionals.adaptive(np.where(x0[:, 1] > 5 * x0[:, 0] - 2, 1.0, 0.0), 0.3,
-                                    scale=False))
-        met = asm.nodal_metric(jnp.asarray(x), prob, spec)
-        assert float(jnp.max(jnp.abs(met))) > 1e12
-        assert not np.isfinite(float(asm.energy(jnp.asarray(x), prob, spec, met)))
     else:
         res = _a2(N_A, method, 500, barrier=True)
         h = res.history

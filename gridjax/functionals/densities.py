@@ -31,7 +31,19 @@ def metric_tensor(J, gbar):
 
 
 def _sqrt_det(gbar):
-    return 1.0 if gbar is None else jnp.sqrt(small.det(gbar))
+    """sqrt(det gbar) for gbar = I + M, M = sum c_i^2 grad f_i grad f_i^T >= 0.
+
+    det(I + M) >= 1 + tr M = tr gbar - (d - 1), with equality for one control
+    component (M of rank one).  Near a steep front M reaches 1e16 and the
+    entrywise determinant g11 g22 - g12^2 loses everything to cancellation (it
+    can even come out negative: NaN energies); the bound is exact there and
+    free of cancellation, so take the larger of the two.
+    """
+    if gbar is None:
+        return 1.0
+    d = len(gbar)
+    lower = small.trace(gbar) - (d - 1)
+    return jnp.sqrt(jnp.maximum(small.det(gbar), lower))
 
 
 def _barrier(value_of_denominator, denom, detj):
