@@ -558,15 +558,47 @@ def _curve_through(pts, rtol=1e-12):
     return Spline(pts, "clamped")
 
 
-def from_mesh(mesh) -> Boundary:
+def from_mesh(mesh, sliding=None) -> Boundary:
     """Default segments: the four sides of a structured quad mesh, each a
     :class:`Line` when its nodes are collinear, else a clamped :class:`Spline`
     through its current nodes.  Other meshes: the boundary loops, split at
-    corners (turning angle > 30 degrees)."""
+    corners (turning angle > 30 degrees).
+
+    ``sliding`` (n,) bool (e.g. the ``"sliding"`` point data of
+    ``gj.io.read(..., sliding_groups=...)``): only those nodes slide; every
+    other boundary node becomes a fixed end of the pieces it splits.
+    """
     sides = _structured_sides(mesh)
     if sides is not None:
-        return Boundary([Segment(n, _curve_through(mesh.points[n])) for n in sides.values()])
-    return Boundary(_loop_segments(mesh))
+        segs = [Segment(n, _curve_through(mesh.points[n])) for n in sides.values()]
+    else:
+        segs = _loop_segments(mesh)
+    if sliding is not None:
+        segs = _restrict(segs, np.asarray(sliding, bool).reshape(-1), mesh.n_nodes)
+    return Boundary(segs)
+
+
+def _restrict(segs, sliding, n):
+    """Split segments at nodes that must not slide; keep pieces that have a
+    sliding interior node (same curve: the pieces lie on it)."""
+    if sliding.shape != (n,):
+        raise ShapeError(f"sliding mask must have shape ({n},), got {sliding.shape}")
+    out = []
+    for s in segs:
+        ids = np.concatenate([s.nodes, s.nodes[:1]]) if s.closed else s.nodes
+        if s.closed and sliding[s.nodes].all():
+            out.append(s)
+            continue
+        stops = np.flatnonzero(~sliding[ids])
+        stops = np.union1d(stops, [0, len(ids) - 1]) if not s.closed else stops
+        if s.closed:                       # start the loop at a fixed node
+            k = stops[0]
+            ids = np.concatenate([s.nodes[k:], s.nodes[:k + 1]])
+            stops = np.union1d(np.flatnonzero(~sliding[ids]), [0, len(ids) - 1])
+        for a, b in zip(stops[:-1], stops[1:]):
+            if b - a >= 2:
+                out.append(Segment(ids[a:b + 1], s.curve))
+    return out
 
 
 def _loop_segments(mesh, corner_deg=30.0):

@@ -604,7 +604,8 @@ def _gmsh22_cell_data_fix(fam):
         mod.cell_data_from_raw = orig
 
 
-def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=None):
+def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=None,
+         sliding_groups=None):
     """Read a mesh written by :func:`write` or by any tool meshio understands.
 
     Lower-dimensional cell blocks (Gmsh boundary lines and vertices, boundary
@@ -631,10 +632,17 @@ def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=
         the elements of lower dimension than the mesh: lines and points in 2D;
         triangles, lines and points in 3D).  The rule: fixed = the nodes of those
         groups ∪ the file's ``fixed`` mask if it has one, else ∪ the boundary
-        nodes; every other node is movable.  So boundary nodes always stay fixed
-        (gridjax cannot slide nodes along a boundary) and a group inside the
+        nodes; every other node is movable.  So boundary nodes stay fixed (to
+        let some slide along the boundary, see ``sliding_groups``) and a group inside the
         domain (a baffle, an embedded curve) freezes its nodes.  Cannot be
         combined with ``fixed``.
+    sliding_groups:
+        Gmsh physical groups (as ``fixed_groups``) of boundary nodes that may
+        slide along the boundary: their mask is returned as the point data
+        ``"sliding"`` (use ``return_data=True``) for
+        ``gj.boundary.from_mesh(mesh, sliding=point_data["sliding"])``; the
+        nodes stay in ``fixed`` (a boundary method moves them along their
+        curve).  A group node off the boundary raises a ``GridError`` naming it.
     file_format:
         a meshio reader name (``"vtu"``, ``"vtk"``, ``"gmsh"``, ``"xdmf"``, ...)
         or a writer name of :func:`write`, when the extension does not tell.
@@ -770,6 +778,10 @@ def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=
                 base[boundary_edges(c64, cls.facets).ravel()] = True
         mask = base.copy()
         mask[_group_nodes(m, path, fixed_groups, top)] = True
+    if sliding_groups is not None:
+        sl = np.zeros(n, bool)
+        sl[_group_nodes(m, path, sliding_groups, top)] = True
+        pd["sliding"] = sl
     shape = None
     if ctype == "quad":
         order = _structured_order(pd, n, cells.shape[0])
@@ -792,6 +804,11 @@ def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=
         mesh = cls(pts, cells, fixed=mask, shape=shape)
     except GridError as exc:
         raise type(exc)(f"{path}: {exc}") from exc
+    if "sliding" in pd and sliding_groups is not None:
+        off = np.setdiff1d(np.flatnonzero(pd["sliding"]), mesh.boundary_nodes())
+        if off.size:
+            raise GridError(f"{path}: sliding_groups node {int(off[0])} is not on the "
+                            "boundary (only boundary nodes can slide)")
     if return_data:
         return mesh, pd, cd
     return mesh

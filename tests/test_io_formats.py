@@ -642,3 +642,47 @@ def test_nan_coordinates_and_bad_cells_in_files(tmp_path):
     meshio.write(e, meshio.Mesh(np.c_[quad.points, np.zeros(quad.n_nodes)], []))
     with pytest.raises(GridError):
         gio.read(e)
+
+
+def test_gmsh_sliding_groups_feed_the_boundary_methods(tmp_path):
+    """A Gmsh physical group marks boundary nodes that slide (issue: fixed or
+    sliding boundaries from physical groups): only the bottom side moves, along
+    y = 0, when the grid adapts to a front across it."""
+    import jax.numpy as jnp
+    import meshio
+    import gridjax as gj
+    n = 9
+    m = gj.domains.structured("square", shape=(n, n))
+    bottom = np.arange(n)                               # n(i, 1): the side y = 0
+    lines = np.stack([bottom[:-1], bottom[1:]], 1)
+    p = tmp_path / "slide.msh"
+    meshio.write(p, meshio.Mesh(
+        np.c_[m.points, np.zeros(m.n_nodes)], [("quad", m.cells), ("line", lines)],
+        cell_data={"gmsh:physical": [np.full(m.n_cells, 2), np.full(len(lines), 1)],
+                   "gmsh:geometrical": [np.full(m.n_cells, 1), np.full(len(lines), 1)]},
+        field_data={"bottom": np.array([1, 1]), "fluid": np.array([2, 2])}),
+        file_format="gmsh22", binary=False)
+    mesh, pd, _ = gio.read(p, sliding_groups=["bottom"], return_data=True)
+    assert list(np.flatnonzero(pd["sliding"])) == list(bottom)
+    assert mesh.fixed[bottom].all()                     # boundary nodes stay "fixed"
+    b = gj.boundary.from_mesh(mesh, sliding=pd["sliding"]).with_method("constrained")
+    assert [list(s.sliding) for s in b.segments] == [list(bottom[1:-1])]
+    f = lambda x: jnp.tanh(8 * (x[:, 0] - 0.4))        # noqa: E731
+    res = gj.optimize(mesh, gj.functionals.adaptive(f, 0.5), boundary=b, tol=1e-7,
+                      max_iter=3000)
+    assert gj.is_unfolded(res.mesh)
+    moved = np.abs(res.mesh.points - mesh.points).max(axis=1)
+    others = np.setdiff1d(mesh.boundary_nodes(), bottom)
+    assert moved[others].max() == 0.0                   # the rest of the boundary is fixed
+    assert moved[bottom[1:-1]].max() > 0.02             # the bottom nodes slid ...
+    assert np.abs(res.mesh.points[bottom, 1]).max() < 1e-12   # ... along y = 0
+    with pytest.raises(GridError, match="not on the boundary"):
+        inner = np.array([[n + 1, n + 2]])              # an interior edge as a group
+        q = tmp_path / "bad.msh"
+        meshio.write(q, meshio.Mesh(
+            np.c_[m.points, np.zeros(m.n_nodes)], [("quad", m.cells), ("line", inner)],
+            cell_data={"gmsh:physical": [np.full(m.n_cells, 2), np.full(1, 1)],
+                       "gmsh:geometrical": [np.full(m.n_cells, 1), np.full(1, 1)]},
+            field_data={"inner": np.array([1, 1]), "fluid": np.array([2, 2])}),
+            file_format="gmsh22", binary=False)
+        gio.read(q, sliding_groups=["inner"])
