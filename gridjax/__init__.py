@@ -28,6 +28,6 @@ __all__ = [
     "GridError", "Mesh", "LineMesh", "QuadMesh", "TriMesh", "TetMesh", "MixedMesh", "node_number", "cell_number",
     "simplices", "corner_triangles", "corner_jacobians", "min_jacobian", "is_unfolded",
     "count_folded", "folded_cells", "optimize", "untangle", "OptimizeResult", "optimal_points",
-    "implicit", "quality", "oned", "adapt", "AdaptResult",
+    "implicit", "quality", "oned", "adapt", "AdaptResult", "fem", "boundary",
     "assemble", "cells", "domains", "errors", "fd", "functionals", "io", "plot", "solvers",
 ]
