@@ -112,7 +112,8 @@ def test_adaptive_loop_with_upstream_fem_converges(eps):
 
 def test_adaptive_loop_with_standard_fem_eps_0001():
     """Fig. 12.3, eps = 0.001.  The book reports that the loop with the
-    standard FEM does not converge; ours does at 9^2 and 17^2 (the barrier
+    standard FEM does not converge; ours does at 9^2, 17^2, 33^2 and 65^2
+    (106, 1235, 4160, 10691 iterations; the barrier
     step halving keeps every grid unfolded and a direct solve replaces the
     book's SOR, which is what diverges there).  The standard FEM's
     oscillations show in the errors instead: E2 = 7.3 on the uniform and 3.8
