@@ -95,6 +95,7 @@ def run_case(series, eps, n, grid, *, c_a=0.5, tol=1e-6, max_iter=None, samples=
     row = {"series": series, "eps": eps, "n": n, "h": 1.0 / (n - 1), "grid": grid,
            "c_a": c_a, "metric": metric if grid == "adaptive" else "",
            "converged": True, "iterations": 0}
+    u = None
     if grid == "adaptive":
         max_iter = max_iter or 40 * n * n
         res = gj.adapt(mesh, control_for(series, P, mesh), c_a=c_a, tol=tol,
@@ -104,7 +105,10 @@ def run_case(series, eps, n, grid, *, c_a=0.5, tol=1e-6, max_iter=None, samples=
                    min_jacobian=float(np.min(res.history["min_jacobian"]))
                    if res.iterations else float(gj.min_jacobian(mesh)),
                    unfolded=bool(gj.is_unfolded(mesh)))
-    u = nodal_values(series, P, mesh)
+        if series in ("standard", "upstream"):
+            u = res.control_values      # the FEM solution on the final grid, already solved
+    if u is None:
+        u = nodal_values(series, P, mesh)
     E = fem.chapter12_errors(mesh, u, P.u, P.grad, samples=samples)
     row.update({k: float(E[k]) for k in MEASURES})
     row["seconds"] = time.perf_counter() - t0

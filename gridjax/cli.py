@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import contextlib
 import json
 import os
 import sys
@@ -369,11 +370,18 @@ def _boundary_kw(args):
     return {} if args.boundary == "fixed" else {"boundary": args.boundary}
 
 
+@contextlib.contextmanager
 def _progress(args):
+    """The progress line of an iterative command (None with --quiet), closed after."""
     if args.quiet:
-        return None
+        yield None
+        return
     label = "barrier (4.14)" if args.solver == "block_jacobi" else f"barrier ({args.solver})"
-    return Progress(stages={2: label})
+    prog = Progress(stages={2: label})
+    try:
+        yield prog
+    finally:
+        prog.close()
 
 
 def _shape_summary(mesh):
@@ -462,14 +470,10 @@ def smooth_cmd(args) -> int:
     mesh = _read(args.input)
     _require_unfolded(mesh, args.input)
     ckw = _checkpoint_kw(args)
-    prog = _progress(args)
-    try:
+    with _progress(args) as prog:
         return _run_solver(args, "smooth", mesh, lambda: gj.optimize(
             mesh, _functional(args.functional), solver=args.solver, tol=args.tol,
             max_iter=args.max_iter, progress=prog, **_boundary_kw(args), **ckw))
-    finally:
-        if prog is not None:
-            prog.close()
 
 
 def untangle_cmd(args) -> int:
@@ -477,15 +481,11 @@ def untangle_cmd(args) -> int:
     _check_options(args)
     _check_out(args.output)
     mesh = _read(args.input)
-    prog = _progress(args)
     fn = _functional(args.functional)
-    try:
+    with _progress(args) as prog:
         return _run_solver(args, "untangle", mesh, lambda: gj.untangle(
             mesh, fn, optimize=not args.no_optimize, solver=args.solver, tol=args.tol,
             barrier_iter=args.max_iter, progress=prog))
-    finally:
-        if prog is not None:
-            prog.close()
 
 
 def adapt_cmd(args) -> int:
@@ -497,15 +497,11 @@ def adapt_cmd(args) -> int:
     check_control(control, mesh.points)
     _require_unfolded(mesh, args.input)
     ckw = _checkpoint_kw(args)
-    prog = _progress(args)
-    try:
+    with _progress(args) as prog:
         return _run_solver(args, "adapt", mesh, lambda: gj.optimize(
             mesh, _functional(args.functional, control, args.c_a, args.scale),
             solver=args.solver, tol=args.tol, max_iter=args.max_iter, progress=prog,
             **_boundary_kw(args), **ckw), extra=f"; control {args.control!r}, c_a {args.c_a:g}")
-    finally:
-        if prog is not None:
-            prog.close()
 
 
 def quality_cmd(args) -> int:

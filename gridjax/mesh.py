@@ -95,6 +95,22 @@ def _as_points(points, dim: int) -> np.ndarray:
     return arr
 
 
+def _fixed_mask(fixed, boundary, used) -> np.ndarray:
+    """A validated copy of the user's ``fixed`` mask, or the default: the nodes
+    of the boundary facets ``boundary()`` and the nodes no cell uses."""
+    n = used.shape[0]
+    if fixed is None:
+        mask = np.zeros(n, bool)
+        mask[boundary().ravel()] = True
+        return mask | ~used         # isolated nodes never move
+    mask = np.asarray(fixed)
+    if mask.dtype != np.bool_:
+        raise ShapeError(f"fixed must be a boolean mask, got dtype {mask.dtype}")
+    if mask.shape != (n,):
+        raise ShapeError(f"fixed must have shape ({n},), got {mask.shape}")
+    return mask.copy()
+
+
 def _as_cells(cells, k: int, n_nodes: int) -> np.ndarray:
     arr = np.asarray(cells)
     if arr.size == 0:
@@ -239,18 +255,7 @@ class Mesh:
         used[cells.ravel()] = True
         if self.reorient:
             cells = self._orient(pts, cells)
-        if self.fixed is None:
-            fixed = np.zeros(pts.shape[0], bool)
-            fixed[boundary_edges(cells, self.facets).ravel()] = True
-            fixed |= ~used  # isolated nodes never move
-        else:
-            fixed = np.asarray(self.fixed)
-            if fixed.dtype != np.bool_:
-                raise ShapeError(f"fixed must be a boolean mask, got dtype {fixed.dtype}")
-            if fixed.shape != (pts.shape[0],):
-                raise ShapeError(
-                    f"fixed must have shape ({pts.shape[0]},), got {fixed.shape}")
-            fixed = fixed.copy()
+        fixed = _fixed_mask(self.fixed, lambda: boundary_edges(cells, self.facets), used)
         if self.reorient:       # reorient=False: trusted cells (with_points, ...)
             check_topology(type(self).__name__, pts, cells, self.facets, fixed,
                            self._signed_measure)
@@ -446,18 +451,7 @@ class MixedMesh(Mesh):
         used = np.zeros(pts.shape[0], bool)
         c = cells.ravel()
         used[c[c >= 0]] = True
-        if self.fixed is None:
-            fixed = np.zeros(pts.shape[0], bool)
-            fixed[self._boundary_edges(cells).ravel()] = True
-            fixed |= ~used
-        else:
-            fixed = np.asarray(self.fixed)
-            if fixed.dtype != np.bool_:
-                raise ShapeError(f"fixed must be a boolean mask, got dtype {fixed.dtype}")
-            if fixed.shape != (pts.shape[0],):
-                raise ShapeError(
-                    f"fixed must have shape ({pts.shape[0]},), got {fixed.shape}")
-            fixed = fixed.copy()
+        fixed = _fixed_mask(self.fixed, lambda: self._boundary_edges(cells), used)
         for a in (pts, cells, fixed):
             a.setflags(write=False)
         object.__setattr__(self, "points", pts)

@@ -646,7 +646,7 @@ def _consistent_newton(x, prob, spec, tol, max_iter, cg_steps, cg_rtol):
     autodiff Hessian (:func:`_bands`), its system solved by truncated PCG
     preconditioned with the frozen tridiagonal Hessian; barrier step halving and
     an Armijo test, so every iterate is unfolded."""
-    from .solvers.gradient_based import truncated_pcg
+    from .solvers.gradient_based import barrier_armijo, truncated_pcg
     mov = prob.movable
     hbar = (x[-1, 0] - x[0, 0]) / (x.shape[0] - 1)
 
@@ -664,21 +664,9 @@ def _consistent_newton(x, prob, spec, tol, max_iter, cg_steps, cg_rtol):
         p = jnp.where(mov, p, 0.0)
         bad = ~(jnp.sum(g * p) < 0) | ~jnp.all(jnp.isfinite(p))
         p = jnp.where(bad, -pg, p)
-        slope = jnp.sum(g * p)
-
-        def ls_cond(s):
-            t, i, ok = s
-            return ~ok & (i < 60)
-
-        def ls_body(s):
-            t, i, _ = s
-            t = jnp.where(i > 0, 0.5 * t, t)
-            Et = consistent_energy(x + t * p[:, None], prob, spec)
-            # +inf <=> some cell has h <= 0 (barrier); then Armijo
-            ok = jnp.isfinite(Et) & (Et <= E + 1e-4 * t * slope + 1e-13 * jnp.abs(E))
-            return t, i + 1, ok
-
-        t, _, ok = jax.lax.while_loop(ls_cond, ls_body, (jnp.ones((), x.dtype), 0, False))
+        # +inf <=> some cell has h <= 0 (barrier); then Armijo
+        t, ok = barrier_armijo(lambda t: consistent_energy(x + t * p[:, None], prob, spec),
+                               E, jnp.sum(g * p))
         return E, rel, t, ok, p, k
 
     def cond(c):

@@ -269,6 +269,25 @@ def truncated_pcg(A, Minv, b, *, rtol, max_steps):
     return y, k
 
 
+def barrier_armijo(energy_at, E, slope, max_halvings=60):
+    """Step t = 1, 1/2, 1/4, ... until energy_at(t) is finite (the barrier: +inf
+    as soon as one cell folds) and passes Armijo's test against E and the
+    directional derivative ``slope``.  Returns (t, accepted)."""
+    def cond(s):
+        t, i, ok = s
+        return ~ok & (i < max_halvings)
+
+    def body(s):
+        t, i, _ = s
+        t = jnp.where(i > 0, 0.5 * t, t)
+        Et = energy_at(t)
+        ok = jnp.isfinite(Et) & (Et <= E + 1e-4 * t * slope + 1e-13 * jnp.abs(E))
+        return t, i + 1, ok
+
+    t, _, ok = jax.lax.while_loop(cond, body, (jnp.ones((), jnp.result_type(E)), 0, False))
+    return t, ok
+
+
 def newton_iteration(x, prob, spec, tol, cg_steps=200, cg_rtol=1e-2):
     """One Newton-Krylov iteration with barrier step halving and an Armijo test.
 
@@ -295,21 +314,8 @@ def newton_iteration(x, prob, spec, tol, cg_steps=200, cg_rtol=1e-2):
     p = jnp.where(mov, p, 0.0)
     bad = ~(jnp.sum(R * p) < 0) | ~jnp.all(jnp.isfinite(p))
     p = jnp.where(bad, solve_blocks(B, R), p)
-    slope = jnp.sum(R * p)
-
-    def ls_cond(s):
-        t, i, ok = s
-        return ~ok & (i < 60)
-
-    def ls_body(s):
-        t, i, _ = s
-        t = jnp.where(i > 0, 0.5 * t, t)
-        Et = asm.energy(x + t * p, prob, spec, metric)
-        # +inf energy <=> some active J <= 0 (barrier), then Armijo
-        ok = jnp.isfinite(Et) & (Et <= E + 1e-4 * t * slope + 1e-13 * jnp.abs(E))
-        return t, i + 1, ok
-
-    t, _, ok = jax.lax.while_loop(ls_cond, ls_body, (jnp.ones((), x.dtype), 0, False))
+    t, ok = barrier_armijo(lambda t: asm.energy(x + t * p, prob, spec, metric),
+                           E, jnp.sum(R * p))
     t = jnp.where(ok & ~conv, t, 0.0)
     row = jnp.stack([E, rel, maxr, jmin, t, folded.astype(x.dtype),
                      cg_it.astype(x.dtype), jnp.ones((), x.dtype)])
