@@ -29,6 +29,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import jax.numpy as jnp
 import numpy as np
 
 from . import functionals as F
@@ -54,15 +55,24 @@ class AdaptResult(OptimizeResult):
 
 
 def adaptive_functional(control, c_a=0.3, *, functional="harmonic", target=None,
-                        scale=True, metric="frozen") -> F.Functional:
-    """The functional ``adapt`` minimises: (5.19), or (9.5) with targets."""
+                        scale=True, metric="frozen", control_params=None) -> F.Functional:
+    """The functional ``adapt`` minimises: (5.19), or (9.5) with targets, or a
+    user's :class:`~gridjax.functionals.Functional` (e.g. from
+    :func:`gridjax.functionals.custom`) given the control, c_a and metric."""
+    if isinstance(functional, F.Functional):
+        return functional.replace(control=control, c_a=c_a, scale=scale, metric=metric,
+                                  control_params=control_params,
+                                  target=functional.target if target is None else target)
     if functional == "harmonic":
         if target is not None:
             raise GridError("target shapes need functional='energy_density' (9.5)")
-        return F.adaptive(control, c_a, scale=scale, metric=metric)
+        return F.adaptive(control, c_a, scale=scale, metric=metric,
+                          control_params=control_params)
     if functional == "energy_density":
-        return F.energy_density(target, control=control, c_a=c_a, scale=scale, metric=metric)
-    raise GridError(f"functional must be one of {FUNCTIONALS}, got {functional!r}")
+        return F.energy_density(target, control=control, c_a=c_a, scale=scale, metric=metric,
+                                control_params=control_params)
+    raise GridError(f"functional must be one of {FUNCTIONALS} or a Functional, got "
+                    f"{functional!r}")
 
 
 def _host_values(host, mesh, k):
@@ -80,7 +90,7 @@ def _host_values(host, mesh, k):
 
 
 def adapt(mesh: Mesh, control=None, c_a=0.3, *, host=None, host_every: int = 1,
-          functional: str = "harmonic", target=None, metric: str = "frozen",
+          functional="harmonic", target=None, metric: str = "frozen", control_params=None,
           scale: bool = True, boundary="fixed", solver: str = "block_jacobi",
           tol: float = 1e-8, max_iter: int = 50_000, progress=None,
           **options) -> AdaptResult:
@@ -93,8 +103,17 @@ def adapt(mesh: Mesh, control=None, c_a=0.3, *, host=None, host_every: int = 1,
     scalar or one factor per component.  ``boundary``: "fixed" or a boundary
     redistribution method passed to the solver.  ``scale``: scale each f_i so
     that f_max - f_min equals the bounding-box diagonal before c_a (9.5).
-    The start must be unfolded (use :func:`gridjax.untangle`); the input mesh
-    is not modified.
+    ``control_params=p``: the control is ``f(points, p)``, p data (no
+    recompilation for new values, differentiable).  ``functional``: "harmonic",
+    "energy_density" or a :class:`~gridjax.functionals.Functional` (a custom
+    density).  The start must be unfolded (use :func:`gridjax.untangle`); the
+    input mesh is not modified.
+
+    Differentiable: ``jax.grad`` of a function of ``res.mesh.points`` with
+    respect to ``c_a``, ``control_params``, the mesh points or nodal control
+    values flows through the implicit function theorem at the adapted grid
+    (the fixed point of the frozen metric, or the consistent minimiser); see
+    :mod:`gridjax.solvers.adjoint`.
     """
     if not isinstance(mesh, Mesh):
         raise GridError(f"adapt needs a gridjax Mesh, got {type(mesh).__name__}")
@@ -105,23 +124,30 @@ def adapt(mesh: Mesh, control=None, c_a=0.3, *, host=None, host_every: int = 1,
         raise GridError("host must be a callable host(mesh) -> nodal values")
     if int(host_every) < 1:
         raise GridError(f"host_every must be >= 1, got {host_every}")
-    c = np.asarray(c_a, dtype=np.float64)
-    if not np.isfinite(c).all() or (c < 0).any():
-        raise GridError(f"c_a must be finite and >= 0, got {c_a!r}")
+    from .mesh import is_traced
+    if not is_traced(c_a):       # a traced c_a (jax.grad/jit) is checked by its caller
+        c = np.asarray(c_a, dtype=np.float64)
+        if not np.isfinite(c).all() or (c < 0).any():
+            raise GridError(f"c_a must be finite and >= 0, got {c_a!r}")
     if boundary not in (None, "fixed"):
         options["boundary"] = boundary
     t0 = time.perf_counter()
     if host is None:
         fun = adaptive_functional(control, c_a, functional=functional, target=target,
-                                  scale=scale, metric=metric)
+                                  scale=scale, metric=metric, control_params=control_params)
         res = optimize(mesh, fun, solver, tol=tol, max_iter=max_iter,
                        progress=progress, **options)
-        fv = (np.asarray(control(np.asarray(res.mesh.points))) if callable(control)
-              else np.asarray(control, dtype=np.float64).copy())
+        if callable(control):
+            fv = fun.control_fn(jnp.asarray(res.mesh.points))
+        else:
+            fv = control
+        if not is_traced(fv):
+            fv = np.array(fv, dtype=np.float64)
         return AdaptResult(mesh=res.mesh, converged=res.converged,
                            iterations=res.iterations, history=res.history,
                            message=res.message, solver=res.solver,
-                           seconds=time.perf_counter() - t0, control_values=fv)
+                           seconds=time.perf_counter() - t0, status=res.status,
+                           energy=res.energy, control_values=fv)
     if metric != "frozen":
         raise GridError("a host solution gives nodal values: use metric='frozen'")
     return _host_loop(mesh, host, c_a, int(host_every), functional, target, scale,
@@ -133,7 +159,7 @@ def _host_loop(mesh, host, c_a, every, functional, target, scale, solver, tol,
     """f <- host(grid); ``every`` solver iterations with f frozen at the nodes; repeat."""
     m, done, parts, k = mesh, 0, [], 0
     conv = False
-    msg = "max_iter reached"
+    msg, status = "max_iter reached", "max_iter"
     while done < max_iter:
         f = _host_values(host, m, k)
         k += 1
@@ -152,15 +178,19 @@ def _host_loop(mesh, host, c_a, every, functional, target, scale, solver, tol,
                       "seconds": time.perf_counter() - t0, "converged": res.converged,
                       "host_evaluations": k})
         if res.converged:
-            conv, msg = True, "converged"
+            conv, msg, status = True, "converged", "converged"
             break
-        if res.iterations == 0 or "stalled" in res.message:
-            msg = f"stalled after {k} host evaluations: {res.message}"
+        if res.status == "interrupted":
+            msg, status = f"interrupted after {k} host evaluations: {res.message}", \
+                "interrupted"
+            break
+        if res.iterations == 0 or res.status == "stalled":
+            msg, status = f"stalled after {k} host evaluations: {res.message}", "stalled"
             break
     hist = concat_history(parts)
     return AdaptResult(mesh=m, converged=conv, iterations=done, history=hist, message=msg,
-                       solver=solver, seconds=time.perf_counter() - t0, control_values=f,
-                       host_evaluations=k)
+                       solver=solver, seconds=time.perf_counter() - t0, status=status,
+                       control_values=f, host_evaluations=k)
 
 
 __all__ = ["adapt", "adaptive_functional", "AdaptResult", "FUNCTIONALS"]

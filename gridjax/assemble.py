@@ -23,8 +23,9 @@ import numpy as np
 from .cells import metric_owners as _metric_owners
 from .cells import simplices as _simplices
 from .functionals import Functional
-from .functionals import small
-from .functionals.metric import control_metric
+from . import small
+from .functionals.densities import batched as _batched
+from .functionals.metric import control_metric, scale_factors
 
 
 class Problem(NamedTuple):
@@ -42,13 +43,18 @@ class Problem(NamedTuple):
     h: Any              # scalar: mean cell size, makes the residual scale-free
     mov_idx: Any = None  # (m,) int32 ids of the movable nodes
     active_idx: Any = None  # (S,) int32 ids of the active simplices in the full split
-    cparams: Any = None  # parameters of a control f(x, p) (see gridjax.implicit)
+    cparams: Any = None  # parameters of a control f(x, p)
     fscale: Any = None   # (q,) 9.5 scaling of f fixed at the start (consistent metric)
+    dparams: Any = None  # parameters of the density (its fourth argument)
 
 
 @dataclass(frozen=True)
 class Spec:
-    """Static (hashable) part: which density and how the control is given."""
+    """Static (hashable) part: which density and how the control is given.
+
+    Only code lives here (functions hashed by identity); every number of a
+    functional is a :class:`Problem` array, so new values do not recompile.
+    """
 
     density: Callable
     control_fn: Callable | None = None   # callable control of the points
@@ -57,11 +63,21 @@ class Spec:
     consistent: bool = False   # metric moves with the nodes (autodiff through f)
 
 
+def _is_traced(*trees):
+    return any(isinstance(a, jax.core.Tracer) for t in trees
+               for a in jax.tree_util.tree_leaves(t))
+
+
 def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
-    """Problem arrays for minimising ``functional`` over the movable nodes of ``mesh``."""
+    """Problem arrays for minimising ``functional`` over the movable nodes of ``mesh``.
+
+    The topology (simplices, owners, masks) is numpy; the numbers of the
+    functional and the points may be JAX tracers (inside ``jit``/``grad``), so
+    ``build`` itself is differentiable in them.
+    """
     simp = _simplices(mesh)
+    traced = _is_traced(mesh.points, functional)
     C = functional.reference(mesh, simp)
-    cinv_all = np.linalg.inv(C)
     act = simp.active(mesh.fixed)
     # metric frozen at the corner node (quads, 5.19) or averaged over the
     # vertices of a triangle/tetrahedron; derivatives go to the same nodes
@@ -76,40 +92,58 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
     elif fv is None:
         fv = np.zeros((n, 0))
     q = fv.shape[1]
-    c = np.broadcast_to(np.asarray(functional.c_a, dtype=np.float64), (q,)).copy()
-    x = mesh.points
-    e = np.asarray(x)[simp.nodes[:, 1:]] - np.asarray(x)[simp.nodes[:, :1]]
-    detA = np.abs(np.linalg.det(np.swapaxes(e, 1, 2)))  # numpy: build may run under a trace
-    wsum = simp.weight[act].sum() if act.any() else 1.0
-    # mean cell size: (mean simplex measure)^(1/d)
-    d = simp.dim
-    h = float(max((simp.weight * detA).sum() / max(wsum, 1e-300), 1e-300) ** (1.0 / d))
-    if not act.any():
-        h = 1.0
+    c = jnp.broadcast_to(jnp.asarray(functional.c_a, dtype=jnp.float64), (q,))
+    if isinstance(C, np.ndarray):            # a concrete target (or none)
+        cinv_all = np.linalg.inv(C)
+        cinv = None if np.allclose(cinv_all, np.eye(cinv_all.shape[-1]), rtol=0, atol=0) \
+            else jnp.asarray(cinv_all[act])
+    else:
+        cinv = jnp.linalg.inv(jnp.asarray(C)[act])
+    h = mean_cell_size(mesh.points, simp, act)
     prob = Problem(
         nodes=jnp.asarray(simp.nodes[act], dtype=jnp.int32),
         weight=jnp.asarray(simp.weight[act]),
-        cinv=None if np.allclose(cinv_all, np.eye(cinv_all.shape[-1]), rtol=0, atol=0)
-        else jnp.asarray(cinv_all[act]),
+        cinv=cinv,
         metric_nodes=jnp.asarray(owners[act], dtype=jnp.int32),
         deriv_nodes=jnp.asarray(simp.nodes, dtype=jnp.int32),
         deriv_owners=jnp.asarray(downers, dtype=jnp.int32),
         movable=jnp.asarray(mesh.movable),
         fvals=jnp.asarray(fv),
-        c=jnp.asarray(c),
-        h=jnp.asarray(h),
+        c=c,
+        h=h,
         mov_idx=jnp.asarray(np.flatnonzero(mesh.movable), dtype=jnp.int32),
         active_idx=jnp.asarray(np.flatnonzero(act), dtype=jnp.int32),
+        cparams=functional.control_params,
+        dparams=functional.params,
     )
     consistent = functional.metric == "consistent"
     if consistent:
-        _check_pointwise(functional.control, x)
-        f0 = functional.control(jnp.asarray(x))
-        prob = prob._replace(fscale=jnp.asarray(control_scale(f0, x, functional.scale)))
+        x = mesh.points
+        if not traced:
+            _check_pointwise(functional.control_fn, x)
+        f0 = functional.control_fn(jnp.asarray(x))
+        prob = prob._replace(fscale=control_scale(f0, x, functional.scale))
     spec = Spec(functional.density,
                 control_fn=functional.control if callable(functional.control) else None,
                 has_control=has_control, scale=functional.scale, consistent=consistent)
     return prob, spec
+
+
+def mean_cell_size(points, simp, act):
+    """h = (mean active simplex measure)^(1/d): the residual's length scale.
+
+    Not differentiated (a convergence scale only); numpy for concrete points.
+    """
+    d = simp.dim
+    if not act.any():
+        return jnp.asarray(1.0)
+    xp = jnp if isinstance(points, jax.core.Tracer) else np
+    x = jax.lax.stop_gradient(points) if xp is jnp else np.asarray(points)
+    e = x[simp.nodes[:, 1:]] - x[simp.nodes[:, :1]]
+    detA = xp.abs(xp.linalg.det(xp.swapaxes(e, 1, 2)))
+    wsum = simp.weight[act].sum()
+    h = xp.maximum((simp.weight * detA).sum() / max(wsum, 1e-300), 1e-300) ** (1.0 / d)
+    return jnp.asarray(h, jnp.float64)
 
 
 def _check_pointwise(control, x):
@@ -133,15 +167,10 @@ def control_scale(f, x, scale=True):
 
     With the consistent metric the functional must be one fixed function of the
     node positions, so the scaling f_max - f_min = bbox diagonal is evaluated
-    once on the starting grid instead of being recomputed every step.
+    once on the starting grid instead of being recomputed every step
+    (:func:`gridjax.functionals.metric.scale_factors`, the one place it is written).
     """
-    f = np.asarray(f, dtype=np.float64)
-    f = f[:, None] if f.ndim == 1 else f
-    if not scale:
-        return np.ones(f.shape[1])
-    span = np.ptp(np.asarray(x), axis=0)
-    rng = np.ptp(f, axis=0)
-    return np.where(rng > 0, np.sqrt((span ** 2).sum()) / np.where(rng > 0, rng, 1.0), 1.0)
+    return scale_factors(jnp.asarray(x, jnp.float64), jnp.asarray(f, jnp.float64), scale)
 
 
 # -- denominators: barrier, or regularised while untangling (end of 4.5) -----
@@ -205,11 +234,9 @@ def _jacobian(X, cinv):
     return A if cinv is None else small.mm(A, cinv)
 
 
-def _batch_energy(density, denom, cinv, gbar, w):
-    """E(X) = sum_s w_s density(A_s C_s^{-1}, gbar_s) for X (d+1, d, S)."""
-    def E(X):
-        return jnp.sum(w * density(_jacobian(X, cinv), gbar, denom))
-    return E
+def density_values(spec: Spec, prob: Problem, J, gbar, denom):
+    """The per-simplex density of ``spec`` on every simplex, +inf where folded."""
+    return _batched(spec.density, J, gbar, denom, prob.dparams)
 
 
 def _context(x, prob, metric):
@@ -258,8 +285,8 @@ def simplex_energies(x, prob: Problem, spec: Spec, metric=None, mode="barrier", 
     """w_s * density_s for every active simplex, (S,)."""
     cinv, gbar = _context(x, prob, metric)
     X = _vertices(x, prob)
-    return prob.weight * spec.density(_jacobian(X, cinv), _gbar(X, prob, spec, gbar),
-                                      make_denom(mode, eps))
+    return prob.weight * density_values(spec, prob, _jacobian(X, cinv),
+                                        _gbar(X, prob, spec, gbar), make_denom(mode, eps))
 
 
 def energy(x, prob: Problem, spec: Spec, metric=None, mode="barrier", eps=0.0):
@@ -294,7 +321,8 @@ def energy_residual_blocks(x, prob: Problem, spec: Spec, metric=None,
 
     def per_simplex(*f):
         Xf = [list(f[v * d:(v + 1) * d]) for v in range(k)]
-        return w * spec.density(_jacobian(Xf, cinv), _gbar(Xf, prob, spec, gbar), denom)
+        return w * density_values(spec, prob, _jacobian(Xf, cinv), _gbar(Xf, prob, spec, gbar),
+                                  denom)
 
     def total(*f):
         return jnp.sum(per_simplex(*f))

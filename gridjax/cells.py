@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 
+from . import small
 from .mesh import Mesh
 
 #: corner triangles of a quad in local numbering: (k, k+1, k-1)
@@ -154,7 +155,6 @@ def simplex_jacobians(x, nodes):
     nodes = jnp.asarray(nodes)
     d = x.shape[1]
     cols = [x[:, i] for i in range(d)]
-    from .functionals import small   # (functionals imports this module)
     e = [[cols[i][nodes[:, c + 1]] - cols[i][nodes[:, 0]] for c in range(d)]
          for i in range(d)]                       # e[i][c] = A[i, c]
     return small.det(e)

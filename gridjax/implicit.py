@@ -44,14 +44,9 @@ from .solvers.gradient_based import newton_iteration
 
 
 def _control_scale(f, xref, scale):
-    """:func:`gridjax.assemble.control_scale` in jnp (traceable in f)."""
-    f = jnp.asarray(f)
-    f = f[:, None] if f.ndim == 1 else f
-    if not scale:
-        return jnp.ones(f.shape[1], f.dtype)
-    diag = float(np.sqrt((np.ptp(np.asarray(xref), axis=0) ** 2).sum()))
-    rng = jnp.ptp(f, axis=0)
-    return jnp.where(rng > 0, diag / jnp.where(rng > 0, rng, 1.0), 1.0)
+    """The 9.5 scaling on the reference grid (traceable in f)."""
+    from .functionals.metric import scale_factors
+    return scale_factors(jnp.asarray(xref), f, scale)
 
 
 def _problem_for(prob: asm.Problem, params: dict, spec=None, xref=None) -> asm.Problem:

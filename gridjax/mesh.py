@@ -14,6 +14,13 @@ n(i, j+1), so that the book's J_k (3.9) is our positive corner area.
 
 Meshes are immutable: constructors copy their inputs and the arrays are
 read-only, so no solver can modify a user's data in place.
+
+Meshes are JAX pytrees: ``points`` is the one leaf; the cells, the fixed mask
+and the structured shape are static (compared by value).  So a mesh can be
+passed into and out of ``jax.jit``, built from traced points inside
+``jax.grad``/``jax.vmap`` (the value checks -- NaN, orientation, topology --
+run only on concrete points), and a new mesh of the same topology reuses the
+compiled programs.
 """
 from __future__ import annotations
 
@@ -21,6 +28,7 @@ import warnings
 from dataclasses import dataclass, field
 from typing import ClassVar
 
+import jax
 import numpy as np
 
 from .errors import (CellIndexError, EmptyMeshError, MeshWarning,
@@ -76,7 +84,22 @@ def _check_shape(shape):
     return istar, jstar
 
 
+def is_traced(a) -> bool:
+    """True for a JAX tracer (inside ``jit``/``grad``/``vmap``): its values are unknown."""
+    return isinstance(a, jax.core.Tracer)
+
+
 def _as_points(points, dim: int) -> np.ndarray:
+    if is_traced(points):
+        # values unknown under a trace: check what is static (shape, dtype); the
+        # value checks (NaN, orientation, topology) ran on the concrete mesh
+        if not jax.numpy.issubdtype(points.dtype, jax.numpy.floating):
+            raise ShapeError(f"points must be real numbers (float64), got dtype {points.dtype}")
+        if points.ndim != 2 or points.shape[1] != dim:
+            raise ShapeError(f"points must have shape (n, {dim}), got {points.shape}")
+        if points.shape[0] == 0:
+            raise EmptyMeshError("mesh has no nodes")
+        return points
     arr = np.asarray(points)
     if arr.dtype == object or not (np.issubdtype(arr.dtype, np.floating)
                                    or np.issubdtype(arr.dtype, np.integer)):
@@ -233,6 +256,56 @@ def check_topology(mesh_name, pts, cells, facets, fixed, signed_measure):
                           MeshWarning, stacklevel=5)
 
 
+def _freeze(mesh, pts, cells, fixed, shape):
+    for a in (pts, cells, fixed):
+        if isinstance(a, np.ndarray):
+            a.setflags(write=False)
+    object.__setattr__(mesh, "points", pts)
+    object.__setattr__(mesh, "cells", cells)
+    object.__setattr__(mesh, "fixed", fixed)
+    object.__setattr__(mesh, "shape", shape)
+
+
+class _Static:
+    """A numpy array as static pytree data: hashed and compared by value, so a new
+    mesh with the same cells and mask hits the same compiled program."""
+
+    __slots__ = ("array", "_hash")
+
+    def __init__(self, array):
+        self.array = array
+        self._hash = hash((array.shape, array.dtype.str, array.tobytes()))
+
+    def __hash__(self):
+        return self._hash
+
+    def __eq__(self, other):
+        return (isinstance(other, _Static) and self._hash == other._hash
+                and self.array.shape == other.array.shape
+                and np.array_equal(self.array, other.array))
+
+
+def _flatten_mesh(mesh):
+    aux = mesh.__dict__.get("_aux")
+    if aux is None:         # hash the topology once per mesh object
+        aux = (_Static(mesh.cells), _Static(mesh.fixed), mesh.shape)
+        object.__setattr__(mesh, "_aux", aux)
+    return (mesh.points,), aux
+
+
+def _unflatten_mesh(cls, aux, children):
+    # no validation: pytree transformations pass tracers, cotangents or sentinels
+    mesh = object.__new__(cls)
+    cells, fixed, shape = aux
+    object.__setattr__(mesh, "points", children[0])
+    object.__setattr__(mesh, "cells", cells.array)
+    object.__setattr__(mesh, "fixed", fixed.array)
+    object.__setattr__(mesh, "shape", shape)
+    object.__setattr__(mesh, "reorient", False)
+    object.__setattr__(mesh, "_aux", aux)
+    return mesh
+
+
 @dataclass(frozen=True, eq=False)
 class Mesh:
     """Base class; use :class:`QuadMesh`, :class:`TriMesh` or :class:`TetMesh`."""
@@ -248,15 +321,21 @@ class Mesh:
     facets: ClassVar[np.ndarray] = np.array([[0, 1], [1, 2], [2, 3], [3, 0]])
     cell_type: ClassVar[str] = "quad"
 
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        jax.tree_util.register_pytree_node(cls, _flatten_mesh,
+                                           lambda aux, ch: _unflatten_mesh(cls, aux, ch))
+
     def __post_init__(self):
         pts = _as_points(self.points, self.dim)
         cells = _as_cells(self.cells, self.nodes_per_cell, pts.shape[0])
         used = np.zeros(pts.shape[0], bool)
         used[cells.ravel()] = True
-        if self.reorient:
+        traced = is_traced(pts)
+        if self.reorient and not traced:
             cells = self._orient(pts, cells)
         fixed = _fixed_mask(self.fixed, lambda: boundary_edges(cells, self.facets), used)
-        if self.reorient:       # reorient=False: trusted cells (with_points, ...)
+        if self.reorient and not traced:   # reorient=False: trusted cells (with_points, ...)
             check_topology(type(self).__name__, pts, cells, self.facets, fixed,
                            self._signed_measure)
         shape = self.shape
@@ -265,12 +344,7 @@ class Mesh:
             if shape[0] * shape[1] != pts.shape[0]:
                 raise ShapeError(f"structured shape {shape} does not match "
                                  f"{pts.shape[0]} nodes")
-        for a in (pts, cells, fixed):
-            a.setflags(write=False)
-        object.__setattr__(self, "points", pts)
-        object.__setattr__(self, "cells", cells)
-        object.__setattr__(self, "fixed", fixed)
-        object.__setattr__(self, "shape", shape)
+        _freeze(self, pts, cells, fixed, shape)
 
     # -- orientation -------------------------------------------------------
     @classmethod
@@ -307,8 +381,9 @@ class Mesh:
         return ~self.fixed
 
     def with_points(self, points) -> "Mesh":
-        """Same topology and mask, new coordinates (validated, copied)."""
-        return type(self)(np.asarray(points), self.cells, fixed=self.fixed,
+        """Same topology and mask, new coordinates (validated, copied; a JAX tracer
+        is kept as it is, so this works inside ``jit``/``grad``)."""
+        return type(self)(points, self.cells, fixed=self.fixed,
                           shape=self.shape, reorient=False)
 
     def with_fixed(self, fixed) -> "Mesh":
@@ -329,6 +404,10 @@ class Mesh:
         s = f", shape={self.shape}" if self.shape else ""
         return (f"{type(self).__name__}(n_nodes={self.n_nodes}, n_cells={self.n_cells}, "
                 f"movable={int(self.movable.sum())}{s})")
+
+
+jax.tree_util.register_pytree_node(Mesh, _flatten_mesh,
+                                   lambda aux, ch: _unflatten_mesh(Mesh, aux, ch))
 
 
 class QuadMesh(Mesh):
@@ -446,17 +525,13 @@ class MixedMesh(Mesh):
         cells = self._as_mixed_cells(self.cells, pts.shape[0])
         if self.shape is not None:
             raise ShapeError("a MixedMesh is unstructured: shape must be None")
-        if self.reorient:
+        if self.reorient and not is_traced(pts):
             cells = self._orient(pts, cells)
         used = np.zeros(pts.shape[0], bool)
         c = cells.ravel()
         used[c[c >= 0]] = True
         fixed = _fixed_mask(self.fixed, lambda: self._boundary_edges(cells), used)
-        for a in (pts, cells, fixed):
-            a.setflags(write=False)
-        object.__setattr__(self, "points", pts)
-        object.__setattr__(self, "cells", cells)
-        object.__setattr__(self, "fixed", fixed)
+        _freeze(self, pts, cells, fixed, None)
 
     # -- construction ------------------------------------------------------
     @classmethod
@@ -569,7 +644,7 @@ class MixedMesh(Mesh):
                         cells[:, [2, 1, 0, 3]]).copy()
 
     def with_points(self, points) -> "MixedMesh":
-        return MixedMesh(np.asarray(points), self.cells, fixed=self.fixed, reorient=False)
+        return MixedMesh(points, self.cells, fixed=self.fixed, reorient=False)
 
     def with_fixed(self, fixed) -> "MixedMesh":
         return MixedMesh(self.points, self.cells, fixed=np.asarray(fixed), reorient=False)

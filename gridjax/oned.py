@@ -589,13 +589,13 @@ def _frozen_tridiagonal(x, prob, spec):
     """Hessian of the frozen-metric energy (exactly tridiagonal in 1D: a cell
     energy depends on its two nodes): k_i = d^2/dh_i^2 of w_i density(h_i, gbar_i)
     by forward-over-forward autodiff of the density; fixed rows -> identity."""
-    from .functionals import small
+    from . import small
     metric = asm.nodal_metric(x, prob, spec)
     gbar = None if metric is None else small.as_lists(metric)
     denom = asm.make_denom("barrier", 0.0)
     h = x[prob.nodes[:, 1], 0] - x[prob.nodes[:, 0], 0]         # cells in order
     one = jnp.ones_like(h)
-    e = lambda h: prob.weight * spec.density([[h]], gbar, denom)  # noqa: E731
+    e = lambda h: prob.weight * asm.density_values(spec, prob, [[h]], gbar, denom)  # noqa: E731
     k = jax.jvp(lambda h: jax.jvp(e, (h,), (one,))[1], (h,), (one,))[1]
     mov = prob.movable
     kk = jnp.concatenate([jnp.zeros(1, x.dtype), k, jnp.zeros(1, x.dtype)])
@@ -712,10 +712,9 @@ class _ArcWeight:
 
 def _scale_1d(fv, a, b, scale):
     """The 9.5 factors (b - a) / (f_max - f_min) per component (1 without scaling)."""
-    if not scale:
-        return np.ones(fv.shape[1])
-    rng = np.ptp(fv, axis=0)
-    return np.where(rng > 0, (b - a) / np.where(rng > 0, rng, 1.0), 1.0)
+    from .functionals.metric import scale_factors
+    return np.asarray(scale_factors(jnp.asarray([[a], [b]], jnp.float64),
+                                    jnp.asarray(fv, jnp.float64), scale))
 
 
 def harmonic_grid(f=None, n: int = 41, a: float = 0.0, b: float = 1.0, *, c_a=1.0,

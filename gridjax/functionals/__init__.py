@@ -8,13 +8,20 @@ the target shapes (9.3)-(9.5).  It knows nothing of solvers; the assembly
 * :func:`harmonic` -- the barrier harmonic functional (4.10)/(4.12);
 * :func:`adaptive` -- adaptive-harmonic (5.18)/(5.19), f scaled by c_a;
 * :func:`energy_density` -- energy density of the deformation from target
-  shapes (9.3), (9.5), (10.5), optionally on the graph surface of f (9.5).
+  shapes (9.3), (9.5), (10.5), optionally on the graph surface of f (9.5);
+* :func:`custom` -- any density written to the protocol of :mod:`.densities`.
+
+A :class:`Functional` is a JAX pytree: its numbers (``c_a``, ``target``, nodal
+control values, ``control_params``, ``params``) are leaves -- data, so new
+values reuse the compiled programs and ``jax.grad`` reaches them -- and its
+code (density, control callable, flags) is static.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from typing import Any, Callable
 
+import jax
 import numpy as np
 
 from ..cells import REFERENCE, Simplices
@@ -32,9 +39,11 @@ class Functional:
     """A discrete functional I^h = sum_s w_s density(A_s C_s^{-1}, gbar_s).
 
     name:     label used in results
-    density:  ``density(J, gbar, denom) -> scalar`` (pure JAX)
-    control:  None, a JAX callable ``f(points) -> (n,)`` or ``(n, q)``, or nodal
-              values ``(n,)`` / ``(n, q)`` (e.g. from a host solver)
+    density:  ``density(J, gbar, detJ[, params]) -> scalar`` for one simplex
+              (pure JAX; the protocol of :mod:`.densities`)
+    control:  None, a JAX callable ``f(points) -> (n,)`` or ``(n, q)`` (or
+              ``f(points, p)`` with ``control_params=p``), or nodal values
+              ``(n,)`` / ``(n, q)`` (e.g. from a host solver)
     c_a:      adaptation factor(s) c_i, scalar or one per component (5.2.2, 9.5)
     scale:    scale f so f_max - f_min = bbox diagonal before c_a (9.5)
     target:   None (square corners / equilateral triangles), or target shapes:
@@ -46,6 +55,8 @@ class Functional:
               (pointwise, callable) control at the moving node, so the
               functional is one fixed function of the grid and autodiff
               differentiates through the metric (true minimisation)
+    control_params: parameters p of a control written ``f(points, p)`` (pytree)
+    params:   parameters of the density, passed as its fourth argument (pytree)
     """
 
     name: str
@@ -56,8 +67,13 @@ class Functional:
     target: Any = None
     options: dict = field(default_factory=dict)
     metric: str = "frozen"
+    control_params: Any = None
+    params: Any = None
 
     def __post_init__(self):
+        if not callable(self.density):
+            raise ShapeError(f"density must be a callable density(J, gbar, detJ), got "
+                             f"{type(self.density).__name__}")
         if self.metric not in METRIC_MODES:
             raise ShapeError(f"metric must be one of {METRIC_MODES}, got {self.metric!r}")
         if self.metric == "consistent" and not callable(self.control):
@@ -75,6 +91,14 @@ class Functional:
         """Nodal control values (n, q) when given as an array, else None."""
         if self.control is None or callable(self.control):
             return None
+        from ..mesh import is_traced
+        if is_traced(self.control):      # a traced host solution: shape checks only
+            import jax.numpy as jnp
+            f = self.control[:, None] if self.control.ndim == 1 else self.control
+            if f.ndim != 2 or f.shape[0] != n_nodes:
+                raise ShapeError(f"control values must have shape ({n_nodes},) or "
+                                 f"({n_nodes}, q), got {self.control.shape}")
+            return jnp.asarray(f, jnp.float64)
         f = np.asarray(self.control, dtype=np.float64)
         if f.ndim == 1:
             f = f[:, None]
@@ -90,13 +114,63 @@ class Functional:
         if self.control is None:
             return 0
         if callable(self.control):
-            import jax.numpy as jnp
-            out = np.shape(self.control(jnp.asarray(x)))
+            out = jax.eval_shape(self.control_fn, jax.ShapeDtypeStruct(np.shape(x), np.float64)
+                                 ).shape
             return 1 if len(out) == 1 else out[1]
         return self.control_values(n_nodes).shape[1]
 
+    def control_fn(self, x):
+        """The callable control at points x, with its parameters if it takes them."""
+        if self.control_params is None:
+            return self.control(x)
+        return self.control(x, self.control_params)
+
+    def replace(self, **changes) -> "Functional":
+        """A copy with some fields changed (e.g. ``c_a``, ``params``)."""
+        return replace(self, **changes)
+
     def __repr__(self):
         return f"Functional({self.name!r})"
+
+
+# -- the pytree: numbers are leaves, code is static -----------------------------
+_LEAVES = ("c_a", "target", "control_params", "params")
+
+
+def _static_key(v):
+    try:
+        hash(v)
+        return v
+    except TypeError:
+        return ("id", id(v))
+
+
+def _flatten_functional(fn):
+    ctrl_is_data = fn.control is not None and not callable(fn.control)
+    leaves = [getattr(fn, k) for k in _LEAVES] + [fn.control if ctrl_is_data else None]
+    opts = tuple(sorted(fn.options.items())) if fn.options else ()
+    aux = (fn.name, fn.density, None if ctrl_is_data else fn.control, fn.scale,
+           fn.metric, _static_key(opts), ctrl_is_data)
+    return leaves, aux
+
+
+def _unflatten_functional(aux, leaves):
+    name, density, control, scale, metric, opts, ctrl_is_data = aux
+    fn = object.__new__(Functional)   # no validation: leaves may be tracers or sentinels
+    vals = dict(zip(_LEAVES, leaves[:len(_LEAVES)]))
+    for f in fields(Functional):
+        object.__setattr__(fn, f.name, vals.get(f.name))
+    object.__setattr__(fn, "name", name)
+    object.__setattr__(fn, "density", density)
+    object.__setattr__(fn, "control", leaves[-1] if ctrl_is_data else control)
+    object.__setattr__(fn, "scale", scale)
+    object.__setattr__(fn, "metric", metric)
+    object.__setattr__(fn, "options", dict(opts) if isinstance(opts, tuple) and
+                       all(isinstance(o, tuple) and len(o) == 2 for o in opts) else {})
+    return fn
+
+
+jax.tree_util.register_pytree_node(Functional, _flatten_functional, _unflatten_functional)
 
 
 def harmonic() -> Functional:
@@ -111,7 +185,7 @@ def harmonic() -> Functional:
 
 
 def adaptive(control, c_a: float = 0.3, *, scale: bool = True,
-             metric: str = "frozen") -> Functional:
+             metric: str = "frozen", control_params=None) -> Functional:
     """Adaptive-harmonic functional (5.18), approximated by (5.19).
 
     The metric gbar = I + c_a^2 grad f grad f^T of the graph surface z = c_a f
@@ -120,16 +194,18 @@ def adaptive(control, c_a: float = 0.3, *, scale: bool = True,
     a callable of the points or nodal values; a (n, q) control gives the vector
     version of 9.5 with one c_i per component.  ``metric="consistent"`` uses
     the exact gradient of a callable control at the moving corner node instead
-    (see :class:`Functional`).
+    (see :class:`Functional`).  ``control_params=p``: the control is called
+    ``f(points, p)`` and p is data (differentiable, no recompilation).
     """
     if control is None:
         raise ShapeError("adaptive() needs a control function or nodal values")
     return Functional("adaptive", _harmonic_fn, control=control, c_a=c_a, scale=scale,
-                      metric=metric)
+                      metric=metric, control_params=control_params)
 
 
 def energy_density(target=None, *, control=None, c_a: float = 0.3,
-                   scale: bool = True, metric: str = "frozen") -> Functional:
+                   scale: bool = True, metric: str = "frozen",
+                   control_params=None) -> Functional:
     """Energy density of grid deformation from target shapes (9.3), (9.5), (9.7).
 
     With square targets for quads (the default) it is one half of the harmonic
@@ -139,23 +215,64 @@ def energy_density(target=None, *, control=None, c_a: float = 0.3,
     """
     return Functional("energy_density", _energy_density_fn, control=control,
                       c_a=c_a, scale=scale, target=target,
-                      metric=metric if control is not None else "frozen")
+                      metric=metric if control is not None else "frozen",
+                      control_params=control_params)
 
 
-def target_references(mesh, simp: Simplices, target) -> np.ndarray:
-    """Reference edge matrices from a target description (see Functional)."""
-    from ..mesh import Mesh
+def custom(density, *, name: str | None = None, params=None, control=None,
+           c_a: float = 0.3, scale: bool = True, target=None, metric: str = "frozen",
+           control_params=None) -> Functional:
+    """A functional from a user's density for ONE simplex (protocol of :mod:`.densities`).
+
+    ``density(J, gbar, detJ)`` -- or ``density(J, gbar, detJ, params)`` when
+    ``params`` is given -- returns a scalar; ``J`` is the (d, d) Jacobian from
+    the reference (or ``target``) simplex, ``gbar`` the (d, d) control metric or
+    None, ``detJ`` the barrier denominator (> 0; the library returns +inf where
+    the simplex is folded).  It then runs through every solver, ``untangle``,
+    ``adapt`` (``control=``) and the CLI (``--functional module:function``).
+    Example -- a TMOP-style shape + size combination::
+
+        def shape_size(J, gbar, detJ, p):
+            shape = jnp.sum(J * J) / (2 * detJ)            # >= 1, 1 iff a square
+            size = 0.5 * (detJ + 1 / detJ)                 # >= 1, 1 iff unit size
+            return shape + p["w"] * size
+
+        fn = gj.functionals.custom(shape_size, params={"w": 0.5})
+    """
+    from .densities import takes_params
+    if not callable(density):
+        raise ShapeError(f"custom() needs a callable density(J, gbar, detJ), got "
+                         f"{type(density).__name__}")
+    if takes_params(density) and params is None:
+        raise ShapeError(f"density {getattr(density, '__name__', density)!r} takes params: "
+                         "pass custom(density, params=...)")
+    return Functional(name or getattr(density, "__name__", "custom"), density,
+                      control=control, c_a=c_a, scale=scale, target=target,
+                      metric=metric if control is not None else "frozen",
+                      control_params=control_params, params=params)
+
+
+def target_references(mesh, simp: Simplices, target):
+    """Reference edge matrices from a target description (see Functional).
+
+    numpy for concrete targets (validated: a degenerate or inverted target cell
+    is named); jnp when the target is traced (differentiated), checks skipped.
+    """
+    import jax.numpy as jnp
+    from ..mesh import Mesh, is_traced
     d = simp.dim
+    traced = is_traced(target.points if isinstance(target, Mesh) else target)
+    xp = jnp if traced else np
     if isinstance(target, Mesh):
         if target.cells.shape != mesh.cells.shape or (target.cells != mesh.cells).any():
             raise ShapeError("target mesh must have the same cells as the mesh")
-        verts = np.asarray(target.points)[target.cells]          # (m, k, d)
+        verts = xp.asarray(target.points)[target.cells]          # (m, k, d)
     else:
-        t = np.asarray(target, dtype=np.float64)
+        t = xp.asarray(target, dtype=np.float64)
         if t.shape == (len(simp), d, d):
             return t
         if t.shape == (d, d):
-            return np.broadcast_to(t, (len(simp), d, d))
+            return xp.broadcast_to(t, (len(simp), d, d))
         if t.ndim == 3 and t.shape[0] == mesh.n_cells and t.shape[2] == d \
                 and t.shape[1] == mesh.cells.shape[1]:
             verts = t
@@ -171,7 +288,9 @@ def target_references(mesh, simp: Simplices, target) -> np.ndarray:
     else:
         local = np.tile(np.arange(mesh.cells.shape[1]), (mesh.n_cells, 1))
     v = verts[simp.cell[:, None], local]                          # (S, d+1, d)
-    C = np.swapaxes(v[:, 1:] - v[:, :1], 1, 2)
+    C = xp.swapaxes(v[:, 1:] - v[:, :1], 1, 2)
+    if traced:
+        return C
     det = np.linalg.det(C)
     if (det <= 0).any():
         s = int(np.flatnonzero(det <= 0)[0])
@@ -183,6 +302,6 @@ def target_references(mesh, simp: Simplices, target) -> np.ndarray:
 from . import orthogonal  # noqa: E402  (9.4: targets for orthogonality near the boundary)
 from .orthogonal import boundary_orthogonal, orthogonal_targets, orthogonalize  # noqa: E402
 
-__all__ = ["Functional", "harmonic", "adaptive", "energy_density", "densities",
+__all__ = ["Functional", "harmonic", "adaptive", "energy_density", "custom", "densities",
            "metric", "target_references", "REFERENCE", "orthogonal",
            "boundary_orthogonal", "orthogonal_targets", "orthogonalize"]

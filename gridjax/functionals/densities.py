@@ -1,31 +1,39 @@
-"""Per-simplex energies: pure JAX functions of a small Jacobian.
+"""Per-simplex energies: pure JAX functions of ONE simplex's small Jacobian.
 
-Every density here is ``density(J, gbar, denom)`` where
+The density protocol (public; :func:`gridjax.functionals.custom` takes any
+function written this way):
 
-* ``J`` (d x d) is the Jacobian of the affine map from the reference (target)
+    density(J, gbar, detJ)            or    density(J, gbar, detJ, params)
+
+* ``J`` (d, d) -- the Jacobian of the affine map from the reference (target)
   simplex to the physical one, J = A C^{-1} (A: physical edges from the corner,
   C: reference edges, both as columns; 9.1: G = C^T C, g = A^T A);
-* ``gbar`` (d x d) is the metric of the control surface frozen at the
-  simplex's corner node, gbar = I + sum_i c_i^2 grad f_i grad f_i^T (5.13, 9.5),
-  or None without adaptation;
-* ``denom(det J)`` returns the barrier denominator: det J itself for the
-  barrier methods (the density is +inf when it is <= 0, Theorem 4.1) or a
-  regularised positive value while untangling (end of 4.5).
+* ``gbar`` (d, d) -- the metric of the control surface at the simplex's corner
+  node, gbar = I + sum_i c_i^2 grad f_i grad f_i^T (5.13, 9.5), or None
+  without adaptation;
+* ``detJ`` -- the barrier denominator: det J itself for the barrier methods,
+  a regularised positive value while untangling (end of 4.5); always > 0
+  here, because :func:`batched` supplies the +inf barrier where it is <= 0
+  (Theorem 4.1) and never calls the density there;
+* ``params`` -- the functional's density parameters (a pytree of arrays: data,
+  not code, so new values do not recompile).
 
-Matrices are (d, d, ...) arrays or nested lists whose entries are arrays over
-simplices (see :mod:`.small`); a single simplex is a plain (d, d) array.
-Nothing here is differentiated by hand: the assembly applies ``jax.grad`` and
-``jax.hessian``.
+It returns a scalar.  :func:`batched` vmaps it over every simplex; the
+assembly differentiates it with ``jax.grad``/``jax.jvp``.  Nothing here is
+differentiated by hand.
 """
 from __future__ import annotations
 
+import inspect
+
+import jax
 import jax.numpy as jnp
 
-from . import small
+from .. import small
 
 
 def metric_tensor(J, gbar):
-    """g = J^T gbar J (gbar None: the identity)."""
+    """g = J^T gbar J (gbar None: the identity), nested lists."""
     Jt = small.transpose(J)
     return small.mm(Jt, J) if gbar is None else small.mm(small.mm(Jt, gbar), J)
 
@@ -46,35 +54,23 @@ def _sqrt_det(gbar):
     return jnp.sqrt(jnp.maximum(small.det(gbar), lower))
 
 
-def _barrier(value_of_denominator, denom, detj):
-    """Evaluate ``value_of_denominator(D)`` with D = denom(det J) > 0, else +inf."""
-    D = denom(detj)
-    ok = D > 0
-    val = value_of_denominator(jnp.where(ok, D, 1.0))
-    return jnp.where(ok, val, jnp.inf)
+def _lists(J, gbar):
+    return small.as_lists(J), None if gbar is None else small.as_lists(gbar)
 
 
-def _prepare(J, gbar):
-    J = small.as_lists(J)
-    gbar = None if gbar is None else small.as_lists(gbar)
-    return J, gbar
-
-
-def harmonic(J, gbar, denom):
+def harmonic(J, gbar, detJ):
     """Harmonic (Winslow) barrier density, adaptive when gbar is given.
 
     2D: F = tr(J^T gbar J) / (det J sqrt(det gbar)), the integrand of (4.10) and
     (5.18); on a quad corner with C = I it is the book's F_k of (4.12)/(5.19).
     1D: 1 / (x_xi sqrt(gbar)), the functional (2.9).  3D: ||cof||^2 / det (7.8).
-    In general: tr(adj g) / sqrt(det g), g = J^T gbar J.
+    In general: tr(adj g) / (det J sqrt(det gbar)), g = J^T gbar J.
     """
-    J, gbar = _prepare(J, gbar)
-    num = small.tr_adj(metric_tensor(J, gbar))
-    sg = _sqrt_det(gbar)
-    return _barrier(lambda D: num / (D * sg), denom, small.det(J))
+    J, gbar = _lists(J, gbar)
+    return small.tr_adj(metric_tensor(J, gbar)) / (detJ * _sqrt_det(gbar))
 
 
-def energy_density(J, gbar, denom):
+def energy_density(J, gbar, detJ):
     """Energy density of the linear map target -> physical surface cell.
 
     2D (9.3), (9.5): e = tr(G^{-1} g) / (2 sqrt(det G^{-1} g)), which with
@@ -82,13 +78,52 @@ def energy_density(J, gbar, denom):
     >= 1, equal to 1 iff the cell has the target shape (property 3 of 9.1).
     3D (9.7): tr(g) / (3 det(g)^{1/3}); in general tr(g) / (d det(g)^{1/d}).
     """
-    J, gbar = _prepare(J, gbar)
+    J, gbar = _lists(J, gbar)
     d = len(J)
     num = small.trace(metric_tensor(J, gbar))
     sg = _sqrt_det(gbar)
     if d == 2:
-        return _barrier(lambda D: num / (2.0 * D * sg), denom, small.det(J))
-    return _barrier(lambda D: num / (d * (D * sg) ** (2.0 / d)), denom, small.det(J))
+        return num / (2.0 * detJ * sg)
+    return num / (d * (detJ * sg) ** (2.0 / d))
+
+
+def takes_params(density) -> bool:
+    """Whether ``density`` has the fourth argument ``params``."""
+    try:
+        sig = inspect.signature(density)
+    except (TypeError, ValueError):
+        return False
+    ps = [p for p in sig.parameters.values()
+          if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    return len(ps) >= 4 or any(p.kind is p.VAR_POSITIONAL for p in sig.parameters.values())
+
+
+def batched(density, J, gbar, denom, params=None):
+    """``density`` on every simplex, with the +inf barrier: (S,).
+
+    ``J``, ``gbar``: nested lists whose entries are (S,) arrays (or scalars), as
+    the assembly builds them; ``denom(det J)`` the barrier denominator.  The
+    density is vmapped over the simplex axis, so a density written for one
+    (d, d) matrix runs as the unrolled entrywise code of :mod:`gridjax.small`.
+    """
+    detj = small.det(J)
+    D = denom(detj)
+    ok = D > 0
+    Ds = jnp.where(ok, D, 1.0)
+    S = jnp.shape(Ds)
+    Ja = jnp.stack([jnp.stack(jnp.broadcast_arrays(*row, Ds)[:-1]) for row in J])
+    if gbar is None:
+        ga, gax = None, None
+    else:
+        ga = jnp.stack([jnp.stack(jnp.broadcast_arrays(*row, Ds)[:-1]) for row in gbar])
+        gax = len(S) and 2
+    if not S:        # one simplex: no vmap
+        val = density(Ja, ga, Ds, params) if params is not None else density(Ja, ga, Ds)
+    elif params is not None:
+        val = jax.vmap(density, in_axes=(2, gax, 0, None))(Ja, ga, Ds, params)
+    else:
+        val = jax.vmap(density, in_axes=(2, gax, 0))(Ja, ga, Ds)
+    return jnp.where(ok, val, jnp.inf)
 
 
 def det_small(a):

@@ -16,7 +16,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from . import small
+from .. import small
 
 
 def nodal_gradient(x, f, nodes, owners, n_nodes):
@@ -45,12 +45,26 @@ def nodal_gradient(x, f, nodes, owners, n_nodes):
     return num / den[:, None, None]
 
 
-def scale_control(x, f):
-    """Scale each column of f (n, q) so that f_max - f_min = bbox diagonal (9.5)."""
+def scale_factors(x, f, scale=True):
+    """The 9.5 scaling s_i of each column of f (n, q): f_max - f_min = bbox diagonal.
+
+    The one place the scaling is written (jnp: traceable in x and f); the frozen
+    metric applies it on the current grid every step, the consistent metric
+    once on the starting grid (``Problem.fscale``).
+    """
+    f = jnp.asarray(f)
+    f = f[:, None] if f.ndim == 1 else f
+    if not scale:
+        return jnp.ones(f.shape[1], f.dtype)
     span = jnp.max(x, axis=0) - jnp.min(x, axis=0)
     diag = jnp.sqrt(jnp.sum(span ** 2))
     rng = jnp.max(f, axis=0) - jnp.min(f, axis=0)
-    return f * jnp.where(rng > 0, diag / jnp.where(rng > 0, rng, 1.0), 1.0)
+    return jnp.where(rng > 0, diag / jnp.where(rng > 0, rng, 1.0), 1.0)
+
+
+def scale_control(x, f):
+    """Scale each column of f (n, q) so that f_max - f_min = bbox diagonal (9.5)."""
+    return f * scale_factors(x, f)
 
 
 def control_metric(x, f, c, nodes, owners, n_nodes, scale=True):

@@ -22,6 +22,10 @@ from .untangle import untangle
 
 from .gradient_based import (optimize_jaxopt_lbfgs, optimize_newton,  # noqa: E402
                              optimize_optimistix)
+from . import adjoint  # noqa: E402
+from .drive import solve_traced as _bj_traced  # noqa: E402
+from .gradient_based import (_jaxopt_chunk, _optx_chunk, chunked_traced,  # noqa: E402
+                             newton_traced)
 
 _SOLVERS = {
     "block_jacobi": optimize_block_jacobi,
@@ -43,6 +47,16 @@ def _jaxopt_available() -> bool:
 if _jaxopt_available():
     _SOLVERS["lbfgs"] = optimize_jaxopt_lbfgs
 
+#: the traceable loop of each solver (jax.jit around gj.optimize)
+_TRACED = {
+    "block_jacobi": _bj_traced,
+    "newton": newton_traced,
+    "bfgs": chunked_traced(_optx_chunk, solver_name="bfgs"),
+    "lbfgs_optx": chunked_traced(_optx_chunk, solver_name="lbfgs_optx"),
+    "ncg": chunked_traced(_optx_chunk, solver_name="ncg"),
+    "lbfgs": chunked_traced(_jaxopt_chunk),
+}
+
 
 def names() -> list[str]:
     """Names of the installed solvers."""
@@ -55,6 +69,12 @@ def optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
 
     The start must be unfolded (every active J_k > 0); a folded start raises
     :class:`gridjax.errors.FoldedMeshError` -- use :func:`untangle`.
+    Differentiable: ``jax.grad`` of any function of ``res.mesh.points`` or
+    ``res.energy`` reaches the mesh points (boundary, start) and the numbers of
+    the functional (``c_a``, ``target``, control values and parameters,
+    density parameters) by the implicit function theorem at the optimum
+    (:mod:`gridjax.solvers.adjoint`); under ``jax.jit`` the solver runs as one
+    traced loop.
     Convergence: the scale-free residual max_n |B_n^{-1} R_n| / h (the nodal
     quasi-Newton step measured in mean cell sizes h) falls below ``tol``.
     Options of ``block_jacobi``: ``accept`` ("energy" | "barrier"),
@@ -81,7 +101,19 @@ def optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
     if unknown and not any(p.kind is p.VAR_KEYWORD for p in params.values()):
         raise GridError(f"solver {solver!r} has no option {unknown[0]!r}; its options: "
                         + ", ".join(k for k in params if k not in ("mesh", "functional")))
-    return _SOLVERS[solver](mesh, functional, tol=tol, max_iter=max_iter, **options)
+    run = _SOLVERS[solver]
+    if adjoint.is_traced(mesh.points, functional):
+        # jax.grad / jax.jit / jax.vmap: the implicit adjoint (gridjax.solvers.adjoint)
+        def concrete(m, fn):
+            return run(m, fn, tol=tol, max_iter=max_iter, **options)
+
+        def traced(x0, prob, spec):
+            return _TRACED[solver](x0, prob, spec, tol=tol, max_iter=max_iter, **options)
+
+        return adjoint.optimize_differentiable(mesh, functional, solver, run=concrete,
+                                               run_traced=traced, tol=tol,
+                                               max_iter=max_iter, options=options)
+    return run(mesh, functional, tol=tol, max_iter=max_iter, **options)
 
 
 __all__ = ["optimize", "untangle", "names", "OptimizeResult", "COLUMNS",

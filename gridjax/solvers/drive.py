@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import time
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -265,3 +266,29 @@ def optimize_block_jacobi(mesh, functional, *, tol=1e-8, max_iter=50_000,
                    ("stalled: no step size decreases the energy", "stalled") if stall else
                    ("max_iter reached", "max_iter"))
     return result(x, n, hist, msg, status, conv)
+
+
+def solve_traced(x0, prob, spec, *, tol, max_iter, accept="energy", tau_max=1.0,
+                 chunk=DEFAULT_CHUNK, **_):
+    """Block-Jacobi to convergence as one traceable loop over the chunks of
+    :func:`run_chunk` (for ``jax.jit`` around ``gj.optimize``; no progress,
+    checkpoints or Ctrl-C).  Returns (x, converged, iterations)."""
+    x0 = jnp.asarray(x0)
+    dt = x0.dtype
+
+    def cond(c):
+        x, tau, done, conv, stall = c
+        return (done < max_iter) & ~conv & ~stall
+
+    def body(c):
+        x, tau, done, _, _ = c
+        x, tau, _, it, conv, stall, _ = run_chunk(
+            x, tau, prob, spec, max_iter - done, jnp.asarray(tol, dt), jnp.asarray(tau_max, dt),
+            jnp.zeros((), dt), jnp.asarray(0.5, dt), jnp.zeros((), dt), chunk=chunk,
+            accept=accept)
+        return x, tau, done + it, conv, stall
+
+    x, _, done, conv, _ = jax.lax.while_loop(
+        cond, body, (x0, jnp.asarray(tau_max / 2, dt), jnp.asarray(0), jnp.asarray(False),
+                     jnp.asarray(False)))
+    return x, conv, done

@@ -391,3 +391,46 @@ def optimize_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progress=None,
         from ..errors import NonFiniteEnergyError
         raise NonFiniteEnergyError(msg, iteration=bad_row, result=res)
     return res
+
+
+def newton_traced(x0, prob, spec, *, tol, max_iter, chunk=10, cg_steps=200, **_):
+    """Newton-Krylov to convergence as one traceable loop (for ``jax.jit``)."""
+    x0 = jnp.asarray(x0)
+
+    def cond(c):
+        x, done, conv, stall = c
+        return (done < max_iter) & ~conv & ~stall
+
+    def body(c):
+        x, done, _, _ = c
+        x, k, _, conv, stall = _newton_chunk(x, prob, spec, max_iter - done,
+                                             jnp.asarray(tol, x.dtype), chunk=chunk,
+                                             cg_steps=cg_steps)
+        return x, done + k, conv, stall
+
+    x, done, conv, _ = jax.lax.while_loop(
+        cond, body, (x0, jnp.asarray(0), jnp.asarray(False), jnp.asarray(False)))
+    return x, conv, done
+
+
+def chunked_traced(chunk_fn, **kw0):
+    """The optimistix/jaxopt chunk loop of :func:`_run` as one traceable loop."""
+    def run(x0, prob, spec, *, tol, max_iter, chunk=CHUNK, **_):
+        x0 = jnp.asarray(x0)
+
+        def cond(c):
+            x, done, conv, moved = c
+            return (done < max_iter) & ~conv & moved
+
+        def body(c):
+            x, done, _, _ = c
+            xn, k, _, rel0 = chunk_fn(x, prob, spec, max_iter - done,
+                                      jnp.asarray(tol, x.dtype), chunk=chunk, **kw0)
+            conv = rel0 < tol
+            ok = jnp.all(jnp.isfinite(xn)) & ~conv
+            return jnp.where(ok, xn, x), done + jnp.where(conv, 0, k), conv, ok & (k > 0)
+
+        x, done, conv, _ = jax.lax.while_loop(
+            cond, body, (x0, jnp.asarray(0), jnp.asarray(False), jnp.asarray(True)))
+        return x, conv, done
+    return run

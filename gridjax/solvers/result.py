@@ -18,7 +18,9 @@ class OptimizeResult:
     status: "converged", "max_iter", "stalled", "interrupted" (Ctrl-C: the last
     completed iterate), "nonfinite" (NaN/inf energy: the last finite iterate, set
     on the ``.result`` of the :class:`gridjax.errors.NonFiniteEnergyError`
-    raised), "unfolded" / "folded" (``untangle(optimize=False)``)."""
+    raised), "unfolded" / "folded" (``untangle(optimize=False)``), "traced"
+    (under ``jax.jit``: ``converged`` is then a traced bool).
+    energy: I^h at the result; a JAX scalar, differentiable, under ``jax.grad``."""
 
     mesh: Mesh
     converged: bool
@@ -28,6 +30,11 @@ class OptimizeResult:
     solver: str = ""
     seconds: float = 0.0
     status: str = ""
+    energy: object = None   # I^h at the result (differentiable under jax.grad)
+
+    def __post_init__(self):
+        if self.energy is None and len(self.history.get("energy", ())):
+            self.energy = float(self.history["energy"][-1])
 
     def __repr__(self):
         return (f"OptimizeResult(solver={self.solver!r}, converged={self.converged}, "

@@ -37,9 +37,16 @@ def gk_density(base, theta):
     """(1 - theta) base(J) + theta (det J^2 + 1) / chi(det J): hashable per base."""
     from ..functionals.densities import det_small
 
-    def density(J, gbar, denom):
-        dj = det_small(J)
-        return (1.0 - theta) * base(J, gbar, denom) + theta * (dj * dj + 1.0) / denom(dj)
+    from ..functionals.densities import takes_params
+
+    if takes_params(base):
+        def density(J, gbar, detJ, params):
+            dj = det_small(J)
+            return (1.0 - theta) * base(J, gbar, detJ, params) + theta * (dj * dj + 1.0) / detJ
+    else:
+        def density(J, gbar, detJ):
+            dj = det_small(J)
+            return (1.0 - theta) * base(J, gbar, detJ) + theta * (dj * dj + 1.0) / detJ
     density.__name__ = f"gk_{getattr(base, '__name__', 'density')}"
     return density
 

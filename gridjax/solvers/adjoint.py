@@ -1,0 +1,162 @@
+"""Gradients through the optimised grid: one implicit adjoint for every solver.
+
+``gj.optimize`` (and so ``gj.adapt``) is differentiable in everything that
+enters the mesh points (boundary, start) and the functional's numbers (the
+leaves of the :class:`gridjax.functionals.Functional` pytree: ``c_a``,
+``target``, nodal control values, ``control_params``, density ``params``).
+At the optimum x* the residual vanishes on the movable nodes,
+
+    G(x*, theta) = dI/dx (x*; gbar(x*), theta) = 0,
+
+with the adaptive metric evaluated at x* (for the book's frozen metric this is
+the fixed point of the loop of 5.3.3, not a minimiser; for the consistent one
+the gradient of one fixed energy).  The implicit function theorem gives, for a
+cotangent g of x*,
+
+    (dG/dx)^T lambda = g,        theta_bar = -(dG/dtheta)^T lambda,
+
+in the style of optimistix's ``ImplicitAdjoint``: the solver's own iterations
+are never differentiated.  dG/dx is applied matrix-free by autodiff and
+preconditioned by the nodal d x d blocks; it is symmetric (CG) unless a frozen
+metric moves with x (GMRES).  The fixed nodes of x* are the fixed nodes of
+the start, so their cotangent passes straight through, plus what G's
+dependence on them adds.  The optimum does not depend on the interior start
+points (their cotangent is zero) -- except, with the consistent metric, through
+the 9.5 scaling that is evaluated once on the start grid, which is included.
+
+If the forward solve did not converge, or the adjoint linear solve does not
+reach its tolerance, the gradient is NaN (never a silently wrong number) and
+``res.status`` / a warning says why.
+
+Under ``jax.jit`` the forward solve is the solver's traceable loop (no
+progress, checkpoints or Ctrl-C: those need Python between chunks); outside a
+``jit`` it is the ordinary driver, so ``jax.grad`` of a function of
+``gj.optimize(...)`` runs the very iterations a plain call would.
+"""
+from __future__ import annotations
+
+import time
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import assemble as asm
+from ..errors import GridError
+from .block_jacobi import _block_solve
+from .result import OptimizeResult
+
+#: relative residual the adjoint linear solve must reach, else the gradient is NaN
+ADJOINT_RTOL = 1e-8
+
+
+def is_traced(*trees) -> bool:
+    """Whether any leaf of the pytrees is a JAX tracer (inside jit/grad/vmap)."""
+    return any(isinstance(a, jax.core.Tracer) for t in trees
+               for a in jax.tree_util.tree_leaves(t))
+
+
+def fixed_point_residual(x, prob, spec):
+    """G(x) = dI/dx at x with the metric evaluated at x (zero on fixed rows)."""
+    metric = asm.nodal_metric(x, prob, spec)
+    g = jax.grad(asm.energy)(x, prob, spec, metric)
+    return jnp.where(prob.movable[:, None], g, 0.0)
+
+
+def _adjoint_solve(x, prob, spec, g, symmetric):
+    """lambda with (dG/dx)^T lambda = g on the movable rows; (lambda, relative residual)."""
+    mov = prob.movable[:, None]
+    g = jnp.where(mov, g, 0.0)
+    _, vjp_x = jax.vjp(lambda y: fixed_point_residual(y, prob, spec), x)
+    # identity on the fixed rows keeps the operator non-singular
+    A = lambda v: jnp.where(mov, vjp_x(v)[0], v)  # noqa: E731
+    metric = asm.nodal_metric(x, prob, spec)
+    _, _, B = asm.energy_residual_blocks(x, prob, spec, metric)
+    M = lambda v: jnp.where(mov, _block_solve(B, v), v)  # noqa: E731
+    n = x.size
+    if symmetric:
+        lam, _ = jax.scipy.sparse.linalg.cg(A, g, tol=1e-13, maxiter=10 * n, M=M)
+    else:
+        lam, _ = jax.scipy.sparse.linalg.gmres(A, g, tol=1e-13, restart=60,
+                                               maxiter=max(40, n // 30), M=M,
+                                               solve_method="batched")
+    lam = jnp.where(mov, lam, 0.0)
+    gn = jnp.sqrt(jnp.sum(g * g))
+    rel = jnp.sqrt(jnp.sum((A(lam) - g) ** 2)) / jnp.where(gn > 0, gn, 1.0)
+    return lam, rel
+
+
+def optimize_differentiable(mesh, functional, solver, *, run, run_traced, tol, max_iter,
+                            options):
+    """``gj.optimize`` when the mesh points or the functional's numbers are traced.
+
+    ``run(mesh, functional)`` is the solver's ordinary driver (concrete values);
+    ``run_traced(x0, prob, spec)`` its traceable loop -> (x, converged, iterations).
+    """
+    if options.get("boundary") not in (None, "fixed"):
+        raise GridError("jax.grad/jit through a sliding boundary (boundary="
+                        f"{options['boundary']!r}) is not supported yet: the implicit "
+                        "adjoint differentiates the fixed-boundary optimum")
+    t0 = time.perf_counter()
+    info = {}
+    symmetric = functional.control is None or functional.metric == "consistent"
+    mov = np.asarray(mesh.movable)[:, None]
+
+    def forward(points, theta):
+        m = mesh.with_points(points)
+        if not is_traced(points, theta):
+            res = run(m, theta)
+            info["result"] = res
+            return jnp.asarray(res.mesh.points), jnp.asarray(res.converged)
+        prob, spec = asm.build(m, theta)
+        x, conv, it = run_traced(jnp.asarray(points), prob, spec)
+        info["traced"] = (conv, it)
+        return x, conv
+
+    @jax.custom_vjp
+    def solve(points, theta):
+        return forward(points, theta)[0]
+
+    def fwd(points, theta):
+        x, conv = forward(points, theta)
+        return x, (x, points, theta, conv)
+
+    def bwd(res, g):
+        x, points, theta, conv = res
+
+        def G(pts, th):
+            prob, spec = asm.build(mesh.with_points(pts), th)
+            return fixed_point_residual(jnp.where(mov, x, pts), prob, spec)
+
+        prob, spec = asm.build(mesh.with_points(points), theta)
+        lam, rel = _adjoint_solve(x, prob, spec, g, symmetric)
+        _, vjp = jax.vjp(G, points, theta)
+        pbar, thbar = vjp(-lam)
+        ok = conv & (rel < ADJOINT_RTOL)
+        nan = jnp.where(ok, 1.0, jnp.nan)
+        pbar = (pbar + jnp.where(mov, 0.0, g)) * nan
+        thbar = jax.tree_util.tree_map(lambda a: a * nan, thbar)
+        if not is_traced(ok) and not bool(ok):
+            warnings.warn("gradient through gj.optimize is NaN: " + (
+                "the forward solve did not converge" if not bool(conv) else
+                f"the adjoint linear solve reached only {float(rel):.1e} relative residual"),
+                RuntimeWarning, stacklevel=2)
+        return pbar, thbar
+
+    solve.defvjp(fwd, bwd)
+    x = solve(mesh.points, functional)
+    out = mesh.with_points(x)
+    prob, spec = asm.build(out, functional)
+    energy = asm.energy(x, prob, spec, asm.nodal_metric(x, prob, spec))
+    if "result" in info:
+        r = info["result"]
+        if not r.converged:
+            warnings.warn(f"gj.optimize under jax.grad: {r.message}; its gradient is NaN",
+                          RuntimeWarning, stacklevel=3)
+        return OptimizeResult(out, r.converged, r.iterations, r.history, r.message, r.solver,
+                              r.seconds, r.status, energy=energy)
+    conv, it = info["traced"]
+    return OptimizeResult(out, conv, it, {}, "ran under a JAX trace (jit): converged is a "
+                          "traced bool; the gradient is NaN if it is False", solver,
+                          time.perf_counter() - t0, "traced", energy=energy)
