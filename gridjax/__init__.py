@@ -21,6 +21,13 @@ from . import boundary  # noqa: E402
 from .implicit import optimal_points  # noqa: E402
 from . import oned  # noqa: E402
 from .adapt import AdaptResult, adapt  # noqa: E402
+from . import conformal, orthogonalize  # noqa: E402
+
+# Recipes that run the solvers but are documented with the lower layers they
+# serve: attached here, since functionals/ and boundary.py must not import the
+# solvers (tests/test_layers.py).
+functionals.orthogonalize = functionals.orthogonal.orthogonalize = orthogonalize.orthogonalize
+boundary.nearly_conformal = conformal.nearly_conformal
 
 __version__ = "0.1.0"
 
@@ -30,4 +37,5 @@ __all__ = [
     "count_folded", "folded_cells", "optimize", "untangle", "OptimizeResult", "optimal_points",
     "implicit", "quality", "oned", "adapt", "AdaptResult", "fem", "boundary",
     "assemble", "cells", "domains", "errors", "fd", "functionals", "io", "plot", "solvers",
+    "conformal", "orthogonalize",
 ]

@@ -46,19 +46,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .errors import BoundaryError, GridError, ShapeError
+from .errors import BoundaryError, GridError, ShapeError, UnknownMethodError
 
 __all__ = ["Line", "Circle", "Implicit", "Explicit", "Parametric", "Spline", "Segment",
            "Boundary", "METHODS", "from_domain", "from_mesh", "square", "quarter_annulus",
            "nearly_conformal", "resolve", "distance"]
+# ``nearly_conformal`` runs the solvers, which sit above this module: it is defined
+# in gridjax/conformal.py and ``import gridjax`` attaches it here (tests/test_layers.py).
 
 METHODS = ("fixed", "project", "oned", "constrained", "parametric")
 _NEWTON = 8          # Newton iterations of projections and of the parameter search
 _SAMPLES = 1024      # samples of a parametric curve searched for a node's parameter
-
-
-class UnknownMethodError(GridError):
-    """An unknown boundary method name."""
 
 
 # ---------------------------------------------------------------------------
@@ -1010,20 +1008,6 @@ def prepare(boundary, mesh, functional):
             metric_nodes=prob.metric_nodes[keep], active_idx=prob.active_idx[keep])
     bspec, bdata = compile_boundary(bnd, work)
     return work, prob, spec, (bspec, bdata)
-
-
-def nearly_conformal(mesh, *, boundary=None, tol=1e-10, max_iter=20_000, **options):
-    """The grid of ``constrained`` boundary redistribution with f = const (end of
-    the Appendix): the harmonic functional (4.12) with the boundary nodes sliding
-    and the corners fixed approximates the conformal map of a rectangle of the
-    domain's conformal modulus onto the domain -- cells orthogonal, all with the
-    same aspect ratio.  Returns the OptimizeResult; ``modulus(result.mesh)`` the
-    measured modulus."""
-    from . import functionals as F
-    from .solvers import optimize
-    bnd = Boundary(None, "constrained") if boundary is None else \
-        resolve(boundary, mesh).with_method("constrained")
-    return optimize(mesh, F.harmonic(), tol=tol, max_iter=max_iter, boundary=bnd, **options)
 
 
 def modulus(mesh) -> float:

@@ -4,7 +4,7 @@
 
     gridjax [--debug] demo [--domain NAME] [--shape I J] [--out DIR] [--max-iter N] [--tol T]
     gridjax [--debug] domains
-    gridjax [--debug] smooth IN OUT [--functional harmonic|energy_density] [--solver NAME]
+    gridjax [--debug] smooth IN OUT [--functional harmonic|energy_density|module:function] [--solver NAME]
                                     [--tol T] [--max-iter N] [--boundary METHOD] [--quiet]
     gridjax [--debug] untangle IN OUT [--no-optimize] [same options as smooth]
     gridjax [--debug] adapt IN OUT --control EXPR [--c-a C] [--no-scale] [smooth's options]
@@ -336,11 +336,57 @@ def _check_out_file(path, what):
 
 
 # -- the iterative commands --------------------------------------------------------
+def load_density(spec: str):
+    """``module:function`` or ``path/to/file.py:function`` -> the object named.
+
+    The object is a density for one simplex, ``density(J, gbar, detJ)`` (the
+    protocol of :mod:`gridjax.functionals.densities`), or a ready
+    :class:`gridjax.functionals.Functional`.
+    """
+    import importlib
+    import importlib.util
+    mod_name, sep, attr = spec.rpartition(":")
+    if not sep or not mod_name or not attr:
+        raise CommandLineError(f"--functional {spec!r}: expected harmonic, energy_density "
+                               "or module:function")
+    try:
+        if mod_name.endswith(".py") or os.sep in mod_name:
+            if not os.path.isfile(mod_name):
+                raise CommandLineError(f"--functional {spec!r}: no file {mod_name}")
+            u = importlib.util.spec_from_file_location(
+                "_gridjax_user_" + os.path.splitext(os.path.basename(mod_name))[0], mod_name)
+            module = importlib.util.module_from_spec(u)
+            u.loader.exec_module(module)
+        else:
+            if os.getcwd() not in sys.path and "" not in sys.path:
+                sys.path.insert(0, os.getcwd())      # like `python -m`: the folder you are in
+            module = importlib.import_module(mod_name)
+    except CommandLineError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - any import failure is the user's module
+        raise CommandLineError(f"--functional {spec!r}: cannot import {mod_name}: "
+                               f"{type(exc).__name__}: {exc}") from None
+    if not hasattr(module, attr):
+        raise CommandLineError(f"--functional {spec!r}: {mod_name} has no {attr!r}")
+    return getattr(module, attr)
+
+
 def _functional(name, control=None, c_a=0.3, scale=True):
     from . import functionals as F
     if name == "harmonic":
         return F.harmonic() if control is None else F.adaptive(control, c_a=c_a, scale=scale)
-    return F.energy_density(control=control, c_a=c_a, scale=scale)
+    if name == "energy_density":
+        return F.energy_density(control=control, c_a=c_a, scale=scale)
+    obj = load_density(name)
+    if isinstance(obj, F.Functional):
+        return obj if control is None else obj.replace(control=control, c_a=c_a, scale=scale)
+    if not callable(obj):
+        raise CommandLineError(f"--functional {name!r} is a {type(obj).__name__}, not a "
+                               "density(J, gbar, detJ) or a gridjax Functional")
+    if F.densities.takes_params(obj):
+        raise CommandLineError(f"--functional {name!r} takes params: from the command line "
+                               "give a density(J, gbar, detJ), or a Functional with its params")
+    return F.custom(obj, control=control, c_a=c_a, scale=scale)
 
 
 def _check_options(args):
@@ -557,10 +603,12 @@ def _iterative_options(sp, what):
     sp.add_argument("input", metavar="IN", help="input mesh file (.vtu, .msh, .vtk, ...)")
     sp.add_argument("output", metavar="OUT", help="output mesh file (format from the "
                     "extension)")
-    sp.add_argument("--functional", choices=("harmonic", "energy_density"), default="harmonic",
+    sp.add_argument("--functional", default="harmonic", metavar="NAME",
                     help="harmonic: barrier harmonic (4.12) (with --control: adaptive "
                     "(5.19)); energy_density: energy density from square/equilateral "
-                    "targets (9.3)-(9.5) (default harmonic)")
+                    "targets (9.3)-(9.5); module:function or file.py:function: your own "
+                    "density(J, gbar, detJ) for one simplex (or a gridjax Functional) "
+                    "(default harmonic)")
     sp.add_argument("--solver", default="block_jacobi", metavar="NAME",
                     help="block_jacobi (default, the book's (4.14)), newton, bfgs, "
                     "lbfgs_optx, ncg, lbfgs (see gridjax.solvers.names())")

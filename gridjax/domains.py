@@ -55,7 +55,7 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import BoundaryError, GridError, NonFiniteError, ShapeError
+from .errors import BoundaryError, GridError, NonFiniteError, ShapeError, UnknownNameError
 from .mesh import QuadMesh, _check_shape
 
 __all__ = [
@@ -66,12 +66,6 @@ __all__ = [
 ]
 
 SIDES = ("bottom", "right", "top", "left")
-
-
-class UnknownNameError(GridError, KeyError):
-    """No built-in domain, region file or water body of that name."""
-
-    __str__ = Exception.__str__
 _CORNER_TOL = 1e-9        # relative (to the domain's size) corner mismatch allowed
 _CLOSE_RTOL = 1e-9        # relative gap allowed between a contour's first and last point
 

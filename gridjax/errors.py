@@ -73,3 +73,41 @@ class TopologyError(GridError):
 
 class MeshWarning(UserWarning):
     """Valid but suspicious input (e.g. a mesh of several disconnected pieces)."""
+
+
+# -- raised by one module each (and re-exported there under the same name) ----
+
+class MeshFileNotFoundError(FileNotFoundError, MeshFileError):
+    """The mesh file does not exist (both a ``FileNotFoundError`` and a
+    :class:`MeshFileError`); :mod:`gridjax.io`."""
+
+
+class UnknownNameError(GridError, KeyError):
+    """No built-in domain, region file or water body of that name;
+    :mod:`gridjax.domains`."""
+
+    __str__ = Exception.__str__
+
+
+class UnknownMethodError(GridError):
+    """An unknown boundary method name; :mod:`gridjax.boundary`."""
+
+
+class ParameterError(GridError):
+    """A scalar parameter of a 1D grid function is out of range (n, a, b, c_a, ...);
+    :mod:`gridjax.oned`."""
+
+
+class WeightError(GridError):
+    """An equidistribution weight is negative or has no positive integral;
+    :mod:`gridjax.oned`."""
+
+
+class NonConvexCellError(FoldedMeshError):
+    """A cell is not strictly convex (some corner Jacobian J_k <= 0): the
+    isoparametric formulas of 11.1 do not apply; :mod:`gridjax.fem`."""
+
+
+class FEMParameterError(GridError):
+    """An FEM option (scheme, quadrature, samples) is not one of the allowed values;
+    :mod:`gridjax.fem`."""

@@ -78,7 +78,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from jax.experimental import sparse as jsparse
 
-from .errors import FoldedMeshError, GridError, NonFiniteError, ShapeError
+from .errors import (FEMParameterError, FoldedMeshError, GridError,  # noqa: F401
+                     NonConvexCellError, NonFiniteError, ShapeError)
 from .mesh import QuadMesh
 
 __all__ = ["assemble", "solve", "sparse_solve", "FEMSystem", "chapter12_errors",
@@ -86,15 +87,6 @@ __all__ = ["assemble", "solve", "sparse_solve", "FEMSystem", "chapter12_errors",
            "FEMParameterError", "SCHEMES", "QUADRATURES", "B_LOCAL"]
 
 SCHEMES = ("standard", "upstream")
-
-
-class NonConvexCellError(FoldedMeshError):
-    """A cell is not strictly convex (some corner Jacobian J_k <= 0): the
-    isoparametric formulas of 11.1 do not apply."""
-
-
-class FEMParameterError(GridError):
-    """An FEM option (scheme, quadrature, samples) is not one of the allowed values."""
 
 
 # ---------------------------------------------------------------- reference cell

@@ -80,17 +80,12 @@ import warnings
 
 import numpy as np
 
-from .errors import (EmptyMeshError, GridError, MeshFileError, NonFiniteError,  # noqa: F401
-                     ShapeError, UnsupportedMeshError)
+from .errors import (EmptyMeshError, GridError, MeshFileError, MeshFileNotFoundError,  # noqa: F401
+                     NonFiniteError, ShapeError, UnsupportedMeshError)
 from .mesh import Mesh, MixedMesh, QuadMesh, TetMesh, TriMesh, boundary_edges
 
 __all__ = ["write", "read", "standard_cell_data", "MeshFileError", "MeshFileNotFoundError",
            "UnsupportedMeshError", "FORMATS"]
-
-
-class MeshFileNotFoundError(FileNotFoundError, MeshFileError):
-    """The mesh file does not exist (both a ``FileNotFoundError`` and a
-    :class:`~gridjax.errors.MeshFileError`)."""
 
 
 _RESERVED = ("fixed", "i", "j")

@@ -51,17 +51,9 @@ import numpy as np
 
 from . import assemble as asm
 from . import functionals as F
-from .errors import GridError, NonFiniteError, ShapeError
+from .errors import GridError, NonFiniteError, ParameterError, ShapeError, WeightError
 from .mesh import LineMesh
 from .solvers.result import OptimizeResult
-
-
-class ParameterError(GridError):
-    """A scalar parameter of a 1D grid function is out of range (n, a, b, c_a, ...)."""
-
-
-class WeightError(GridError):
-    """An equidistribution weight is negative or has no positive integral."""
 
 
 # ---------------------------------------------------------------------------

@@ -300,7 +300,11 @@ def target_references(mesh, simp: Simplices, target):
 
 
 from . import orthogonal  # noqa: E402  (9.4: targets for orthogonality near the boundary)
-from .orthogonal import boundary_orthogonal, orthogonal_targets, orthogonalize  # noqa: E402
+from .orthogonal import boundary_orthogonal, orthogonal_targets  # noqa: E402
+
+# ``orthogonalize`` (listed in __all__) runs the solvers, which sit above the
+# functionals: it is defined in gridjax/orthogonalize.py and ``import gridjax``
+# attaches it here (tests/test_layers.py).
 
 __all__ = ["Functional", "harmonic", "adaptive", "energy_density", "custom", "densities",
            "metric", "target_references", "REFERENCE", "orthogonal",

@@ -24,8 +24,8 @@ the grid orthogonal to the boundary with a first layer of height d_0:
    density is scale invariant per cell the first layer shares the mismatch:
    measured first-layer heights 0.47-0.69 d0.  Even the grid's own shapes
    leave a small mismatch (the layer displaces the interior), which
-   :func:`orthogonalize` removes by re-taking the interior targets from the
-   last grid for a few rounds.
+   :func:`gridjax.orthogonalize.orthogonalize` removes by re-taking the
+   interior targets from the last grid for a few rounds.
 
 The result is an (m, 4, 2) array of per-cell target vertices in the mesh's own
 (counter-clockwise) vertex order, what :func:`gridjax.functionals.energy_density`
@@ -363,47 +363,6 @@ def boundary_orthogonal(mesh, d0, layers: int = 2, *, control=None, c_a: float =
     return energy_density(target=tgt, control=control, c_a=c_a, scale=scale)
 
 
-def orthogonalize(mesh, d0, layers: int = 2, *, rounds: int = 3, control=None,
-                  c_a: float = 0.3, scale: bool = True, sides=SIDES,
-                  normal: str = "bisector", solver: str = "block_jacobi",
-                  tol: float = 1e-8, max_iter: int = 50_000, **options):
-    """Minimise the 9.4 functional ``rounds`` times, the interior targets taken
-    from the grid of the previous round (the first from ``mesh``).
-
-    With the interior targets fixed, the part of the layer targets that is
-    incompatible with the rest of the grid is shared among all cells, the first
-    layer included (the energy density is scale invariant per cell, so nothing
-    pins its height); taking the interior targets from the last grid lets the
-    interior give way a little more each round (a proximal-point iteration), and
-    the first layer converges to its targets: height d0, orthogonal to the
-    boundary.  With ``control`` a last round minimises the two-metric functional
-    of 9.5 (G from the targets built on the orthogonal grid, gbar from the graph
-    surface of c_a f).  Returns the last round's OptimizeResult, with
-    ``iterations`` and ``history`` summed over the rounds and ``converged`` true
-    iff every round converged.
-    """
-    import dataclasses
-
-    from ..solvers import optimize
-    from ..solvers.result import concat_history
-    if isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or rounds < 1:
-        raise ShapeError(f"rounds must be an integer >= 1, got {rounds!r}")
-    results, cur = [], mesh
-    plan = [None] * int(rounds) + ([control] if control is not None else [])
-    for ctl in plan:
-        f = boundary_orthogonal(cur, d0, layers, control=ctl, c_a=c_a, scale=scale,
-                                sides=sides, interior="mesh", normal=normal)
-        res = optimize(cur, f, solver=solver, tol=tol, max_iter=max_iter, **options)
-        results.append(res)
-        cur = res.mesh
-    last = results[-1]
-    return dataclasses.replace(
-        last, iterations=sum(r.iterations for r in results),
-        converged=all(r.converged for r in results),
-        history=concat_history([r.history for r in results]),
-        message=f"{len(results)} rounds; last: {last.message}")
-
-
 # ---------------------------------------------------------------------------
 # measuring the result
 # ---------------------------------------------------------------------------
@@ -436,5 +395,8 @@ def boundary_layer(mesh, sides=SIDES) -> dict:
     return out
 
 
+# ``orthogonalize`` (the recipe that minimises these functionals) lives in
+# gridjax/orthogonalize.py, above the solvers; ``import gridjax`` attaches it here
+# as ``orthogonal.orthogonalize`` (and ``functionals.orthogonalize``).
 __all__ = ["orthogonal_targets", "boundary_orthogonal", "orthogonalize", "boundary_vectors",
            "boundary_layer", "SIDES"]

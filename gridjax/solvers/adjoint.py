@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -87,6 +88,30 @@ def _adjoint_solve(x, prob, spec, g, symmetric):
     return lam, rel
 
 
+@partial(jax.jit, static_argnames=("symmetric",))
+def _backward(start, functional, x, conv, g, *, symmetric):
+    """Cotangents of the start mesh's points and of the functional's leaves.
+
+    Jitted once per topology and functional code (both pytrees with static
+    structure), so repeated gradients reuse one program.
+    """
+    mov = start.movable[:, None]
+
+    def G(pts, th):
+        prob, spec = asm.build(start.with_points(pts), th)
+        return fixed_point_residual(jnp.where(mov, x, pts), prob, spec)
+
+    prob, spec = asm.build(start, functional)
+    lam, rel = _adjoint_solve(x, prob, spec, g, symmetric)
+    _, vjp = jax.vjp(G, start.points, functional)
+    pbar, thbar = vjp(-lam)
+    ok = conv & (rel < ADJOINT_RTOL)
+    nan = jnp.where(ok, 1.0, jnp.nan)
+    pbar = (pbar + jnp.where(mov, 0.0, g)) * nan
+    thbar = jax.tree_util.tree_map(lambda a: a * nan, thbar)
+    return pbar, thbar, ok, rel
+
+
 def optimize_differentiable(mesh, functional, solver, *, run, run_traced, tol, max_iter,
                             options):
     """``gj.optimize`` when the mesh points or the functional's numbers are traced.
@@ -101,7 +126,6 @@ def optimize_differentiable(mesh, functional, solver, *, run, run_traced, tol, m
     t0 = time.perf_counter()
     info = {}
     symmetric = functional.control is None or functional.metric == "consistent"
-    mov = np.asarray(mesh.movable)[:, None]
 
     def forward(points, theta):
         m = mesh.with_points(points)
@@ -124,19 +148,8 @@ def optimize_differentiable(mesh, functional, solver, *, run, run_traced, tol, m
 
     def bwd(res, g):
         x, points, theta, conv = res
-
-        def G(pts, th):
-            prob, spec = asm.build(mesh.with_points(pts), th)
-            return fixed_point_residual(jnp.where(mov, x, pts), prob, spec)
-
-        prob, spec = asm.build(mesh.with_points(points), theta)
-        lam, rel = _adjoint_solve(x, prob, spec, g, symmetric)
-        _, vjp = jax.vjp(G, points, theta)
-        pbar, thbar = vjp(-lam)
-        ok = conv & (rel < ADJOINT_RTOL)
-        nan = jnp.where(ok, 1.0, jnp.nan)
-        pbar = (pbar + jnp.where(mov, 0.0, g)) * nan
-        thbar = jax.tree_util.tree_map(lambda a: a * nan, thbar)
+        pbar, thbar, ok, rel = _backward(mesh.with_points(points), theta, x, conv, g,
+                                         symmetric=symmetric)
         if not is_traced(ok) and not bool(ok):
             warnings.warn("gradient through gj.optimize is NaN: " + (
                 "the forward solve did not converge" if not bool(conv) else
