@@ -40,21 +40,12 @@ import sys
 import time
 import traceback
 
-from .errors import GridError
+from .errors import CommandLineError, ExpressionError, GridError  # noqa: F401
 
 STAGES = {0: "untangle (4.5)", 1: "untangle (chi)", 2: "barrier (4.14)"}
 
 EXIT_OK, EXIT_NOT_CONVERGED, EXIT_BAD_INPUT, EXIT_UNEXPECTED = 0, 1, 2, 3
 EXIT_NONFINITE, EXIT_INTERRUPTED = 4, 130
-
-
-class CommandLineError(GridError):
-    """A command-line argument is invalid (an option value, an input or output path)."""
-
-
-class ExpressionError(CommandLineError):
-    """A ``--control`` expression does not parse, uses a name that is not allowed,
-    or does not evaluate to finite nodal values."""
 
 
 class _UsageError(Exception):

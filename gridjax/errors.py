@@ -111,3 +111,13 @@ class NonConvexCellError(FoldedMeshError):
 class FEMParameterError(GridError):
     """An FEM option (scheme, quadrature, samples) is not one of the allowed values;
     :mod:`gridjax.fem`."""
+
+
+class CommandLineError(GridError):
+    """A command-line argument is invalid (an option value, an input or output path);
+    :mod:`gridjax.cli`."""
+
+
+class ExpressionError(CommandLineError):
+    """A ``--control`` expression does not parse, uses a name that is not allowed,
+    or does not evaluate to finite nodal values; :mod:`gridjax.cli`."""

@@ -298,3 +298,18 @@ def test_grad_optimize_41_boundary(solver):
 
     g = jax.grad(loss)(0.1)
     assert rel(g, central(loss, 0.1)) < 1e-6
+
+
+def test_readme_differentiable_section_runs():
+    import pathlib
+    import re
+    text = (pathlib.Path(__file__).parents[1] / "README.md").read_text()
+    sec = text.split("## Differentiable grids and your own functional", 1)[1]
+    block = re.search(r"```python\n(.*?)```", sec, re.S).group(1)
+    assert len([ln for ln in block.splitlines()[:10] if ln.strip()]) <= 15
+    ns = {}
+    exec(compile(block, "README.md", "exec"), ns)
+    assert ns["res"].converged
+    np.testing.assert_allclose(ns["res"].mesh.points, P0, atol=1e-7)   # the uniform grid
+    g = jax.grad(ns["loss"])(0.3)
+    assert rel(g, central(ns["loss"], 0.3)) < 1e-6

@@ -259,7 +259,7 @@ def test_error_classes_live_in_errors(graph):
     modules re-export it under its old name)."""
     files, _ = graph
     # cli.py is edited elsewhere at the moment; its two errors are still to move
-    pending = {("gridjax.cli", "CommandLineError"), ("gridjax.cli", "ExpressionError")}
+    pending = set()
     bad = []
     for name, path in files.items():
         if name == "gridjax.errors":
