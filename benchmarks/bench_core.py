@@ -33,10 +33,13 @@ nodes moved by up to 0.2 h, seed 0, cannot fold; default N = 257, quick 65),
 
 Usage::
 
-    python benchmarks/bench_core.py                  # 257^2, 3 rounds (~3-4 min, 2 cores)
-    python benchmarks/bench_core.py --quick          # 65^2, 1 round (~30 s)
+    python benchmarks/bench_core.py                  # 257^2, 3 rounds (~12 min on 2 busy cores)
+    python benchmarks/bench_core.py --quick          # 65^2, 1 round (~50 s)
     python benchmarks/bench_core.py --baseline be978f5 --rounds 5 --max-ratio 1.1
+    python benchmarks/bench_core.py --only harmonic --iters 32 --repeat 3   # shorter
     python benchmarks/bench_core.py --quick --json now.json --compare base.json
+
+Most of a quick run is compilation (two workers, three kernels each).
 
 Exit status: 0; 1 when the harmonic per-iteration ratio new/old exceeds
 ``--max-ratio`` (default 1.3) or ``--compare`` found a regression; 2 when a
@@ -89,7 +92,7 @@ def control(p):
     return jnp.tanh((p[:, 0] - 0.5) / 0.05)
 
 
-def worker(n, iters, repeat, calls) -> dict:
+def worker(n, iters, repeat, calls, only=tuple(k for k, _, _ in METRICS)) -> dict:
     import jax
     import gridjax as gj
     from gridjax import assemble as asm
@@ -99,6 +102,8 @@ def worker(n, iters, repeat, calls) -> dict:
     runs, first = {}, {}
     for name, functional in (("harmonic", gj.functionals.harmonic()),
                              ("adaptive", gj.functionals.adaptive(control, c_a=0.3))):
+        if name not in only:
+            continue
         prob, spec = asm.build(mesh, functional)
         run = make_chunk(prob, spec, chunk=iters)
         t0 = time.perf_counter()
@@ -109,19 +114,22 @@ def worker(n, iters, repeat, calls) -> dict:
             raise RuntimeError(f"{name}: run_chunk did no iteration")
     prob, spec = asm.build(mesh, gj.functionals.harmonic())
     erb = jax.jit(asm.energy_residual_blocks, static_argnums=(2,))
-    t0 = time.perf_counter()
-    block(erb(x0, prob, spec, None))
-    first["assembly"] = time.perf_counter() - t0
+    if "assembly" in only:
+        t0 = time.perf_counter()
+        block(erb(x0, prob, spec, None))
+        first["assembly"] = time.perf_counter() - t0
 
     def assemble_calls():
         for _ in range(calls):
             block(erb(x0, prob, spec, None))
 
     fns = {name: (lambda r=r: block(r(x0, iters))) for name, (r, _) in runs.items()}
-    fns["assembly"] = assemble_calls
+    if "assembly" in only:
+        fns["assembly"] = assemble_calls
     ts = interleaved(fns, repeat)
     per = {name: [t / runs[name][1] for t in ts[name]] for name in runs}
-    per["assembly"] = [t / calls for t in ts["assembly"]]
+    if "assembly" in only:
+        per["assembly"] = [t / calls for t in ts["assembly"]]
     return {"gridjax_file": str(Path(gj.__file__).resolve()), "n": n,
             "nodes": int(mesh.n_nodes), "chunk": iters,
             "iterations": {k: it for k, (_, it) in runs.items()},
@@ -153,7 +161,8 @@ def run_worker(path: Path, cfg: dict, timeout: float) -> dict:
     env = dict(os.environ, PYTHONPATH=str(path))
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker",
            "--size", str(cfg["n"]), "--iters", str(cfg["iters"]),
-           "--repeat", str(cfg["repeat"]), "--calls", str(cfg["calls"])]
+           "--repeat", str(cfg["repeat"]), "--calls", str(cfg["calls"]),
+           "--only", ",".join(cfg["only"])]
     p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout,
                        cwd=tempfile.gettempdir())
     lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
@@ -187,6 +196,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--iters", type=int, default=None,
                     help="iterations per timed run_chunk (= chunk; default 64, quick 16)")
     ap.add_argument("--calls", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--only", default=",".join(k for k, _, _ in METRICS),
+                    help="comma-separated subset of %(default)s (harmonic is always run: "
+                    "it is the gated ratio)")
     ap.add_argument("--worker", action="store_true",
                     help="measure the gridjax on sys.path, print one JSON line (internal)")
     ap.add_argument("--timeout", type=float, default=600, help="seconds per worker")
@@ -200,9 +212,16 @@ def main(argv=None) -> dict:
         cfg["n"] = args.size
     if args.iters is not None:
         cfg["iters"] = args.iters
+    wanted = set(args.only.split(",")) | {GATED}
+    unknown = wanted - {k for k, _, _ in METRICS}
+    if unknown:
+        ap.error(f"--only: unknown {sorted(unknown)}")
+    cfg["only"] = [k for k, _, _ in METRICS if k in wanted]
+    metrics = [m for m in METRICS if m[0] in wanted]
 
     if args.worker:
-        print(json.dumps(worker(cfg["n"], cfg["iters"], cfg["repeat"], cfg["calls"])),
+        print(json.dumps(worker(cfg["n"], cfg["iters"], cfg["repeat"], cfg["calls"],
+                                cfg["only"])),
               flush=True)
         return {"exit_code": 0}
 
@@ -230,20 +249,22 @@ def main(argv=None) -> dict:
             rec.check(f"{who}_imports_its_gridjax", lab, 0.0 if got == pkg else 1.0, 0,
                       got == pkg, fatal=False)
             say(f"  round {r + 1} {who}: "
-                + ", ".join(f"{k} {out['median_s'][k] * 1e3:.3f}" for k, _, _ in METRICS)
+                + ", ".join(f"{k} {out['median_s'][k] * 1e3:.3f}" for k, _, _ in metrics)
                 + f" ms  ({time.perf_counter() - t0:.0f} s, gridjax from {got})")
 
-    med = {w: {k: statistics.median(o["median_s"][k] for o in res[w]) for k, _, _ in METRICS}
+    med = {w: {k: statistics.median(o["median_s"][k] for o in res[w]) for k, _, _ in metrics}
            for w in res}
-    ratios = {k: med["new"][k] / med["old"][k] for k, _, _ in METRICS}
+    ratios = {k: med["new"][k] / med["old"][k] for k, _, _ in metrics}
     for w in res:
-        for k, _, unit in METRICS:
+        for k, _, unit in metrics:
             rec.add(f"{w}/{k}", lab, unit.replace("/", "_per_"), med[w][k] * 1e3, "ms")
             rec.add(f"{w}/{k}", lab, "first_call_s",
                     statistics.median(o["first_call_s"][k] for o in res[w]), "s")
         rec.add(f"{w}/harmonic", lab, "iterations_timed", res[w][0]["iterations"]["harmonic"], "")
-        rec.add(f"{w}/adaptive", lab, "iterations_timed", res[w][0]["iterations"]["adaptive"], "")
-    for k, _, _ in METRICS:
+        if "adaptive" in wanted:
+            rec.add(f"{w}/adaptive", lab, "iterations_timed",
+                    res[w][0]["iterations"]["adaptive"], "")
+    for k, _, _ in metrics:
         rec.ratio(f"new_over_old/{lab}/{k}", ratios[k], better="lower",
                   target=args.max_ratio if k == GATED else None,
                   gated_by_max_ratio=k == GATED)
@@ -251,7 +272,7 @@ def main(argv=None) -> dict:
     say(f"\n{lab} ({res['new'][0]['nodes']} nodes), median of {cfg['rounds']} round(s), "
         f"each the median of {cfg['repeat']}:")
     say(f"{'':<24} {'unit':<13} {'old ' + args.baseline:>14} {'new':>12} {'new/old':>8}")
-    for k, label, unit in METRICS:
+    for k, label, unit in metrics:
         say(f"{label:<24} {unit:<13} {med['old'][k] * 1e3:>14.3f} {med['new'][k] * 1e3:>12.3f} "
             f"{ratios[k]:>8.3f}")
     fc = {w: statistics.median(o["first_call_s"]["harmonic"] for o in res[w]) for w in res}

@@ -129,7 +129,8 @@ def test_benchmark_script_runs_tiny(tmp_path, capsys):
 def test_core_benchmark_quick_runs_both_revisions(tmp_path, capsys):
     """bench_core.py --quick measures the previous revision (git archive) and the
     working tree in subprocesses and prints the ratio line.  Machinery only: the
-    gate is opened wide (--max-ratio), timing is not asserted here."""
+    gate is opened wide (--max-ratio), timing is not asserted here; toy size, and
+    the adaptive run_chunk left out (its compilation would double the time)."""
     import subprocess
     from benchmarks import bench_core
     rev = subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e",
@@ -138,6 +139,7 @@ def test_core_benchmark_quick_runs_both_revisions(tmp_path, capsys):
         pytest.skip(f"baseline {bench_core.DEFAULT_BASELINE} not in this clone")
     path = tmp_path / "core.json"
     out = bench_core.main(["--quick", "--size", "17", "--iters", "4", "--repeat", "1",
+                           "--only", "harmonic,assembly",
                            "--max-ratio", "1e6", "--json", str(path)])
     assert out["exit_code"] == 0
     text = capsys.readouterr().out
@@ -145,6 +147,6 @@ def test_core_benchmark_quick_runs_both_revisions(tmp_path, capsys):
     data = json.loads(path.read_text())
     assert all(c["ok"] for c in data["checks"]) and len(data["checks"]) == 2
     names = {r["name"] for r in data["ratios"]}
-    assert names == {f"new_over_old/17x17/{k}" for k in ("harmonic", "adaptive", "assembly")}
+    assert names == {f"new_over_old/17x17/{k}" for k in ("harmonic", "assembly")}
     assert all(r["value"] > 0 for r in data["ratios"])
     assert data["workers"]["old"][0]["gridjax_file"] != data["workers"]["new"][0]["gridjax_file"]

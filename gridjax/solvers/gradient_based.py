@@ -145,32 +145,52 @@ def _run(mesh, functional, chunk_fn, name, *, tol, max_iter, progress, chunk=CHU
     check_unfolded_start(mesh, prob)
     t0 = time.perf_counter()
     x = jnp.asarray(mesh.points)
-    done, parts, conv = 0, [], False
-    while done < max_iter:
-        x_new, k, hist, rel0 = chunk_fn(x, prob, spec, jnp.asarray(max_iter - done),
-                                        jnp.asarray(tol, x.dtype), chunk=chunk, **kw)
-        k = int(k)
-        if float(rel0) < tol:          # x already converged: record it and stop
-            parts.append(np.asarray(hist)[:1])
-            conv = True
-            break
-        h = np.asarray(hist)[:max(k, 1)]
-        parts.append(h)
-        if k == 0 or not np.isfinite(np.asarray(x_new)).all():
-            break
-        x = x_new
-        done += k
-        if progress is not None:
-            progress({"iteration": done, "max_iter": max_iter, "stage": 2,
-                      "energy": h[-1, 0], "residual": float(rel0),
-                      "min_jacobian": h[-1, 3], "folded": int(h[-1, 5]),
-                      "seconds": time.perf_counter() - t0, "converged": False})
+    done, parts, conv, status = 0, [], False, None
+    try:
+        while done < max_iter:
+            x_new, k, hist, rel0 = chunk_fn(x, prob, spec, jnp.asarray(max_iter - done),
+                                            jnp.asarray(tol, x.dtype), chunk=chunk, **kw)
+            k = int(k)
+            h = np.asarray(hist)[:max(k, 1)]
+            if not np.isfinite(h[0, 0]) or not np.isfinite(float(rel0)):
+                # NaN/inf energy or residual at the chunk start (e.g. the control):
+                # keep x, the last finite iterate, and say where
+                parts.append(h[:1])
+                status = "nonfinite"
+                break
+            if float(rel0) < tol:          # x already converged: record it and stop
+                parts.append(h[:1])
+                conv = True
+                break
+            parts.append(h)
+            if k == 0 or not np.isfinite(np.asarray(x_new)).all():
+                status = "stalled" if k == 0 else "nonfinite"
+                break
+            x = x_new
+            done += k
+            if progress is not None:
+                progress({"iteration": done, "max_iter": max_iter, "stage": 2,
+                          "energy": h[-1, 0], "residual": float(rel0),
+                          "min_jacobian": h[-1, 3], "folded": int(h[-1, 5]),
+                          "seconds": time.perf_counter() - t0, "converged": False})
+    except KeyboardInterrupt:
+        status = "interrupted"      # x is the last completed chunk's iterate
     hist = np.concatenate(parts) if parts else np.zeros((0, len(COLUMNS)))
     history = {c: hist[:, i] for i, c in enumerate(COLUMNS)}
     history["stage"] = np.full(hist.shape[0], 2)
-    msg = "converged" if conv else "max_iter reached"
-    return OptimizeResult(mesh.with_points(np.asarray(x)), conv, done, history, msg, name,
-                          time.perf_counter() - t0)
+    status = status or ("converged" if conv else "max_iter")
+    msg = {"converged": "converged", "max_iter": "max_iter reached",
+           "stalled": "stalled: the solver took no step",
+           "interrupted": f"interrupted at iteration {done}",
+           "nonfinite": f"the energy became non-finite at iteration {done}; the last "
+                        "finite iterate is kept -- check the control function / functional "
+                        "for NaN there"}[status]
+    res = OptimizeResult(mesh.with_points(np.asarray(x)), conv, done, history, msg, name,
+                         time.perf_counter() - t0, status)
+    if status == "nonfinite":
+        from ..errors import NonFiniteEnergyError
+        raise NonFiniteEnergyError(msg, iteration=done, result=res)
+    return res
 
 
 def optimize_optimistix(name):
