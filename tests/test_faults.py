@@ -209,3 +209,19 @@ def test_cli_nan_mid_run_writes_last_finite_grid_exit_4(tmp_path, capsys):
     assert "non-finite" in err and "at iteration" in err
     m = gj.io.read(out)
     assert np.isfinite(m.points).all() and gj.is_unfolded(m)
+
+
+@pytest.mark.parametrize("solver", ["lbfgs_optx", "lbfgs"])
+def test_nan_under_optimistix_and_jaxopt_raises_with_last_finite_iterate(solver):
+    if solver not in gj.solvers.names():
+        pytest.skip(f"{solver} not installed")
+    g = np.stack(np.meshgrid(np.linspace(0, 1, 9), np.linspace(0, 1, 9), indexing="ij"), -1)
+    m = gj.QuadMesh.structured(g)
+    bad = gj.functionals.adaptive(lambda x: jnp.where(x[:, 0] > 0.6, jnp.nan, x[:, 0]))
+    with pytest.raises(gj.errors.NonFiniteEnergyError) as info:
+        gj.optimize(m, bad, solver=solver)
+    res = info.value.result
+    assert res.status == "nonfinite" and np.isfinite(res.mesh.points).all()
+    np.testing.assert_array_equal(res.mesh.points, m.points)   # never moved into NaN
+    ok = gj.optimize(m, solver=solver, max_iter=5)
+    assert ok.status in ("converged", "max_iter")

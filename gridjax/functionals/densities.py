@@ -18,7 +18,8 @@ function written this way):
 * ``params`` -- the functional's density parameters (a pytree of arrays: data,
   not code, so new values do not recompile).
 
-It returns a scalar.  :func:`batched` vmaps it over every simplex; the
+It returns a scalar.  :func:`batched` vmaps it over every simplex (a density
+marked :func:`entrywise` runs on the entries directly: the built-ins); the
 assembly differentiates it with ``jax.grad``/``jax.jvp``.  Nothing here is
 differentiated by hand.
 """
@@ -54,10 +55,22 @@ def _sqrt_det(gbar):
     return jnp.sqrt(jnp.maximum(small.det(gbar), lower))
 
 
+def entrywise(density):
+    """Mark a density written only with :mod:`gridjax.small` operations (and
+    elementwise jnp), which accept nested lists as well as (d, d) arrays: it
+    then runs directly on lists of (S,) entries, without the stack + vmap of
+    :func:`batched`.  This keeps autodiff's symbolic-zero tangents of the single
+    coordinates the nodal blocks are taken along, the fast path of the
+    built-ins (measured by ``benchmarks/bench_core.py``)."""
+    density.entrywise = True
+    return density
+
+
 def _lists(J, gbar):
     return small.as_lists(J), None if gbar is None else small.as_lists(gbar)
 
 
+@entrywise
 def harmonic(J, gbar, detJ):
     """Harmonic (Winslow) barrier density, adaptive when gbar is given.
 
@@ -70,6 +83,7 @@ def harmonic(J, gbar, detJ):
     return small.tr_adj(metric_tensor(J, gbar)) / (detJ * _sqrt_det(gbar))
 
 
+@entrywise
 def energy_density(J, gbar, detJ):
     """Energy density of the linear map target -> physical surface cell.
 
@@ -110,6 +124,9 @@ def batched(density, J, gbar, denom, params=None):
     D = denom(detj)
     ok = D > 0
     Ds = jnp.where(ok, D, 1.0)
+    if getattr(density, "entrywise", False):
+        val = density(J, gbar, Ds) if params is None else density(J, gbar, Ds, params)
+        return jnp.where(ok, val, jnp.inf)
     S = jnp.shape(Ds)
     Ja = jnp.stack([jnp.stack(jnp.broadcast_arrays(*row, Ds)[:-1]) for row in J])
     if gbar is None:

@@ -48,6 +48,7 @@ def gk_density(base, theta):
             dj = det_small(J)
             return (1.0 - theta) * base(J, gbar, detJ) + theta * (dj * dj + 1.0) / detJ
     density.__name__ = f"gk_{getattr(base, '__name__', 'density')}"
+    density.entrywise = getattr(base, "entrywise", False)   # det_small takes both forms
     return density
 
 
