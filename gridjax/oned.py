@@ -638,7 +638,8 @@ def _consistent_newton(x, prob, spec, tol, max_iter, cg_steps, cg_rtol):
     autodiff Hessian (:func:`_bands`), its system solved by truncated PCG
     preconditioned with the frozen tridiagonal Hessian; barrier step halving and
     an Armijo test, so every iterate is unfolded."""
-    from .solvers.gradient_based import barrier_armijo, truncated_pcg
+    from .solvers.gradient_based import truncated_pcg
+    from .solvers.line_search import barrier_armijo
     mov = prob.movable
     hbar = (x[-1, 0] - x[0, 0]) / (x.shape[0] - 1)
 
@@ -794,8 +795,9 @@ def harmonic_grid(f=None, n: int = 41, a: float = 0.0, b: float = 1.0, *, c_a=1.
                                     else "max_iter reached")
     history = {"energy": hist[:, 0], "residual": hist[:, 1], "tau": hist[:, 2],
                "cg_steps": hist[:, 3]}
+    status = "converged" if conv else "stalled" if stall else "max_iter"
     return OptimizeResult(mesh.with_points(x), conv, it, history, msg,
-                          "consistent_newton", time.perf_counter() - t0)
+                          "consistent_newton", time.perf_counter() - t0, status)
 
 
 __all__ = ["equidistribute", "equidistribution_error", "de_boor", "DeBoorResult",

@@ -32,11 +32,11 @@ import jax.numpy as jnp
 
 from .. import assemble as asm
 from ..cells import simplex_jacobians
+from .line_search import MAX_HALVINGS, halve_until  # noqa: F401
 
 #: history columns
 COLUMNS = ("energy", "residual", "max_residual", "min_jacobian", "tau", "folded", "eps",
            "tau_cap")
-MAX_HALVINGS = 52
 POWER_STEPS = 8
 
 
@@ -180,18 +180,11 @@ def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
                 ok = ok & (Et <= E + noise)
             return ok
 
-        def ls_cond(c):
-            t, k, ok = c[:3]
-            return ~ok & (k < MAX_HALVINGS)
-
-        def ls_body(c):
-            t, k = c[:2]
-            t = jnp.where(k > 0, 0.5 * t, t)
+        def ls_trial(t):
             xt, bt = move(t)          # the trial grid is carried: traced once
-            return t, k + 1, trial(xt), xt, bt
+            return trial(xt), (xt, bt)
 
-        t, _, ok, xt, bt = jax.lax.while_loop(
-            ls_cond, ls_body, (t0, jnp.array(0), jnp.array(False), x, bst))
+        t, ok, (xt, bt) = halve_until(ls_trial, t0, (x, bst))
         if accept == "book":
             # the book's untangling step takes the step whatever the energy does
             t = jnp.where(ok, t, t0 * 0.5 ** 12)

@@ -38,6 +38,7 @@ from .. import assemble as asm
 from ..cells import simplex_jacobians
 from .block_jacobi import COLUMNS, _block_solve, solve_blocks
 from .drive import check_unfolded_start
+from .line_search import barrier_armijo  # noqa: F401  (also used by gridjax.oned)
 from .result import OptimizeResult
 
 CHUNK = 100
@@ -287,25 +288,6 @@ def truncated_pcg(A, Minv, b, *, rtol, max_steps):
     y, r, z, d, rz, k, _ = jax.lax.while_loop(
         cond, body, (y0, b, z, z, rz0, jnp.array(0), jnp.array(False)))
     return y, k
-
-
-def barrier_armijo(energy_at, E, slope, max_halvings=60):
-    """Step t = 1, 1/2, 1/4, ... until energy_at(t) is finite (the barrier: +inf
-    as soon as one cell folds) and passes Armijo's test against E and the
-    directional derivative ``slope``.  Returns (t, accepted)."""
-    def cond(s):
-        t, i, ok = s
-        return ~ok & (i < max_halvings)
-
-    def body(s):
-        t, i, _ = s
-        t = jnp.where(i > 0, 0.5 * t, t)
-        Et = energy_at(t)
-        ok = jnp.isfinite(Et) & (Et <= E + 1e-4 * t * slope + 1e-13 * jnp.abs(E))
-        return t, i + 1, ok
-
-    t, _, ok = jax.lax.while_loop(cond, body, (jnp.ones((), jnp.result_type(E)), 0, False))
-    return t, ok
 
 
 def newton_iteration(x, prob, spec, tol, cg_steps=200, cg_rtol=1e-2):
