@@ -10,6 +10,7 @@ import numpy as np
 from .. import assemble as asm
 from ..errors import FoldedMeshError, GridError, NonFiniteEnergyError
 from .block_jacobi import COLUMNS, run_chunk
+from .driver import Chunk, run_chunks
 from .result import OptimizeResult
 
 DEFAULT_CHUNK = 64
@@ -72,77 +73,37 @@ def iterate(x, prob, spec, *, max_iter, tol, accept="energy", mode="barrier",
     x = jnp.asarray(x)
     tau = jnp.asarray(tau, x.dtype)
     eps = jnp.asarray(eps, x.dtype)
-    conv, stall = False, False
-    parts = [] if history is None or len(history) == 0 else [np.asarray(history)]
-    t0 = time.perf_counter()
-    try:
-        x, tau, eps, done, conv, stall, parts = _loop(
-            x, tau, eps, done, parts, prob, spec, max_iter, tol, accept, mode, eps_rule,
-            alpha, eps1, tau_max, chunk, progress, stage, stop, on_chunk, t0,
-            boundary=boundary)
-    except _Stop as exc:
-        x, tau, eps, done, parts = exc.state[:5]
-        hist = _history(parts, stage)
-        if exc.kind == "interrupt":
-            raise Interrupted((x, tau, eps, done, hist)) from None
-        k, x_iter = done - 1, exc.state[5]
+    args = (jnp.asarray(tol, x.dtype), jnp.asarray(tau_max, x.dtype))
+    bspec = None if boundary is None else boundary[0]
+    bdata = None if boundary is None else boundary[1]
+
+    def step(x, carry, left):
+        tau, eps = carry
+        x, tau, eps, it, c, s, h = run_chunk(
+            x, tau, prob, spec, jnp.asarray(left), args[0], args[1], eps,
+            jnp.asarray(alpha, x.dtype), jnp.asarray(eps1, x.dtype), chunk=chunk,
+            accept=accept, mode=mode, eps_rule=eps_rule, bspec=bspec, bdata=bdata)
+        it = int(it)
+        return Chunk(x, (tau, eps), it, bool(c), bool(s), np.asarray(h)[:it])
+
+    chunk_hook = None if on_chunk is None else (
+        lambda x, carry, done, rows: on_chunk(x, carry[0], carry[1], done, rows))
+    out = run_chunks(step, x, (tau, eps), max_iter=max_iter, n_columns=len(COLUMNS),
+                     done=done, rows=history, progress=progress, stage=stage, stop=stop,
+                     on_chunk=chunk_hook)
+    x, (tau, eps), done = out.x, out.carry, out.done
+    hist = _history([out.rows], stage)
+    if out.status == "interrupted":
+        raise Interrupted((x, tau, eps, done, hist))
+    if out.status == "nonfinite":
+        k = out.bad_row
         bad = "energy" if not np.isfinite(hist["energy"][k]) else "residual"
         raise NonFiniteEnergyError(
             f"the {bad} became non-finite ({hist[bad][k]}) at iteration {k} (stage "
-            f"{stage}); the grid of iteration {x_iter}, the last one with a finite "
+            f"{stage}); the grid of iteration {out.x_row}, the last one with a finite "
             "state, is kept -- check the control function / functional for NaN there",
-            iteration=k, state=(x, tau, eps, done, hist)) from None
-    return x, tau, eps, done, conv, stall, _history(parts, stage)
-
-
-class _Stop(Exception):
-    def __init__(self, kind, state):
-        super().__init__(kind)
-        self.kind, self.state = kind, state
-
-
-def _loop(x, tau, eps, done, parts, prob, spec, max_iter, tol, accept, mode, eps_rule,
-          alpha, eps1, tau_max, chunk, progress, stage, stop, on_chunk, t0, boundary=None):
-    """The chunk loop of :func:`iterate`; state is committed once per chunk."""
-    conv = stall = False
-    state = (x, tau, eps, done, parts)
-    try:
-        while done < max_iter and not conv and not stall:
-            x0, tau0, eps0 = x, tau, eps
-            x, tau, eps, it, c, s, h = run_chunk(
-                x, tau, prob, spec, jnp.asarray(max_iter - done), jnp.asarray(tol, x.dtype),
-                jnp.asarray(tau_max, x.dtype), eps, jnp.asarray(alpha, x.dtype),
-                jnp.asarray(eps1, x.dtype), chunk=chunk, accept=accept, mode=mode,
-                eps_rule=eps_rule, bspec=None if boundary is None else boundary[0],
-                bdata=None if boundary is None else boundary[1])
-            it = int(it)
-            conv, stall = bool(c), bool(s)
-            h = np.asarray(h)[:it]
-            nonfinite = bool(it) and not np.isfinite(h[-1, :2]).all()
-            x_iter = done + it - 1            # the iterate x is the one of this row
-            if not bool(jnp.all(jnp.isfinite(x))):
-                # safety net (the chunk stops before moving into NaN): the chunk start
-                x, tau, eps, nonfinite, x_iter = x0, tau0, eps0, True, done
-                bad = np.flatnonzero(~np.isfinite(h[:, :2]).all(axis=1))
-                it = int(bad[0]) + 1 if bad.size else max(it, 1)
-                h = h[:it]
-            parts = parts + [h]
-            done += it
-            state = (x, tau, eps, done, parts)
-            if nonfinite:
-                raise _Stop("nonfinite", state + (x_iter,))
-            if on_chunk is not None:
-                on_chunk(x, tau, eps, done, np.concatenate(parts))
-            if progress is not None and it:
-                progress({"iteration": done, "max_iter": max_iter, "stage": stage,
-                          "energy": h[-1, 0], "residual": h[-1, 1],
-                          "min_jacobian": h[-1, 3], "folded": int(h[-1, 5]),
-                          "seconds": time.perf_counter() - t0, "converged": conv})
-            if stop is not None and stop(np.concatenate(parts)):
-                break
-    except KeyboardInterrupt:
-        raise _Stop("interrupt", state) from None
-    return x, tau, eps, done, conv, stall, parts
+            iteration=k, state=(x, tau, eps, done, hist))
+    return x, tau, eps, done, out.status == "converged", out.status == "stalled", hist
 
 
 def check_run_options(tol, max_iter, **named):
@@ -191,7 +152,7 @@ def optimize_block_jacobi(mesh, functional, *, tol=1e-8, max_iter=50_000,
     if checkpoint is not None and (isinstance(checkpoint_every, bool) or not isinstance(
             checkpoint_every, (int, np.integer)) or checkpoint_every < 1):
         raise GridError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
-    from ..boundary import prepare as _prepare_boundary
+    from ..boundary import prepare_boundary as _prepare_boundary
     work, prob, spec, bargs = _prepare_boundary(boundary, mesh, functional)
     check_unfolded_start(work, prob)
     t0 = time.perf_counter()

@@ -38,6 +38,7 @@ from .. import assemble as asm
 from ..cells import simplex_jacobians
 from .block_jacobi import COLUMNS, _block_solve, solve_blocks
 from .drive import check_unfolded_start
+from .driver import Chunk, run_chunks
 from .line_search import barrier_armijo  # noqa: F401  (also used by gridjax.oned)
 from .result import OptimizeResult
 
@@ -146,51 +147,43 @@ def _run(mesh, functional, chunk_fn, name, *, tol, max_iter, progress, chunk=CHU
     check_unfolded_start(mesh, prob)
     t0 = time.perf_counter()
     x = jnp.asarray(mesh.points)
-    done, parts, conv, status = 0, [], False, None
-    try:
-        while done < max_iter:
-            x_new, k, hist, rel0 = chunk_fn(x, prob, spec, jnp.asarray(max_iter - done),
-                                            jnp.asarray(tol, x.dtype), chunk=chunk, **kw)
-            k = int(k)
-            h = np.asarray(hist)[:max(k, 1)]
-            if not np.isfinite(h[0, 0]) or not np.isfinite(float(rel0)):
-                # NaN/inf energy or residual at the chunk start (e.g. the control):
-                # keep x, the last finite iterate, and say where
-                parts.append(h[:1])
-                status = "nonfinite"
-                break
-            if float(rel0) < tol:          # x already converged: record it and stop
-                parts.append(h[:1])
-                conv = True
-                break
-            parts.append(h)
-            if k == 0 or not np.isfinite(np.asarray(x_new)).all():
-                status = "stalled" if k == 0 else "nonfinite"
-                break
-            x = x_new
-            done += k
-            if progress is not None:
-                progress({"iteration": done, "max_iter": max_iter, "stage": 2,
-                          "energy": h[-1, 0], "residual": float(rel0),
-                          "min_jacobian": h[-1, 3], "folded": int(h[-1, 5]),
-                          "seconds": time.perf_counter() - t0, "converged": False})
-    except KeyboardInterrupt:
-        status = "interrupted"      # x is the last completed chunk's iterate
-    hist = np.concatenate(parts) if parts else np.zeros((0, len(COLUMNS)))
-    history = {c: hist[:, i] for i, c in enumerate(COLUMNS)}
-    history["stage"] = np.full(hist.shape[0], 2)
-    status = status or ("converged" if conv else "max_iter")
+
+    def step(x, carry, left):
+        x_new, k, hist, rel0 = chunk_fn(x, prob, spec, jnp.asarray(left),
+                                        jnp.asarray(tol, x.dtype), chunk=chunk, **kw)
+        k, rel0 = int(k), float(rel0)
+        h = np.asarray(hist)[:max(k, 1)]
+        if not np.isfinite(h[0, 0]) or not np.isfinite(rel0):
+            # NaN/inf energy or residual at the chunk start (e.g. the control)
+            return Chunk(x, carry, 0, False, False, h[:1], nonfinite=True)
+        if rel0 < tol:                 # x already converged: record it and stop
+            return Chunk(x, carry, 0, True, False, h[:1], {"residual": rel0})
+        return Chunk(x_new, carry, k, False, k == 0, h, {"residual": rel0})
+
+    # the residual column is filled only at each chunk's start (rel0): NaN elsewhere
+    out = run_chunks(step, x, (), max_iter=max_iter, n_columns=len(COLUMNS),
+                     progress=progress, finite_columns=(0,), t0=t0)
+    return _result(mesh, out, name, t0, n_real=mesh.n_nodes)
+
+
+def _result(mesh, out, name, t0, n_real, rename=None):
+    """OptimizeResult from a driver Outcome; NonFiniteEnergyError for status nonfinite."""
+    history = {c: out.rows[:, i] for i, c in enumerate(COLUMNS)}
+    for old, new in (rename or {}).items():
+        history[new] = history.pop(old)
+    history["stage"] = np.full(out.rows.shape[0], 2)
     msg = {"converged": "converged", "max_iter": "max_iter reached",
-           "stalled": "stalled: the solver took no step",
-           "interrupted": f"interrupted at iteration {done}",
-           "nonfinite": f"the energy became non-finite at iteration {done}; the last "
+           "stalled": "stalled: no step decreases the energy",
+           "interrupted": f"interrupted at iteration {out.done}",
+           "nonfinite": f"the energy became non-finite at iteration {out.bad_row}; the last "
                         "finite iterate is kept -- check the control function / functional "
-                        "for NaN there"}[status]
-    res = OptimizeResult(mesh.with_points(np.asarray(x)), conv, done, history, msg, name,
-                         time.perf_counter() - t0, status)
-    if status == "nonfinite":
+                        "for NaN there"}[out.status]
+    res = OptimizeResult(mesh.with_points(np.asarray(out.x)[:n_real]),
+                         out.status == "converged", out.done, history, msg, name,
+                         time.perf_counter() - t0, out.status)
+    if out.status == "nonfinite":
         from ..errors import NonFiniteEnergyError
-        raise NonFiniteEnergyError(msg, iteration=done, result=res)
+        raise NonFiniteEnergyError(msg, iteration=out.bad_row, result=res)
     return res
 
 
@@ -352,47 +345,17 @@ def optimize_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progress=None,
     if devices is not None and len(devices) > 1:
         from ..sharding import shard
         x, prob, n_real = shard(x, prob, devices)
-    done, parts, conv, stall = 0, [], False, False
-    status, bad_row = None, None
-    try:
-        while done < max_iter and not conv and not stall:
-            xn, k, hist, c, s = _newton_chunk(x, prob, spec, jnp.asarray(max_iter - done),
-                                              jnp.asarray(tol, x.dtype), chunk=chunk,
-                                              cg_steps=cg_steps)
-            k, c, s = int(k), bool(c), bool(s)
-            h = np.asarray(hist)[:k]
-            bad = np.flatnonzero(~np.isfinite(h[:, :2]).all(axis=1))
-            if bad.size or not bool(jnp.all(jnp.isfinite(xn))):
-                # NaN/inf energy: keep the chunk start (the last finite iterate)
-                k = int(bad[0]) + 1 if bad.size else max(k, 1)
-                parts, done, status, bad_row = parts + [h[:k]], done + k, "nonfinite", \
-                    done + k - 1
-                break
-            x, conv, stall, parts, done = xn, c, s, parts + [h], done + k
-            if progress is not None and k:
-                progress({"iteration": done, "max_iter": max_iter, "stage": 2,
-                          "energy": h[-1, 0], "residual": h[-1, 1],
-                          "min_jacobian": h[-1, 3], "folded": int(h[-1, 5]),
-                          "seconds": time.perf_counter() - t0, "converged": conv})
-    except KeyboardInterrupt:
-        status = "interrupted"
-    hist = np.concatenate(parts) if parts else np.zeros((0, len(COLUMNS)))
-    history = {c: hist[:, i] for i, c in enumerate(COLUMNS)}
-    history["cg_steps"] = history.pop("eps")
-    history["stage"] = np.full(hist.shape[0], 2)
-    msg = "converged" if conv else "stalled" if stall else "max_iter reached"
-    status = status or ("converged" if conv else "stalled" if stall else "max_iter")
-    if status == "interrupted":
-        msg = f"interrupted at iteration {done}"
-    elif status == "nonfinite":
-        msg = (f"the energy became non-finite at iteration {bad_row}; the grid of the last "
-               "finite chunk start is kept")
-    res = OptimizeResult(mesh.with_points(np.asarray(x)[:n_real]), conv, done, history, msg,
-                         "newton", time.perf_counter() - t0, status)
-    if status == "nonfinite":
-        from ..errors import NonFiniteEnergyError
-        raise NonFiniteEnergyError(msg, iteration=bad_row, result=res)
-    return res
+
+    def step(x, carry, left):
+        xn, k, hist, c, st = _newton_chunk(x, prob, spec, jnp.asarray(left),
+                                           jnp.asarray(tol, x.dtype), chunk=chunk,
+                                           cg_steps=cg_steps)
+        k = int(k)
+        return Chunk(xn, carry, k, bool(c), bool(st), np.asarray(hist)[:k])
+
+    out = run_chunks(step, x, (), max_iter=max_iter, n_columns=len(COLUMNS),
+                     progress=progress, t0=t0)
+    return _result(mesh, out, "newton", t0, n_real, rename={"eps": "cg_steps"})
 
 
 def newton_traced(x0, prob, spec, *, tol, max_iter, chunk=10, cg_steps=200, **_):

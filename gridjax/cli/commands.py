@@ -1,48 +1,24 @@
-"""Command line: ``gridjax demo | domains | smooth | untangle | adapt | quality``.
+"""The commands of :mod:`gridjax.cli` (usage and exit codes: see there).
 
-::
-
-    gridjax [--debug] demo [--domain NAME] [--shape I J] [--out DIR] [--max-iter N] [--tol T]
-    gridjax [--debug] domains
-    gridjax [--debug] smooth IN OUT [--functional harmonic|energy_density|module:function] [--solver NAME]
-                                    [--tol T] [--max-iter N] [--boundary METHOD] [--quiet]
-    gridjax [--debug] untangle IN OUT [--no-optimize] [same options as smooth]
-    gridjax [--debug] adapt IN OUT --control EXPR [--c-a C] [--no-scale] [smooth's options]
-    gridjax [--debug] quality IN [--png PATH] [--json PATH|-] [--map PATH] [--measure NAME]
-
-IN and OUT are mesh files read and written by :mod:`gridjax.io` (meshio: .vtu,
-.msh, .vtk, .xdmf, ...).  The iterative commands print one progress line
-(stage, iteration, energy, residual, min J, folded simplices) on stderr unless
-``--quiet``, and a summary on stdout.
-
-Exit codes: 0 success; 1 the command ran but did not converge, or the mesh is
-still folded (``quality``: the mesh has folded cells); 2 bad input (usage,
-unreadable file, :class:`gridjax.GridError`); 3 anything unexpected; 4 the
-energy became NaN/inf during the run (OUT holds the last finite iterate);
-130 interrupted by Ctrl-C (OUT holds the last completed iterate, and with
-``--checkpoint`` the checkpoint is saved: ``--resume`` continues it).
-
-``smooth`` and ``adapt`` (block_jacobi) take ``--checkpoint FILE.npz``: the
-state is saved atomically every ``--checkpoint-every`` iterations; ``--resume``
-continues from it, bit-identically to an uninterrupted run.  Errors
-are one line ``gridjax: error: ...`` on stderr; ``--debug`` adds the traceback.
-:func:`main` returns the exit code (``python -m gridjax.cli`` and the
-``gridjax`` console script exit with it).
+The argparse parser (:func:`build_parser`), one function per command (``demo``,
+``domains``, ``smooth``, ``untangle``, ``adapt``, ``quality``), reading and
+writing mesh files, the ``--functional module:function`` loader
+:func:`load_density`, the summary and exit code of a run, and :func:`main`.
+Only the standard library is imported at module level; jax and the rest of
+gridjax are imported inside the commands, so ``gridjax --help`` stays quick.
 """
 from __future__ import annotations
 
 import argparse
-import ast
-import contextlib
 import json
 import os
 import sys
 import time
 import traceback
 
-from .errors import CommandLineError, ExpressionError, GridError  # noqa: F401
-
-STAGES = {0: "untangle (4.5)", 1: "untangle (chi)", 2: "barrier (4.14)"}
+from ..errors import CommandLineError, GridError
+from .expressions import _allowed_names, check_control, parse_expression
+from .progress import Progress, _progress
 
 EXIT_OK, EXIT_NOT_CONVERGED, EXIT_BAD_INPUT, EXIT_UNEXPECTED = 0, 1, 2, 3
 EXIT_NONFINITE, EXIT_INTERRUPTED = 4, 130
@@ -50,177 +26,6 @@ EXIT_NONFINITE, EXIT_INTERRUPTED = 4, 130
 
 class _UsageError(Exception):
     """argparse rejected the command line (raised instead of printing usage)."""
-
-
-class Progress:
-    """One self-overwriting status line on stderr (plain lines when not a tty).
-
-    Shows the stage, iteration, energy, residual, min J and the number of folded
-    simplices (J <= 0) from the ``progress`` dicts the solvers pass.  ``stages``
-    overrides the stage labels (e.g. the solver's name for the barrier stage).
-    """
-
-    def __init__(self, stream=sys.stderr, every=0.2, stages=None):
-        self.stream, self.every, self.last = stream, every, 0.0
-        self.tty = getattr(stream, "isatty", lambda: False)()
-        self.stages = {**STAGES, **(stages or {})}
-        self.pending = None     # the last dict not written because of the throttle
-
-    def __call__(self, p):
-        now = time.perf_counter()
-        if now - self.last < self.every and not p.get("converged"):
-            self.pending = p
-            return
-        self.last, self.pending = now, None
-        self._write(p)
-
-    def _write(self, p):
-        energy = p.get("energy")
-        e = f"energy {float(energy): .6e}  " if energy is not None else ""
-        line = (f"{self.stages.get(p['stage'], p['stage']):>16}  it {p['iteration']:6d}  "
-                f"{e}residual {p['residual']:.2e}  min J {p['min_jacobian']: .3e}  "
-                f"folded {p['folded']:5d}")
-        if self.tty:
-            self.stream.write("\r" + line)
-        else:
-            self.stream.write(line + "\n")
-        self.stream.flush()
-
-    def close(self):
-        if self.pending is not None:      # always show where the run ended
-            self._write(self.pending)
-            self.pending = None
-        if self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
-# -- safe control expressions ---------------------------------------------------
-#: jax.numpy functions a --control expression may call
-FUNCTIONS = tuple(
-    "sin cos tan arcsin arccos arctan arctan2 sinh cosh tanh arcsinh arccosh arctanh "
-    "exp exp2 expm1 log log1p log2 log10 sqrt cbrt square abs sign floor ceil round "
-    "minimum maximum where clip hypot power heaviside logaddexp sinc deg2rad rad2deg "
-    "mod fmod".split())
-#: other spellings of some of them
-ALIASES = {"asin": "arcsin", "acos": "arccos", "atan": "arctan", "atan2": "arctan2",
-           "asinh": "arcsinh", "acosh": "arccosh", "atanh": "arctanh", "min": "minimum",
-           "max": "maximum", "pow": "power"}
-#: constants
-CONSTANTS = ("pi", "e")
-_VARIABLES = ("x", "y")
-_NODES = (ast.Expression, ast.BinOp, ast.UnaryOp, ast.Compare, ast.Call, ast.Name,
-          ast.Load, ast.Constant,
-          ast.Add, ast.Sub, ast.Mult, ast.Div, ast.FloorDiv, ast.Mod, ast.Pow,
-          ast.USub, ast.UAdd, ast.Invert, ast.BitAnd, ast.BitOr, ast.BitXor,
-          ast.Lt, ast.LtE, ast.Gt, ast.GtE, ast.Eq, ast.NotEq)
-_MAX_EXPR = 2000
-
-
-def _allowed_names() -> str:
-    return ("x, y, " + ", ".join(CONSTANTS) + " and the jax.numpy functions "
-            + ", ".join(sorted(set(FUNCTIONS) | set(ALIASES))))
-
-
-def parse_expression(expr: str):
-    """Compile a control expression in ``x`` and ``y`` into ``f(points) -> (n,)``.
-
-    The expression is parsed with :mod:`ast` and only arithmetic, comparisons
-    (``&``, ``|``, ``~`` combine them), numbers, the variables ``x``, ``y``, the
-    constants ``pi``, ``e`` and calls of the jax.numpy functions in
-    :data:`FUNCTIONS` (and :data:`ALIASES`) are accepted -- no attributes,
-    subscripts, keywords, strings or other names -- so that evaluating it can
-    do nothing but arithmetic on arrays.  Integer literals are made floats (no
-    unbounded integer powers).  Raises :class:`ExpressionError` naming the
-    problem.  The returned function is traceable by JAX.
-    """
-    import jax.numpy as jnp
-
-    if not isinstance(expr, str) or not expr.strip():
-        raise ExpressionError("the control expression is empty")
-    if len(expr) > _MAX_EXPR:
-        raise ExpressionError(f"the control expression is longer than {_MAX_EXPR} characters")
-    try:
-        tree = ast.parse(expr.strip(), mode="eval")
-    except SyntaxError as exc:
-        where = f" at column {exc.offset}" if exc.offset else ""
-        raise ExpressionError(f"invalid control expression {expr!r}: {exc.msg}{where}") \
-            from None
-    funcs = set(FUNCTIONS) | set(ALIASES)
-    for node in ast.walk(tree):
-        if not isinstance(node, _NODES):
-            what = type(node).__name__
-            hint = (" (attributes are not allowed: write sin(x), not jnp.sin(x))"
-                    if isinstance(node, ast.Attribute) else "")
-            raise ExpressionError(f"control expression {expr!r}: {what} is not allowed"
-                                  f"{hint}; use arithmetic, comparisons and "
-                                  "calls such as tanh(20*(x-0.5))")
-        if isinstance(node, ast.Call):
-            if not isinstance(node.func, ast.Name) or node.func.id not in funcs:
-                name = node.func.id if isinstance(node.func, ast.Name) else ast.unparse(node.func)
-                raise ExpressionError(f"control expression {expr!r}: unknown function "
-                                      f"{name!r}; allowed: {_allowed_names()}")
-            if node.keywords:
-                raise ExpressionError(f"control expression {expr!r}: keyword arguments "
-                                      f"are not allowed (in the call of {node.func.id})")
-        elif isinstance(node, ast.Compare) and len(node.ops) > 1:
-            raise ExpressionError(f"control expression {expr!r}: chained comparisons are "
-                                  "not allowed; write (0.2 < x) & (x < 0.4)")
-        elif isinstance(node, ast.Name):
-            if node.id not in _VARIABLES and node.id not in CONSTANTS and node.id not in funcs:
-                raise ExpressionError(f"control expression {expr!r}: unknown name "
-                                      f"{node.id!r}; allowed: {_allowed_names()}")
-        elif isinstance(node, ast.Constant):
-            if isinstance(node.value, bool) or not isinstance(node.value, (int, float)):
-                raise ExpressionError(f"control expression {expr!r}: only numbers are "
-                                      f"allowed as literals, got {node.value!r}")
-            node.value = float(node.value)
-    names_used = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
-    called = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call)}
-    bare = (names_used & funcs) - called
-    if bare:
-        raise ExpressionError(f"control expression {expr!r}: function {sorted(bare)[0]!r} "
-                              "is used without being called")
-    code = compile(tree, "<control expression>", "eval")
-    namespace = {name: getattr(jnp, name) for name in FUNCTIONS}
-    namespace.update({a: getattr(jnp, t) for a, t in ALIASES.items()})
-    namespace.update(pi=jnp.pi, e=jnp.e)
-
-    def control(points):
-        pts = jnp.asarray(points)
-        env = dict(namespace, x=pts[:, 0], y=pts[:, 1])
-        val = jnp.asarray(eval(code, {"__builtins__": {}}, env), dtype=pts.dtype)  # noqa: S307
-        if val.ndim == 0:
-            val = jnp.broadcast_to(val, pts[:, 0].shape)
-        return val
-
-    control.expression = expr
-    return control
-
-
-def check_control(control, points):
-    """Evaluate ``control`` on the nodes once: one finite value per node, or
-    :class:`ExpressionError`."""
-    import numpy as np
-    expr = getattr(control, "expression", "?")
-    try:
-        val = np.asarray(control(points))
-    except ExpressionError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - any evaluation failure is the user's
-        msg = " ".join(str(exc).split())
-        raise ExpressionError(f"control expression {expr!r} cannot be evaluated: "
-                              f"{type(exc).__name__}: {msg}") from exc
-    n = points.shape[0]
-    if val.shape != (n,):
-        raise ExpressionError(f"control expression {expr!r} gives shape {val.shape}, "
-                              f"expected one value per node ({n},)")
-    bad = ~np.isfinite(val)
-    if bad.any():
-        k = int(np.flatnonzero(bad)[0])
-        raise ExpressionError(f"control expression {expr!r} is not finite at node {k} "
-                              f"(x = {points[k, 0]:.6g}, y = {points[k, 1]:.6g}): {val[k]}")
-    return val
 
 
 def demo(args) -> int:
@@ -250,7 +55,7 @@ def demo(args) -> int:
     }
     files = []
     try:
-        from . import plot
+        from .. import plot
         png = os.path.join(args.out, f"{args.domain}.png")
         plot.compare(mesh, out, png, titles=(f"TFI start: {folded0} folded",
                                              f"after untangle + barrier: "
@@ -263,7 +68,7 @@ def demo(args) -> int:
     except ImportError as exc:
         print(f"(no picture: {exc}; pip install 'gridjax[plot]')")
     try:
-        from . import io
+        from .. import io
         vtu = os.path.join(args.out, f"{args.domain}.vtu")
         io.write(vtu, out)
         files.append(vtu)
@@ -292,7 +97,7 @@ def domains_cmd(args) -> int:
 
 # -- mesh files --------------------------------------------------------------
 def _read(path):
-    from . import io
+    from .. import io
     if not os.path.exists(path):
         raise CommandLineError(f"{path}: no such file")
     if os.path.isdir(path):
@@ -316,7 +121,7 @@ def _check_out(path):
 
 
 def _write(path, mesh):
-    from . import io
+    from .. import io
     io.write(path, mesh)
 
 
@@ -363,7 +168,7 @@ def load_density(spec: str):
 
 
 def _functional(name, control=None, c_a=0.3, scale=True):
-    from . import functionals as F
+    from .. import functionals as F
     if name == "harmonic":
         return F.harmonic() if control is None else F.adaptive(control, c_a=c_a, scale=scale)
     if name == "energy_density":
@@ -384,7 +189,7 @@ def _check_options(args):
     import math
 
     import gridjax as gj
-    from .boundary import METHODS
+    from ..boundary import METHODS
     if args.boundary not in METHODS:
         raise CommandLineError(f"unknown --boundary {args.boundary!r}; choose from "
                                + ", ".join(METHODS))
@@ -407,29 +212,15 @@ def _boundary_kw(args):
     return {} if args.boundary == "fixed" else {"boundary": args.boundary}
 
 
-@contextlib.contextmanager
-def _progress(args):
-    """The progress line of an iterative command (None with --quiet), closed after."""
-    if args.quiet:
-        yield None
-        return
-    label = "barrier (4.14)" if args.solver == "block_jacobi" else f"barrier ({args.solver})"
-    prog = Progress(stages={2: label})
-    try:
-        yield prog
-    finally:
-        prog.close()
-
-
 def _shape_summary(mesh):
-    from . import quality
+    from .. import quality
     q = quality.shape(mesh)
     return f"shape 1/e min {q.min():.3f} mean {q.mean():.3f}"
 
 
 def _require_unfolded(mesh, path):
     import gridjax as gj
-    from .errors import FoldedMeshError
+    from ..errors import FoldedMeshError
     n = gj.count_folded(mesh, active_only=True)
     if n:
         raise FoldedMeshError(
@@ -488,7 +279,7 @@ def _checkpoint_kw(args):
 
 def _run_solver(args, name, before, call, extra=""):
     """Run ``call()``; a NaN/inf energy writes the last finite iterate and exits 4."""
-    from .errors import NonFiniteEnergyError
+    from ..errors import NonFiniteEnergyError
     try:
         res = call()
     except NonFiniteEnergyError as exc:
@@ -542,7 +333,7 @@ def adapt_cmd(args) -> int:
 
 
 def quality_cmd(args) -> int:
-    from . import quality
+    from .. import quality
     for path, what in ((args.png, "--png"), (args.map, "--map")):
         if path is not None:
             _check_out_file(path, what)
@@ -565,7 +356,7 @@ def quality_cmd(args) -> int:
             json.dump(rep, fh, indent=2)
         wrote.append(args.json)
     if args.png is not None or args.map is not None:
-        from . import plot
+        from .. import plot
         if args.png is not None:
             plot.plot_quality_histogram(mesh, path=args.png)
             wrote.append(args.png)
@@ -749,7 +540,3 @@ def main(argv=None) -> int:
         traceback.print_exception(error, file=sys.stderr)
     print(f"gridjax: error: {msg}", file=sys.stderr)
     return code
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,5 +1,6 @@
-"""Host equations on curvilinear quadrilateral grids: the finite element methods of
-chapter 11 and the error measures of chapter 12 of Ivanenko's lectures.
+"""The finite element methods of chapter 11 of Ivanenko's lectures: assembly of the
+standard (11.4) and upstream (11.11) systems of the host equation on a
+curvilinear quadrilateral grid, and their solution.
 
 Problem (11.1)::
 
@@ -52,69 +53,30 @@ fixed sparsity pattern (the union of the cell blocks) with ``segment_sum``; the
 topology is static (numpy, cached per connectivity) and the values are
 traceable in the points and the coefficients, so ``solve(mesh, ..., points=x)``
 can be differentiated in ``x`` and run under ``jax.jit``.  The linear solve is
-:func:`jax.lax.custom_linear_solve` whose forward and transposed solves call
-SciPy's sparse LU (``splu``) through :func:`jax.pure_callback` (CPU, host).
-Input checks (convexity, finiteness) run only on concrete values; traced
-values are not inspected.
-
-Chapter 12: :func:`chapter12_errors` computes E0, E1, E2, E3 as defined there,
-the sup norms sampled on an s x s tensor grid of (xi, eta) in every cell
-(edges and vertices included); :func:`problem_12` gives the test problem
-(12.1) and its solution (12.2) in the form (11.1); :func:`integral_errors`
-gives the L2 and H1 errors (and the book's ||.||_1 of 11.1, which has no
-square root).
+:func:`gridjax.fem.sparse.sparse_solve` (:func:`jax.lax.custom_linear_solve`
+over SciPy's sparse LU on the host).  Input checks (convexity, finiteness; also
+used by :mod:`gridjax.fem.measures`) run only on concrete values; traced values
+are not inspected.  The reference cell (shape functions, quadratures,
+``B_LOCAL``) is :mod:`gridjax.fem.reference`.
 """
 from __future__ import annotations
 
 import hashlib
 from collections import OrderedDict
 from functools import partial
-from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from jax.experimental import sparse as jsparse
 
-from .errors import (FEMParameterError, FoldedMeshError, GridError,  # noqa: F401
-                     NonConvexCellError, NonFiniteError, ShapeError)
-from .mesh import QuadMesh
-
-__all__ = ["assemble", "solve", "sparse_solve", "FEMSystem", "chapter12_errors",
-           "integral_errors", "problem_12", "Problem12", "NonConvexCellError",
-           "FEMParameterError", "SCHEMES", "QUADRATURES", "B_LOCAL"]
+from ..errors import FEMParameterError, NonConvexCellError, NonFiniteError, ShapeError
+from ..mesh import QuadMesh
+from .reference import B_LOCAL, QUADRATURES, _cell_geometry, _interp, _shape, _shape_j
+from .sparse import _sparse_solve_jit
 
 SCHEMES = ("standard", "upstream")
-
-
-# ---------------------------------------------------------------- reference cell
-def _shape(xi, eta):
-    """Bilinear shape functions and their (xi, eta) derivatives, each (..., 4)."""
-    xi, eta = np.asarray(xi, float), np.asarray(eta, float)
-    N = np.stack([(1 - xi) * (1 - eta), xi * (1 - eta), xi * eta, (1 - xi) * eta], -1)
-    Nx = np.stack([-(1 - eta), 1 - eta, eta, -eta], -1)
-    Ne = np.stack([-(1 - xi), -xi, xi, 1 - xi], -1)
-    return N, Nx, Ne
-
-
-_G = 0.5 / np.sqrt(3.0)
-#: quadrature rules on the unit square: (xi, eta, weights)
-QUADRATURES = {
-    "vertex": (np.array([0.0, 1.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0, 1.0]),
-               np.full(4, 0.25)),                         # I_A^h of 11.1
-    "gauss": (0.5 + _G * np.array([-1.0, 1.0, 1.0, -1.0]),
-              0.5 + _G * np.array([-1.0, -1.0, 1.0, 1.0]), np.full(4, 0.25)),
-}
-
-#: local I_B block (rows: test v, columns: trial u), counter-clockwise vertices:
-#: B0[b, a] = 1/2 for every anticlockwise edge a -> b (exact, 11.1)
-B_LOCAL = np.zeros((4, 4))
-for _a in range(4):
-    B_LOCAL[(_a + 1) % 4, _a] = 0.5
-    B_LOCAL[_a, (_a + 1) % 4] = -0.5
-B_LOCAL.setflags(write=False)
 
 
 # ---------------------------------------------------------------- topology
@@ -246,12 +208,6 @@ def _real(name, v):
     return jnp.asarray(v, jnp.float64)
 
 
-@jax.jit
-def _interp(v, cells, Nt):
-    """Bilinear interpolation of nodal v at points given by shape values Nt (4, G)."""
-    return v[cells] @ Nt
-
-
 def _check_finite(name, v, where):
     if not _is_concrete(v):
         return
@@ -305,28 +261,6 @@ def _at_quadrature(name, f, x, cells, quadrature):
 
 
 # ---------------------------------------------------------------- kernels
-def _shape_j(xi, eta):
-    """:func:`_shape` on JAX arrays (traced quadrature points)."""
-    N = jnp.stack([(1 - xi) * (1 - eta), xi * (1 - eta), xi * eta, (1 - xi) * eta], -1)
-    Nx = jnp.stack([-(1 - eta), 1 - eta, eta, -eta], -1)
-    Ne = jnp.stack([-(1 - xi), -xi, xi, 1 - xi], -1)
-    return N, Nx, Ne
-
-
-def _cell_geometry(X, Y, xi, eta):
-    """Jacobian and physical shape-function gradients at the points (xi, eta).
-
-    X, Y: (m, 4); returns J (m, G) and gx, gy (m, G, 4), using the book's
-    u_x = (u_xi y_eta - u_eta y_xi)/J, u_y = (-u_xi x_eta + u_eta x_xi)/J (11.1).
-    """
-    _, Nx, Ne = _shape_j(jnp.asarray(xi), jnp.asarray(eta))   # (G, 4)
-    xx, xe, yx, ye = X @ Nx.T, X @ Ne.T, Y @ Nx.T, Y @ Ne.T   # (m, G)
-    J = xx * ye - xe * yx
-    gx = (Nx[None] * ye[..., None] - Ne[None] * yx[..., None]) / J[..., None]
-    gy = (-Nx[None] * xe[..., None] + Ne[None] * xx[..., None]) / J[..., None]
-    return J, gx, gy
-
-
 def _topo_args(topo: _Topology):
     return (topo.cells, topo.cell_slots, topo.edge_slots, topo.edge_interior.astype(float),
             topo.rows, topo.cols, topo.dirichlet, topo.is_diag)
@@ -387,43 +321,6 @@ def _reduce_kernel(T, A, B, C, load, n, g):
     return _dirichlet(T, A + B + C, load, g, n)
 
 
-# ---------------------------------------------------------------- sparse solve
-def _host_lu_solve(n, trans, rows, cols, vals, rhs):
-    M = sp.csc_matrix((np.asarray(vals), (np.asarray(rows), np.asarray(cols))),
-                      shape=(n, n))
-    lu = spla.splu(M)
-    return np.asarray(lu.solve(np.asarray(rhs, np.float64), trans=trans), np.float64)
-
-
-def sparse_solve(rows, cols, vals, rhs):
-    """Solve M u = rhs, M the COO matrix (``rows``, ``cols``, ``vals``), n = len(rhs).
-
-    Differentiable in ``vals`` and ``rhs`` (forward and reverse mode, by
-    :func:`jax.lax.custom_linear_solve`: du = M^{-1}(drhs - dM u), adjoints by
-    M^T), jittable; the factorisations are SciPy ``splu`` on the host through
-    :func:`jax.pure_callback` (one factorisation per solve and per transposed
-    solve).  Duplicate (row, col) entries are summed.
-    """
-    n = int(rhs.shape[0])
-    rows = jnp.asarray(rows)
-    cols = jnp.asarray(cols)
-    vals = jnp.asarray(vals, jnp.float64)
-    rhs = jnp.asarray(rhs, jnp.float64)
-    out = jax.ShapeDtypeStruct((n,), jnp.float64)
-
-    def matvec(u):
-        return jax.ops.segment_sum(vals * u[cols], rows, num_segments=n)
-
-    def _solve(trans):
-        def s(_matvec, b):
-            return jax.pure_callback(partial(_host_lu_solve, n, trans), out, rows, cols,
-                                     jax.lax.stop_gradient(vals), b,
-                                     vmap_method="sequential")
-        return s
-
-    return jax.lax.custom_linear_solve(matvec, rhs, _solve("N"), _solve("T"))
-
-
 # ---------------------------------------------------------------- public API
 class FEMSystem:
     """The assembled system of (11.4) / (11.11) on a fixed sparsity pattern.
@@ -475,10 +372,9 @@ jax.tree_util.register_pytree_node(
     lambda aux, ch: FEMSystem(*aux, *ch))
 
 
-_sparse_solve_jit = jax.jit(sparse_solve)
-
-
-def _prepare(mesh, r, p, f, boundary, scheme, quadrature, points):
+def _assembly_inputs(mesh, r, p, f, boundary, scheme, quadrature, points):
+    """Check the arguments of :func:`assemble_system` and turn them into arrays:
+    (topology, points, nodal r, nodal p, f at the quadrature points, Dirichlet g)."""
     _check_mesh(mesh)
     _check_option("scheme", scheme, SCHEMES)
     _check_option("quadrature", quadrature, tuple(QUADRATURES))
@@ -492,8 +388,8 @@ def _prepare(mesh, r, p, f, boundary, scheme, quadrature, points):
     return topo, x, rv, pv, fq, g
 
 
-def assemble(mesh, r=1.0, p=0.0, f=0.0, scheme="standard", *, boundary=0.0,
-             quadrature="vertex", points=None) -> FEMSystem:
+def assemble_system(mesh, r=1.0, p=0.0, f=0.0, scheme="standard", *, boundary=0.0,
+                    quadrature="vertex", points=None) -> FEMSystem:
     """Assemble (11.4) (``scheme="standard"``) or (11.11) (``"upstream"``).
 
     ``r``, ``p``, ``f``, ``boundary``: scalars, nodal values (n,), or callables
@@ -510,7 +406,7 @@ def assemble(mesh, r=1.0, p=0.0, f=0.0, scheme="standard", *, boundary=0.0,
 def solve(mesh, r=1.0, p=0.0, f=0.0, scheme="standard", *, boundary=0.0,
           quadrature="vertex", points=None):
     """Nodal solution u (n,) of (11.1) by the standard (11.4) or upstream (11.11)
-    FEM; arguments as :func:`assemble`.  The kernels compile once per array
+    FEM; arguments as :func:`assemble_system`.  The kernels compile once per array
     shapes (nodes, cells, pattern size), not per scheme or quadrature;
     differentiable in ``points`` and in the coefficient values (through the
     implicit-function rule of :func:`sparse_solve`)."""
@@ -519,7 +415,8 @@ def solve(mesh, r=1.0, p=0.0, f=0.0, scheme="standard", *, boundary=0.0,
 
 
 def _run(mesh, r, p, f, boundary, scheme, quadrature, points):
-    topo, x, rv, pv, fq, g = _prepare(mesh, r, p, f, boundary, scheme, quadrature, points)
+    topo, x, rv, pv, fq, g = _assembly_inputs(mesh, r, p, f, boundary, scheme, quadrature,
+                                              points)
     T = _topo_args(topo)
     A, B, C, load = _system_kernel(T, _quad_args(quadrature),
                                    1.0 if scheme == "upstream" else 0.0,
@@ -528,159 +425,7 @@ def _run(mesh, r, p, f, boundary, scheme, quadrature, points):
     return topo, vals, rhs, A, B, C, load
 
 
-# ---------------------------------------------------------------- chapter 12
-class Problem12(NamedTuple):
-    """Test problem (12.1) in the form (11.1), with its exact solution (12.2)."""
-    eps: float
-    r: object
-    p: Callable
-    f: Callable
-    u: Callable
-    grad: Callable
-
-
-def problem_12(eps) -> Problem12:
-    """eps (u_xx + u_yy) + u_x = pi sin(pi y) on the unit square, u = 0 on the
-    boundary (12.1), written as (11.1): multiply by -1, then
-    -div(eps grad u) + q . grad u = -pi sin(pi y) with q = (-1, 0) = (-p_y, p_x),
-    so r = eps, p = y, f = -pi sin(pi y) (q points to -x: the boundary layer
-    is at x = 0).
-
-    u = sin(pi y) [(1-c) e^{ax} + c e^{bx} - 1] / (pi eps) (12.2), with
-    a, b = (-1 +- sqrt(1 + 4 pi^2 eps^2)) / (2 eps), c = (e^a - 1)/(e^a - e^b),
-    evaluated as [(1-c) expm1(ax) + c expm1(bx)] to avoid cancellation.
-    ``eps`` may be a JAX tracer.
-    """
-    s = jnp.sqrt(1.0 + 4.0 * jnp.pi ** 2 * eps ** 2)
-    a = (-1.0 + s) / (2.0 * eps)
-    b = (-1.0 - s) / (2.0 * eps)
-    c = jnp.expm1(a) / (jnp.exp(a) - jnp.exp(b))
-
-    def g(x):
-        return (1.0 - c) * jnp.expm1(a * x) + c * jnp.expm1(b * x)
-
-    def u(x, y):
-        return jnp.sin(jnp.pi * y) * g(x) / (jnp.pi * eps)
-
-    def grad(x, y):
-        gx = (1.0 - c) * a * jnp.exp(a * x) + c * b * jnp.exp(b * x)
-        return (jnp.sin(jnp.pi * y) * gx / (jnp.pi * eps),
-                jnp.cos(jnp.pi * y) * g(x) / eps)
-
-    if _is_concrete(eps):
-        u, grad = jax.jit(u), jax.jit(grad)
-    return Problem12(eps=eps, r=eps, p=lambda x, y: y,
-                     f=lambda x, y: -jnp.pi * jnp.sin(jnp.pi * y), u=u, grad=grad)
-
-
-def _nodal_u(mesh, u_nodal):
-    u = _real("u_nodal", u_nodal)
-    if u.shape != (mesh.n_nodes,):
-        raise ShapeError(f"u_nodal must have shape ({mesh.n_nodes},), got {u.shape}")
-    _check_finite("u_nodal", u, lambda i: f"at node {int(i[0])}")
-    return u
-
-
-def _grad_pair(grad_exact, xs, ys):
-    g = grad_exact(xs, ys)
-    b = lambda v: jnp.broadcast_to(jnp.asarray(v, jnp.float64), xs.shape)  # noqa: E731
-    if isinstance(g, (tuple, list)) and len(g) == 2:
-        return b(g[0]), b(g[1])
-    g = jnp.asarray(g)
-    if g.ndim >= 1 and g.shape[-1] == 2 and g.shape[:-1] == xs.shape:
-        return b(g[..., 0]), b(g[..., 1])
-    raise ShapeError("grad_exact(x, y) must return (u_x, u_y) or an array (..., 2)")
-
-
-def chapter12_errors(mesh, u_nodal, u_exact, grad_exact=None, samples=8, points=None):
-    """The error measures E0, E1, E2, E3 of chapter 12 (dict of 0-d arrays).
-
-    E0 = max |u - u_0^h| / (u_max - u_min), u_0^h the cell mean of the four
-    vertex values; E1 = max |u - u^h| / (u_max - u_min), u^h the bilinear
-    isoparametric interpolant of the nodal values; E2 = max over nodes of
-    |u(x_ij) - u_ij| / (u_max - u_min); E3 = max(|u_x - u^h_x|, |u_y - u^h_y|) /
-    max |grad u| (only when ``grad_exact(x, y) -> (u_x, u_y)`` is given).
-    The maxima over (x, y), and u_max, u_min, max |grad u|, are taken over an
-    ``samples`` x ``samples`` tensor grid of (xi, eta) in [0, 1]^2 (edges and
-    vertices included) mapped into every cell; on cell edges the cell's own
-    u_0^h and grad u^h are used (both are discontinuous there).
-    """
-    _check_mesh(mesh)
-    if not isinstance(samples, (int, np.integer)) or isinstance(samples, bool) \
-            or samples < 2:
-        raise FEMParameterError(f"samples must be an integer >= 2, got {samples!r}")
-    x = _points(mesh, points)
-    _check_convex(x, mesh.cells)
-    u = _nodal_u(mesh, u_nodal)
-    t = np.linspace(0.0, 1.0, int(samples))
-    xi, eta = (jnp.asarray(a.ravel()) for a in np.meshgrid(t, t, indexing="ij"))
-    cells = jnp.asarray(mesh.cells)
-    xs, ys = _sample_points(x, cells, xi, eta)                 # (m, S)
-    ue = jnp.broadcast_to(jnp.asarray(u_exact(xs, ys), jnp.float64), xs.shape)
-    un = jnp.broadcast_to(jnp.asarray(u_exact(x[:, 0], x[:, 1]), jnp.float64), u.shape)
-    if grad_exact is None:
-        return _c12_kernel(x, u, cells, xi, eta, ue, un)
-    ux, uy = _grad_pair(grad_exact, xs, ys)
-    return _c12_kernel(x, u, cells, xi, eta, ue, un, ux, uy)
-
-
-@jax.jit
-def _sample_points(x, cells, xi, eta):
-    N, _, _ = _shape_j(xi, eta)
-    return x[cells, 0] @ N.T, x[cells, 1] @ N.T
-
-
-@jax.jit
-def _c12_kernel(x, u, cells, xi, eta, ue, un, ux=None, uy=None):
-    N, _, _ = _shape_j(xi, eta)
-    X, Y, U = x[cells, 0], x[cells, 1], u[cells]               # (m, 4)
-    rng = ue.max() - ue.min()
-    out = {"E0": jnp.abs(ue - U.mean(1, keepdims=True)).max() / rng,
-           "E1": jnp.abs(ue - U @ N.T).max() / rng,
-           "E2": jnp.abs(un - u).max() / rng}
-    if ux is not None:
-        _, gx, gy = _cell_geometry(X, Y, xi, eta)              # (m, S, 4)
-        uxh = (gx * U[:, None, :]).sum(-1)
-        uyh = (gy * U[:, None, :]).sum(-1)
-        gmax = jnp.sqrt(ux ** 2 + uy ** 2).max()
-        out["E3"] = jnp.maximum(jnp.abs(ux - uxh).max(), jnp.abs(uy - uyh).max()) / gmax
-    return out
-
-
-def integral_errors(mesh, u_nodal, u_exact, grad_exact, order=4, points=None):
-    """Integral norms of e = u - u^h (u^h bilinear isoparametric), by an
-    ``order`` x ``order`` Gauss-Legendre rule in every cell.
-
-    Returns L2 = sqrt(int e^2), H1_semi = sqrt(int |grad e|^2),
-    H1 = sqrt(int e^2 + |grad e|^2), and ``norm1_book`` = int (e^2 + e_x^2 + e_y^2),
-    the book's ||.||_1 of 11.1 exactly as printed (no square root, so it
-    behaves as the square of the H1 norm).
-    """
-    _check_mesh(mesh)
-    x = _points(mesh, points)
-    _check_convex(x, mesh.cells)
-    u = _nodal_u(mesh, u_nodal)
-    gp, gw = np.polynomial.legendre.leggauss(int(order))
-    gp, gw = 0.5 * (gp + 1.0), 0.5 * gw
-    xi, eta = (jnp.asarray(a.ravel()) for a in np.meshgrid(gp, gp, indexing="ij"))
-    w = jnp.asarray(np.outer(gw, gw).ravel())
-    cells = jnp.asarray(mesh.cells)
-    xs, ys = _sample_points(x, cells, xi, eta)
-    ue = jnp.broadcast_to(jnp.asarray(u_exact(xs, ys), jnp.float64), xs.shape)
-    ux, uy = _grad_pair(grad_exact, xs, ys)
-    return _integral_kernel(x, u, cells, xi, eta, w, ue, ux, uy)
-
-
-@jax.jit
-def _integral_kernel(x, u, cells, xi, eta, w, ue, ux, uy):
-    N, _, _ = _shape_j(xi, eta)
-    X, Y, U = x[cells, 0], x[cells, 1], u[cells]
-    J, gx, gy = _cell_geometry(X, Y, xi, eta)
-    e = ue - U @ N.T
-    ex = ux - (gx * U[:, None, :]).sum(-1)
-    ey = uy - (gy * U[:, None, :]).sum(-1)
-    wJ = w[None] * J
-    l2 = (wJ * e ** 2).sum()
-    h1 = (wJ * (ex ** 2 + ey ** 2)).sum()
-    return {"L2": jnp.sqrt(l2), "H1_semi": jnp.sqrt(h1), "H1": jnp.sqrt(l2 + h1),
-            "norm1_book": l2 + h1}
+#: the old names: ``gridjax.fem.assemble`` (not to be confused with the module
+#: :mod:`gridjax.assemble`) and ``_prepare``
+assemble = assemble_system
+_prepare = _assembly_inputs

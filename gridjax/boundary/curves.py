@@ -1,0 +1,269 @@
+"""Boundary curves of the redistribution methods (the book's Appendix).
+
+The curves a boundary :class:`~gridjax.boundary.Segment` slides on:
+:class:`Line`, :class:`Implicit` (G(x, y) = 0), :class:`Explicit` (y = g(x)
+and/or x = g~(y), the Appendix's two explicit forms), :class:`Parametric`
+((x(t), y(t))), :class:`Spline` (tabulated points, a clamped, natural or
+periodic cubic spline in chord length, evaluated in JAX), :class:`Circle`.
+
+Each curve hands the jitted block-Jacobi chunk a *kernel* -- a small hashable
+dataclass, the static part compiled once per kind of curve -- and its arrays
+apart (:meth:`Curve.kernel`, :meth:`Curve.arrays`); what is done with them per
+node (projection, parameter search, local charts) is in
+:mod:`gridjax.boundary.projection`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..errors import BoundaryError, GridError, ShapeError
+
+__all__ = ["Curve", "Line", "Circle", "Implicit", "Explicit", "Parametric", "Spline"]
+
+
+# ---------------------------------------------------------------------------
+# curve kernels: hashable static part (compiled once per kind), arrays apart
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _ParamK:
+    """x(t) = fn(t) (JAX, vectorised) -> (..., 2)."""
+    fn: Callable
+    periodic: bool = False
+    kind: str = "param"
+
+    def point(self, arr, t):
+        return jnp.asarray(self.fn(t))
+
+
+@dataclass(frozen=True)
+class _LineK:
+    periodic: bool = False
+    kind: str = "param"
+
+    def point(self, arr, t):
+        return arr["a"] + t[..., None] * (arr["b"] - arr["a"])
+
+
+@dataclass(frozen=True)
+class _CircleK:
+    periodic: bool = False
+    kind: str = "param"
+
+    def point(self, arr, t):
+        return arr["c"] + arr["r"] * jnp.stack([jnp.cos(t), jnp.sin(t)], axis=-1)
+
+
+@dataclass(frozen=True)
+class _SplineK:
+    periodic: bool = False
+    kind: str = "param"
+
+    def point(self, arr, t):
+        k, y, M = arr["knots"], arr["y"], arr["M"]
+        if self.periodic:
+            t = k[0] + jnp.mod(t - k[0], k[-1] - k[0])
+        i = jnp.clip(jnp.searchsorted(k, t, side="right") - 1, 0, k.shape[0] - 2)
+        t0, t1 = k[i], k[i + 1]
+        h = (t1 - t0)[..., None]
+        a, b = (t1 - t)[..., None], (t - t0)[..., None]
+        return (M[i] * a ** 3 / (6 * h) + M[i + 1] * b ** 3 / (6 * h)
+                + (y[i] / h - M[i] * h / 6) * a + (y[i + 1] / h - M[i + 1] * h / 6) * b)
+
+
+@dataclass(frozen=True)
+class _ImplicitK:
+    G: Callable
+    kind: str = "implicit"
+    periodic: bool = False
+
+    def g(self, arr, x, y):
+        return self.G(x, y)
+
+
+@dataclass(frozen=True)
+class _ExplicitK:
+    g: Callable | None
+    gt: Callable | None
+    kind: str = "explicit"
+    periodic: bool = False
+
+
+# ---------------------------------------------------------------------------
+# user-facing curves
+# ---------------------------------------------------------------------------
+
+class Curve:
+    """Base of the boundary descriptions; see the subclasses."""
+
+    def kernel(self):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def arrays(self) -> dict:
+        return {}
+
+    @property
+    def parametric(self) -> bool:
+        return self.kernel().kind == "param"
+
+    def t_range(self):
+        return self.arrays()["t_lo"], self.arrays()["t_hi"]
+
+
+@dataclass(frozen=True, eq=False)
+class Line(Curve):
+    """The straight line through a and b, x(t) = a + t (b - a)."""
+    a: Any
+    b: Any
+
+    def kernel(self):
+        return _LineK()
+
+    def arrays(self):
+        a, b = np.asarray(self.a, float), np.asarray(self.b, float)
+        if a.shape != (2,) or b.shape != (2,) or not np.hypot(*(b - a)) > 0:
+            raise BoundaryError(f"Line needs two distinct points, got {a} and {b}")
+        return {"a": jnp.asarray(a), "b": jnp.asarray(b),
+                "t_lo": jnp.asarray(-1e3), "t_hi": jnp.asarray(1e3)}
+
+
+@dataclass(frozen=True, eq=False)
+class Circle(Curve):
+    """Circle (or arc) of centre c and radius r, x(t) = c + r (cos t, sin t)."""
+    center: Any
+    radius: float
+
+    def kernel(self):
+        return _CircleK(periodic=True)
+
+    def arrays(self):
+        if not float(self.radius) > 0:
+            raise BoundaryError(f"Circle radius must be positive, got {self.radius}")
+        return {"c": jnp.asarray(np.asarray(self.center, float)),
+                "r": jnp.asarray(float(self.radius)),
+                "t_lo": jnp.asarray(-np.pi), "t_hi": jnp.asarray(np.pi)}
+
+
+@dataclass(frozen=True, eq=False)
+class Implicit(Curve):
+    """The curve G(x, y) = 0 of a JAX function G (vectorised over arrays x, y)."""
+    G: Callable
+
+    def kernel(self):
+        return _ImplicitK(self.G)
+
+
+@dataclass(frozen=True, eq=False)
+class Explicit(Curve):
+    """y = g(x) and/or x = gt(y) (JAX functions).  With both, each node uses the
+    form suited to the local direction of the boundary (the Appendix): y = g(x)
+    where |g'(x)| <= 1 (nearly parallel to the x axis), else x = gt(y)."""
+    g: Callable | None = None
+    gt: Callable | None = None
+
+    def kernel(self):
+        if self.g is None and self.gt is None:
+            raise BoundaryError("Explicit needs g (y = g(x)) or gt (x = gt(y))")
+        return _ExplicitK(self.g, self.gt)
+
+
+@dataclass(frozen=True, eq=False)
+class Parametric(Curve):
+    """x = fn(t) -> (..., 2) for t in [t0, t1] (JAX); ``periodic`` for closed curves."""
+    fn: Callable
+    t0: float = 0.0
+    t1: float = 1.0
+    periodic: bool = False
+
+    def kernel(self):
+        return _ParamK(self.fn, bool(self.periodic))
+
+    def arrays(self):
+        return {"t_lo": jnp.asarray(float(self.t0)), "t_hi": jnp.asarray(float(self.t1))}
+
+
+@dataclass(frozen=True, eq=False)
+class Spline(Curve):
+    """Cubic spline through tabulated points (k, 2) in the chord-length parameter
+    t in [0, L] (t_k = cumulative chord length).
+
+    bc: ``"clamped"`` (end tangents ``d0``, ``d1`` given, default: the
+    one-sided 3-point estimates), ``"natural"`` or ``"periodic"`` (closed
+    contour; a repeated last point is dropped).  The moments M_k solve the
+    usual tridiagonal system (numpy, once); evaluation is JAX.
+    """
+    points: Any
+    bc: str = "clamped"
+    d0: Any = None
+    d1: Any = None
+    _arr: dict = field(init=False, repr=False, default=None)
+
+    def __post_init__(self):
+        p = np.asarray(self.points, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] != 2:
+            raise ShapeError(f"Spline points must have shape (k, 2), got {p.shape}")
+        if not np.isfinite(p).all():
+            raise BoundaryError(f"Spline point {int(np.flatnonzero(~np.isfinite(p).all(1))[0])}"
+                                " is not finite")
+        if self.bc not in ("clamped", "natural", "periodic"):
+            raise GridError(f"Spline bc must be 'clamped', 'natural' or 'periodic', "
+                            f"got {self.bc!r}")
+        per = self.bc == "periodic"
+        if per and np.hypot(*(p[0] - p[-1])) <= 1e-14 * np.ptp(p):
+            p = p[:-1]
+        if per:
+            p = np.concatenate([p, p[:1]])
+        seg = np.hypot(*np.diff(p, axis=0).T)
+        if (seg <= 0).any():
+            raise BoundaryError(f"Spline points {int(np.flatnonzero(seg <= 0)[0])} and "
+                                f"{int(np.flatnonzero(seg <= 0)[0]) + 1} coincide")
+        if len(p) < 3:
+            raise BoundaryError("a Spline needs at least 3 points (use Line for 2)")
+        t = np.concatenate([[0.0], np.cumsum(seg)])
+        K = len(p) - 1
+        h = np.diff(t)
+        A = np.zeros((K + 1, K + 1))
+        rhs = np.zeros((K + 1, 2))
+        for k in range(1, K):      # setup only (numpy, once per curve)
+            A[k, k - 1], A[k, k], A[k, k + 1] = h[k - 1], 2 * (h[k - 1] + h[k]), h[k]
+            rhs[k] = 6 * ((p[k + 1] - p[k]) / h[k] - (p[k] - p[k - 1]) / h[k - 1])
+        if self.bc == "natural":
+            A[0, 0] = A[K, K] = 1.0
+        elif self.bc == "clamped":
+            d0 = self._end(p, t, 0) if self.d0 is None else np.asarray(self.d0, float)
+            d1 = self._end(p, t, 1) if self.d1 is None else np.asarray(self.d1, float)
+            A[0, 0], A[0, 1] = 2 * h[0], h[0]
+            rhs[0] = 6 * ((p[1] - p[0]) / h[0] - d0)
+            A[K, K - 1], A[K, K] = h[K - 1], 2 * h[K - 1]
+            rhs[K] = 6 * (d1 - (p[K] - p[K - 1]) / h[K - 1])
+        else:
+            A[0, K - 1], A[0, 0], A[0, 1] = h[K - 1], 2 * (h[K - 1] + h[0]), h[0]
+            rhs[0] = 6 * ((p[1] - p[0]) / h[0] - (p[K] - p[K - 1]) / h[K - 1])
+            A[K, 0], A[K, K] = 1.0, -1.0
+        M = np.linalg.solve(A, rhs)
+        object.__setattr__(self, "_arr", {
+            "knots": jnp.asarray(t), "y": jnp.asarray(p), "M": jnp.asarray(M),
+            "t_lo": jnp.asarray(0.0), "t_hi": jnp.asarray(t[-1])})
+
+    @staticmethod
+    def _end(p, t, which):
+        """Unit-speed end tangent from the parabola through three end points."""
+        if which == 0:
+            (a, b, c), (ta, tb, tc) = p[:3], t[:3]
+            d = (b - a) / (tb - ta) * (1 + (tb - ta) / (tc - ta)) - (c - a) / (tc - ta) * \
+                (tb - ta) / (tc - tb)
+        else:
+            (a, b, c), (ta, tb, tc) = p[-3:], t[-3:]
+            d = (c - b) / (tc - tb) * (1 + (tc - tb) / (tc - ta)) - (c - a) / (tc - ta) * \
+                (tc - tb) / (tb - ta)
+        return d / np.hypot(*d)
+
+    def kernel(self):
+        return _SplineK(periodic=self.bc == "periodic")
+
+    def arrays(self):
+        return dict(self._arr)

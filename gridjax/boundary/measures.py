@@ -1,0 +1,56 @@
+"""Where the nodes lie relative to their boundary curves, and the conformal
+modulus of a grid (the book's Appendix).
+
+:func:`snap` moves every segment node onto its curve (the start of every
+redistribution run), :func:`distance` measures how far the nodes are from
+their curves, and :func:`modulus` is the conformal modulus of a structured
+quad grid, the number the nearly conformal grid of ``constrained``
+redistribution with f = const (end of the Appendix,
+``gj.boundary.nearly_conformal``) is compared with.
+"""
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .projection import _locate, _project
+from .segments import Boundary
+
+__all__ = ["snap", "distance", "modulus"]
+
+
+@partial(jax.jit, static_argnums=0)
+def _snap_points(K, arr, p):
+    t = _locate(K, arr, p) if K.kind == "param" else jnp.zeros(p.shape[0], p.dtype)
+    return _project(K, arr, p, t)[0]
+
+
+def snap(bnd: Boundary, points) -> np.ndarray:
+    """Points with every segment node moved to the nearest point of its curve
+    (corners included); a copy."""
+    x = jnp.asarray(points)
+    out = np.array(points, dtype=np.float64)
+    for s in bnd.segments:
+        out[s.nodes] = np.asarray(_snap_points(s.curve.kernel(), s.curve.arrays(),
+                                               x[jnp.asarray(s.nodes)]))
+    return out
+
+
+def distance(bnd: Boundary, points) -> np.ndarray:
+    """Per segment node, |p - nearest point of its curve| (max over segments: use .max())."""
+    x = np.asarray(points)
+    return np.concatenate([np.hypot(*(snap(Boundary([s]), x)[s.nodes] - x[s.nodes]).T)
+                           for s in bnd.segments])
+
+
+def modulus(mesh) -> float:
+    """Mean cell aspect ratio (i* - 1)/(j* - 1)-scaled: the conformal modulus
+    m = (mean width / mean height) (i* - 1)/(j* - 1) of a structured quad grid."""
+    g = mesh.grid()
+    w = np.hypot(*np.diff(g, axis=0).transpose(2, 0, 1)).mean()
+    h = np.hypot(*np.diff(g, axis=1).transpose(2, 0, 1)).mean()
+    I, J = mesh.shape
+    return float(w / h * (I - 1) / (J - 1))
