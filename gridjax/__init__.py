@@ -24,7 +24,7 @@ from .adapt import AdaptResult, adapt  # noqa: E402
 from . import conformal, orthogonalize  # noqa: E402
 
 # Recipes that run the solvers but are documented with the lower layers they
-# serve: attached here, since functionals/ and boundary.py must not import the
+# serve: attached here, since functionals/ and boundary/ must not import the
 # solvers (tests/test_layers.py).
 functionals.orthogonalize = functionals.orthogonal.orthogonalize = orthogonalize.orthogonalize
 boundary.nearly_conformal = conformal.nearly_conformal

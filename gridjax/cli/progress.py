@@ -23,7 +23,9 @@ class Progress:
     overrides the stage labels (e.g. the solver's name for the barrier stage).
     """
 
-    def __init__(self, stream=sys.stderr, every=0.2, stages=None):
+    def __init__(self, stream=None, every=0.2, stages=None):
+        # sys.stderr at call time, not import time (it may have been replaced since)
+        stream = sys.stderr if stream is None else stream
         self.stream, self.every, self.last = stream, every, 0.0
         self.tty = getattr(stream, "isatty", lambda: False)()
         self.stages = {**STAGES, **(stages or {})}

@@ -76,12 +76,25 @@ def _adjoint_solve(x, prob, spec, g, symmetric):
     _, _, B = asm.energy_residual_blocks(x, prob, spec, metric)
     M = lambda v: jnp.where(mov, _block_solve(B, v), v)  # noqa: E731
     n = x.size
+
+    def relres(lam):
+        gn = jnp.sqrt(jnp.sum(g * g))
+        return jnp.sqrt(jnp.sum((A(lam) - g) ** 2)) / jnp.where(gn > 0, gn, 1.0)
+
     if symmetric:
         lam, _ = jax.scipy.sparse.linalg.cg(A, g, tol=1e-13, maxiter=10 * n, M=M)
     else:
-        lam, _ = jax.scipy.sparse.linalg.gmres(A, g, tol=1e-13, restart=60,
-                                               maxiter=max(40, n // 30), M=M,
-                                               solve_method="batched")
+        # BiCGStab, then restarted GMRES(200) from its result if it stagnated:
+        # at 41^2 with a steep front GMRES(60) stalls near 1e-9, BiCGStab reaches
+        # 1e-13 (measured, frozen metric, c_a = 0.3, width 0.02)
+        lam, _ = jax.scipy.sparse.linalg.bicgstab(A, g, tol=1e-13, maxiter=20 * n, M=M)
+        lam = jnp.where(jnp.all(jnp.isfinite(lam)), lam, 0.0)
+        lam = jax.lax.cond(
+            relres(lam) > 1e-11,
+            lambda l0: jax.scipy.sparse.linalg.gmres(A, g, x0=l0, tol=1e-13, restart=200,
+                                                     maxiter=max(20, n // 100), M=M,
+                                                     solve_method="batched")[0],
+            lambda l0: l0, lam)
     lam = jnp.where(mov, lam, 0.0)
     gn = jnp.sqrt(jnp.sum(g * g))
     rel = jnp.sqrt(jnp.sum((A(lam) - g) ** 2)) / jnp.where(gn > 0, gn, 1.0)
