@@ -10,7 +10,8 @@ working tree), one fresh subprocess measures:
 * a sweep of 10 c_a values through ``gj.adapt`` (tanh front, 300 iterations
   each): compilations after the first value (0 = parameters are data);
 * (working tree only) ``jax.grad`` of a function of ``gj.adapt(...).mesh.points``
-  with respect to c_a, warm, relative to the warm forward ``gj.adapt`` call.
+  with respect to c_a (Newton-Krylov forward solve, tol 1e-10), warm, relative
+  to the warm forward ``gj.adapt`` call.
 
 Run: ``python benchmarks/bench_differentiable.py [--quick] [--json PATH]``.
 """
@@ -72,13 +73,15 @@ def worker(n: int) -> dict:
     out["sweep_compiles_after_first"] = int(sum(sweep[1:]))
 
     if hasattr(gj.solvers, "adjoint"):
+        # Newton-Krylov forward solve (block-Jacobi needs ~N^2 iterations at 129^2)
         def loss(ca):
-            return jnp.sum(gj.adapt(base, control=f, c_a=ca, tol=1e-10,
-                                    max_iter=100_000).mesh.points ** 3)
+            return jnp.sum(gj.adapt(base, control=f, c_a=ca, tol=1e-10, solver="newton",
+                                    max_iter=1000).mesh.points ** 3)
         _, out["grad_first_s"], _ = timed(lambda: jax.block_until_ready(jax.grad(loss)(0.3)))
         _, out["grad_warm_s"], _ = timed(lambda: jax.block_until_ready(jax.grad(loss)(0.31)))
         res, out["forward_warm_s"], _ = timed(
-            lambda: gj.adapt(base, control=f, c_a=0.32, tol=1e-10, max_iter=100_000))
+            lambda: gj.adapt(base, control=f, c_a=0.32, tol=1e-10, solver="newton",
+                             max_iter=1000))
         out["forward_iterations"] = int(res.iterations)
         out["grad_over_forward"] = out["grad_warm_s"] / out["forward_warm_s"]
     return out

@@ -225,3 +225,25 @@ def test_nan_under_optimistix_and_jaxopt_raises_with_last_finite_iterate(solver)
     np.testing.assert_array_equal(res.mesh.points, m.points)   # never moved into NaN
     ok = gj.optimize(m, solver=solver, max_iter=5)
     assert ok.status in ("converged", "max_iter")
+
+
+def test_ctrl_c_under_optimistix_returns_the_last_chunk(monkeypatch):
+    from gridjax.solvers import gradient_based as gb
+    g = np.stack(np.meshgrid(np.linspace(0, 1, 9), np.linspace(0, 1, 9), indexing="ij"), -1)
+    m = gj.QuadMesh.structured(g)
+    p = m.points.copy()
+    p[m.movable] += 0.03 * np.random.default_rng(0).uniform(-1, 1, (int(m.movable.sum()), 2))
+    m = m.with_points(p)
+    real, calls = gb._optx_chunk, []
+
+    def chunk(*a, **kw):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(*a, **kw)
+
+    monkeypatch.setattr(gb, "_optx_chunk", chunk)
+    res = gj.optimize(m, solver="lbfgs_optx", chunk=4, max_iter=100)
+    assert res.status == "interrupted" and res.iterations == 8
+    assert res.message == "interrupted at iteration 8"
+    assert gj.is_unfolded(res.mesh) and len(res.history["energy"]) == 8
