@@ -293,10 +293,14 @@ def test_grad_optimize_41_boundary(solver, metric):
     # Newton with the frozen metric does not converge here (each step minimises the
     # frozen energy, then the metric jumps: residual ~2 after 300 iterations,
     # measured), so its gradient would be NaN; with the consistent metric it is a
-    # true minimisation and converges
+    # true minimisation, but at width 0.02 the energy has several minimisers and
+    # Newton lands in different ones for bumps 1e-5 apart (I = 744.03, 748.94,
+    # 746.41; block-Jacobi stays on one branch, 748.810 +- 0.0015): no finite
+    # difference exists there, so Newton's case uses width 0.05
     mesh = unit_square(41)
     p0 = np.asarray(mesh.points)
-    f = lambda x: jnp.tanh((radius(x) - 0.3) / 0.02)  # noqa: E731
+    width = 0.02 if solver == "block_jacobi" else 0.05
+    f = lambda x: jnp.tanh((radius(x) - 0.3) / width)  # noqa: E731
     fn = gj.functionals.adaptive(f, c_a=0.3, metric=metric)
 
     def loss(s):
