@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .cells import metric_owners as _metric_owners
+from .mesh import is_traced
 from .cells import simplices as _simplices
 from .functionals import Functional
 from . import small
@@ -63,11 +64,6 @@ class Spec:
     consistent: bool = False   # metric moves with the nodes (autodiff through f)
 
 
-def _is_traced(*trees):
-    return any(isinstance(a, jax.core.Tracer) for t in trees
-               for a in jax.tree_util.tree_leaves(t))
-
-
 def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
     """Problem arrays for minimising ``functional`` over the movable nodes of ``mesh``.
 
@@ -76,7 +72,7 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
     ``build`` itself is differentiable in them.
     """
     simp = _simplices(mesh)
-    traced = _is_traced(mesh.points, functional)
+    traced = is_traced(mesh.points, functional)
     C = functional.reference(mesh, simp)
     act = simp.active(mesh.fixed)
     # metric frozen at the corner node (quads, 5.19) or averaged over the
@@ -137,7 +133,7 @@ def mean_cell_size(points, simp, act):
     d = simp.dim
     if not act.any():
         return jnp.asarray(1.0)
-    xp = jnp if isinstance(points, jax.core.Tracer) else np
+    xp = jnp if is_traced(points) else np
     x = jax.lax.stop_gradient(points) if xp is jnp else np.asarray(points)
     e = x[simp.nodes[:, 1:]] - x[simp.nodes[:, :1]]
     detA = xp.abs(xp.linalg.det(xp.swapaxes(e, 1, 2)))

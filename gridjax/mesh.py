@@ -84,9 +84,11 @@ def _check_shape(shape):
     return istar, jstar
 
 
-def is_traced(a) -> bool:
-    """True for a JAX tracer (inside ``jit``/``grad``/``vmap``): its values are unknown."""
-    return isinstance(a, jax.core.Tracer)
+def is_traced(*trees) -> bool:
+    """True when any leaf of the arrays/pytrees is a JAX tracer (inside
+    ``jit``/``grad``/``vmap``): its values are unknown."""
+    return any(isinstance(a, jax.core.Tracer) for t in trees
+               for a in jax.tree_util.tree_leaves(t))
 
 
 def _as_points(points, dim: int) -> np.ndarray:

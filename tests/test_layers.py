@@ -9,10 +9,9 @@ loads, and
 (b) there are no import cycles: none between the top-level modules/packages
     of gridjax (``gridjax.solvers.drive`` counts as ``gridjax.solvers``: importing
     a submodule runs its package's ``__init__`` first), and none among the modules
-    of one package either, except through a submodule importing a name from its
-    own package (``from . import optimize`` in ``solvers/untangle.py``, deferred into
-    a function) -- a package ``__init__`` importing its submodules and siblings
-    importing each other are ordinary edges.
+    of one package either -- a package ``__init__`` importing its submodules, a
+    submodule importing a name from its own package (even inside a function) and
+    siblings importing each other are all ordinary edges.
 
 Resolution: ``from . import x`` means module ``pkg.x`` where ``x`` is a
 submodule, else module ``pkg`` (a name defined in the package's ``__init__``);
@@ -56,6 +55,7 @@ LAYERS = {
     "gridjax.domains.contours": 2,
     "gridjax.domains.catalogue": 2,
     "gridjax.functionals": 3,
+    "gridjax.functionals.functional": 3,
     "gridjax.functionals.densities": 3,
     "gridjax.functionals.metric": 3,
     "gridjax.functionals.small": 3,
@@ -72,6 +72,7 @@ LAYERS = {
     "gridjax.boundary.methods": 5,
     "gridjax.solvers": 6,
     "gridjax.solvers.adjoint": 6,
+    "gridjax.solvers.api": 6,
     "gridjax.solvers.block_jacobi": 6,
     "gridjax.solvers.checkpoint": 6,
     "gridjax.solvers.drive": 6,
@@ -237,8 +238,7 @@ def import_cycles(edges) -> list[list[str]]:
             units[_unit(src)].add(_unit(dst))
         fine.setdefault(src, set())
         fine.setdefault(dst, set())
-        if not src.startswith(dst + "."):     # a submodule taking a name from its package
-            fine[src].add(dst)
+        fine[src].add(dst)      # a submodule importing its own package is a cycle too
     # a cycle of modules of several units is already one of the units
     return _cycles(units) + [c for c in _cycles(fine) if len({_unit(m) for m in c}) == 1]
 
@@ -297,7 +297,7 @@ def test_error_classes_live_in_errors(graph):
 
 def test_checker_catches_violations(tmp_path):
     """The scanner on a synthetic package: an upward import inside a function, a
-    cycle through a package, and the allowed submodule -> own-package import."""
+    cycle through a package, and a submodule -> own-package import (a cycle)."""
     pkg = tmp_path / "gridjax"
     (pkg / "sub").mkdir(parents=True)
     src = {
@@ -326,5 +326,7 @@ def test_checker_catches_violations(tmp_path):
     cycles = import_cycles(edges)
     assert ["gridjax.high", "gridjax.low", "gridjax.high"] in cycles
     assert ["gridjax.loop1", "gridjax.loop2", "gridjax.loop1"] in cycles
-    assert ["gridjax.sub.a", "gridjax.sub.b", "gridjax.sub.a"] in cycles
+    # sub/a.py takes a name from sub/__init__, which imports a: a cycle (reported
+    # as the shortest one through the smallest name of the strongly connected set)
+    assert ["gridjax.sub", "gridjax.sub.a", "gridjax.sub"] in cycles
     assert len(cycles) == 3, cycles

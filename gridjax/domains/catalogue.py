@@ -27,6 +27,7 @@ from ..mesh import QuadMesh
 from .contours import _signed_area, _split_sides
 from .datafiles import _read_xyz, water_bodies, water_body
 from .sides import Curve, Polyline, _segment
+from . import transfinite as _transfinite
 from .transfinite import Domain, _as_domain, tfi
 
 __all__ = ["names", "get", "structured", "contour", "roache_regions", "prokopov_map",
@@ -192,6 +193,9 @@ def get(name: str) -> Domain:
     if name not in _REGISTRY:
         raise UnknownNameError(f"unknown domain {name!r}; known: {', '.join(_REGISTRY)}")
     return _REGISTRY[name]()
+
+
+_transfinite._named_domain = get     # tfi("swan") etc. resolve names through get
 
 
 def structured(name, shape=(41, 41), spacing=None) -> QuadMesh:

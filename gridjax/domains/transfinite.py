@@ -192,12 +192,16 @@ def _check_spacing_array(s, n, which):
     return s
 
 
+#: name -> Domain lookup; set by catalogue.py, which is built on Domain (a
+#: downward registration instead of an import of the catalogue from here)
+_named_domain = None
+
+
 def _as_domain(domain_or_sides) -> Domain:
     if isinstance(domain_or_sides, Domain):
         return domain_or_sides
     if isinstance(domain_or_sides, str):
-        from . import get      # the named domains (catalogue.py) are built on Domain
-        return get(domain_or_sides)
+        return _named_domain(domain_or_sides)
     try:
         b, r, t, l = domain_or_sides  # noqa: E741
     except (TypeError, ValueError) as exc:

@@ -358,7 +358,7 @@ def boundary_orthogonal(mesh, d0, layers: int = 2, *, control=None, c_a: float =
     two-metric functional of 9.5: the targets define G in the parameter plane and
     the graph surface z = c_a f the metric gbar in the physical plane.
     """
-    from . import energy_density
+    from .functional import energy_density
     tgt = orthogonal_targets(mesh, d0, layers, sides=sides, interior=interior, normal=normal)
     return energy_density(target=tgt, control=control, c_a=c_a, scale=scale)
 

@@ -7,114 +7,12 @@ smooth regularisation) and finishes with the barrier stage.
 """
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass, field
-from typing import Callable
-
-import numpy as np
-
-from ..mesh import Mesh
-from ..errors import FoldedMeshError, GridError
-from .result import OptimizeResult
-from .block_jacobi import COLUMNS
-from .drive import optimize_block_jacobi
-from .untangle import untangle
-
-from .gradient_based import (optimize_jaxopt_lbfgs, optimize_newton,  # noqa: E402
-                             optimize_optimistix)
-from . import adjoint  # noqa: E402
-from .drive import solve_traced as _bj_traced  # noqa: E402
-from .gradient_based import (_jaxopt_chunk, _optx_chunk, chunked_traced,  # noqa: E402
-                             newton_traced)
-
-_SOLVERS = {
-    "block_jacobi": optimize_block_jacobi,
-    "bfgs": optimize_optimistix("bfgs"),
-    "lbfgs_optx": optimize_optimistix("lbfgs_optx"),
-    "ncg": optimize_optimistix("ncg"),
-    "newton": optimize_newton,
-}
-
-
-def _jaxopt_available() -> bool:
-    try:
-        import jaxopt  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-if _jaxopt_available():
-    _SOLVERS["lbfgs"] = optimize_jaxopt_lbfgs
-
-#: the traceable loop of each solver (jax.jit around gj.optimize)
-_TRACED = {
-    "block_jacobi": _bj_traced,
-    "newton": newton_traced,
-    "bfgs": chunked_traced(_optx_chunk, solver_name="bfgs"),
-    "lbfgs_optx": chunked_traced(_optx_chunk, solver_name="lbfgs_optx"),
-    "ncg": chunked_traced(_optx_chunk, solver_name="ncg"),
-    "lbfgs": chunked_traced(_jaxopt_chunk),
-}
-
-
-def names() -> list[str]:
-    """Names of the installed solvers."""
-    return sorted(_SOLVERS)
-
-
-def optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
-             tol: float = 1e-8, max_iter: int = 50_000, **options) -> OptimizeResult:
-    """Minimise ``functional`` (default: harmonic (4.12)) over the movable nodes.
-
-    The start must be unfolded (every active J_k > 0); a folded start raises
-    :class:`gridjax.errors.FoldedMeshError` -- use :func:`untangle`.
-    Differentiable: ``jax.grad`` of any function of ``res.mesh.points`` or
-    ``res.energy`` reaches the mesh points (boundary, start) and the numbers of
-    the functional (``c_a``, ``target``, control values and parameters,
-    density parameters) by the implicit function theorem at the optimum
-    (:mod:`gridjax.solvers.adjoint`); under ``jax.jit`` the solver runs as one
-    traced loop.
-    Convergence: the scale-free residual max_n |B_n^{-1} R_n| / h (the nodal
-    quasi-Newton step measured in mean cell sizes h) falls below ``tol``.
-    Options of ``block_jacobi``: ``accept`` ("energy" | "barrier"),
-    ``tau_max`` (1.0), ``chunk`` (iterations per jitted call), ``progress``
-    (callable receiving a dict after each chunk), ``boundary`` (None/"fixed",
-    "project", "oned", "constrained", "parametric" with curves derived from the
-    mesh, or a ``gridjax.boundary.Boundary``: boundary nodes slide on their
-    curves, the book's Appendix, (A.1)-(A.5)).
-    """
-    from .. import functionals as F
-    if not isinstance(mesh, Mesh):
-        raise GridError(f"optimize needs a gridjax Mesh, got {type(mesh).__name__}")
-    if not isinstance(solver, str) or solver not in _SOLVERS:
-        raise GridError(f"unknown solver {solver!r}; installed: {names()}")
-    functional = F.harmonic() if functional is None else functional
-    if not isinstance(functional, F.Functional):
-        raise GridError(f"functional must be a gridjax Functional (gj.functionals.harmonic(), "
-                        f"...), got {type(functional).__name__}")
-    from .drive import check_run_options
-    check_run_options(tol, max_iter)
-    import inspect
-    params = inspect.signature(_SOLVERS[solver]).parameters
-    unknown = sorted(set(options) - set(params))
-    if unknown and not any(p.kind is p.VAR_KEYWORD for p in params.values()):
-        raise GridError(f"solver {solver!r} has no option {unknown[0]!r}; its options: "
-                        + ", ".join(k for k in params if k not in ("mesh", "functional")))
-    run = _SOLVERS[solver]
-    if adjoint.is_traced(mesh.points, functional):
-        # jax.grad / jax.jit / jax.vmap: the implicit adjoint (gridjax.solvers.adjoint)
-        def concrete(m, fn):
-            return run(m, fn, tol=tol, max_iter=max_iter, **options)
-
-        def traced(x0, prob, spec):
-            return _TRACED[solver](x0, prob, spec, tol=tol, max_iter=max_iter, **options)
-
-        return adjoint.optimize_differentiable(mesh, functional, solver, run=concrete,
-                                               run_traced=traced, tol=tol,
-                                               max_iter=max_iter, options=options)
-    return run(mesh, functional, tol=tol, max_iter=max_iter, **options)
-
+from ..errors import FoldedMeshError  # noqa: F401
+from . import adjoint  # noqa: F401
+from .api import _SOLVERS, _TRACED, names, optimize  # noqa: F401
+from .block_jacobi import COLUMNS  # noqa: F401
+from .result import OptimizeResult  # noqa: F401
+from .untangle import untangle  # noqa: F401
 
 __all__ = ["optimize", "untangle", "names", "OptimizeResult", "COLUMNS",
            "FoldedMeshError"]

@@ -45,17 +45,12 @@ import numpy as np
 
 from .. import assemble as asm
 from ..errors import GridError
+from ..mesh import is_traced  # noqa: F401  (also gj.solvers.adjoint.is_traced)
 from .block_jacobi import _block_solve
 from .result import OptimizeResult
 
 #: relative residual the adjoint linear solve must reach, else the gradient is NaN
 ADJOINT_RTOL = 1e-8
-
-
-def is_traced(*trees) -> bool:
-    """Whether any leaf of the pytrees is a JAX tracer (inside jit/grad/vmap)."""
-    return any(isinstance(a, jax.core.Tracer) for t in trees
-               for a in jax.tree_util.tree_leaves(t))
 
 
 def fixed_point_residual(x, prob, spec):
@@ -96,9 +91,7 @@ def _adjoint_solve(x, prob, spec, g, symmetric):
                                                      solve_method="batched")[0],
             lambda l0: l0, lam)
     lam = jnp.where(mov, lam, 0.0)
-    gn = jnp.sqrt(jnp.sum(g * g))
-    rel = jnp.sqrt(jnp.sum((A(lam) - g) ** 2)) / jnp.where(gn > 0, gn, 1.0)
-    return lam, rel
+    return lam, relres(lam)
 
 
 @partial(jax.jit, static_argnames=("symmetric",))

@@ -71,7 +71,7 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
     the barrier stage (any name of ``gridjax.solvers.names()``).
     """
     from .. import functionals as F
-    from . import optimize as _optimize
+    from .api import optimize as _optimize
     if not isinstance(mesh, Mesh):
         raise GridError(f"untangle needs a gridjax Mesh, got {type(mesh).__name__}")
     if not 0.3 <= alpha <= 0.7:
