@@ -2,40 +2,80 @@
 
 Importing gridjax switches JAX to float64 (``jax_enable_x64``): grids are
 ill-conditioned near the barrier and single precision is not enough.
+
+The package loads lazily: ``import gridjax`` itself imports neither JAX nor
+the submodules (so ``gridjax --help`` answers at once); the first attribute
+used (``gj.QuadMesh``, ``gj.optimize``, ...) loads everything.  float64 holds
+from the import on: if JAX is not imported yet, ``JAX_ENABLE_X64`` is set for
+it (JAX reads it when it is imported); if it is, its config is switched now.
 """
-import jax as _jax
+import os as _os
+import sys as _sys
 
-_jax.config.update("jax_enable_x64", True)
-
-from . import assemble, cells, domains, errors, fd, functionals, io, plot  # noqa: E402
-from .cells import (corner_jacobians, corner_triangles, count_folded,  # noqa: E402
-                    folded_cells, is_unfolded, min_jacobian, simplices)
-from .errors import GridError  # noqa: E402
-from .mesh import LineMesh, Mesh, MixedMesh, QuadMesh, TetMesh, TriMesh, cell_number, node_number  # noqa: E402,E501
-from .solvers import OptimizeResult, optimize, untangle  # noqa: E402
-from . import solvers  # noqa: E402
-from . import implicit  # noqa: E402
-from . import quality  # noqa: E402
-from . import fem  # noqa: E402
-from . import boundary  # noqa: E402
-from .implicit import optimal_points  # noqa: E402
-from . import oned  # noqa: E402
-from .adapt import AdaptResult, adapt  # noqa: E402
-from . import conformal, orthogonalize  # noqa: E402
-
-# Recipes that run the solvers but are documented with the lower layers they
-# serve: attached here, since functionals/ and boundary/ must not import the
-# solvers (tests/test_layers.py).
-functionals.orthogonalize = functionals.orthogonal.orthogonalize = orthogonalize.orthogonalize
-boundary.nearly_conformal = conformal.nearly_conformal
+if "jax" in _sys.modules:
+    _sys.modules["jax"].config.update("jax_enable_x64", True)
+else:
+    _os.environ["JAX_ENABLE_X64"] = "1"
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "GridError", "Mesh", "LineMesh", "QuadMesh", "TriMesh", "TetMesh", "MixedMesh", "node_number", "cell_number",
+    "GridError", "ConvergenceWarning", "Mesh", "LineMesh", "QuadMesh", "TriMesh", "TetMesh", "MixedMesh", "node_number", "cell_number",
     "simplices", "corner_triangles", "corner_jacobians", "min_jacobian", "is_unfolded",
     "count_folded", "folded_cells", "optimize", "untangle", "OptimizeResult", "optimal_points",
     "implicit", "quality", "oned", "adapt", "AdaptResult", "fem", "boundary",
     "assemble", "cells", "domains", "errors", "fd", "functionals", "io", "plot", "solvers",
     "conformal", "orthogonalize",
 ]
+
+_loaded = False
+
+
+def _load():
+    """Import the library (once): JAX in float64, every submodule, the names above."""
+    global _loaded
+    if _loaded:
+        return
+    _loaded = True     # first: ``from .. import x`` inside a submodule comes back here
+    try:
+        _import_all()
+    except BaseException:
+        _loaded = False
+        raise
+
+
+def _import_all():
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    g = globals()
+    from . import (adapt as _adapt_mod, assemble, boundary, cells, conformal, domains,  # noqa: F401
+                   errors, fd, fem, functionals, implicit, io, oned, orthogonalize, plot,
+                   quality, solvers)
+    from .adapt import AdaptResult, adapt
+    from .cells import (corner_jacobians, corner_triangles, count_folded, folded_cells,
+                        is_unfolded, min_jacobian, simplices)
+    from .errors import ConvergenceWarning, GridError
+    from .implicit import optimal_points
+    from .mesh import (LineMesh, Mesh, MixedMesh, QuadMesh, TetMesh, TriMesh, cell_number,
+                       node_number)
+    from .solvers import OptimizeResult, optimize, untangle
+    g.update({k: v for k, v in locals().items() if k in __all__})
+    # Recipes that run the solvers but are documented with the lower layers they
+    # serve: attached here, since functionals/ and boundary/ must not import the
+    # solvers (tests/test_layers.py).
+    functionals.orthogonalize = functionals.orthogonal.orthogonalize = orthogonalize.orthogonalize
+    boundary.nearly_conformal = conformal.nearly_conformal
+
+
+def __getattr__(name):
+    if name.startswith("__"):
+        raise AttributeError(name)
+    _load()
+    if name in globals():
+        return globals()[name]
+    raise AttributeError(f"module 'gridjax' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -35,7 +35,8 @@ import numpy as np
 from . import functionals as F
 from .errors import GridError, NonFiniteError, ShapeError
 from .mesh import Mesh
-from .solvers import optimize
+from .solvers.api import run_optimize as optimize
+from .solvers.result import warn_if_max_iter
 from .solvers.result import OptimizeResult, concat_history
 
 FUNCTIONALS = ("harmonic", "energy_density")
@@ -143,15 +144,19 @@ def adapt(mesh: Mesh, control=None, c_a=0.3, *, host=None, host_every: int = 1,
             fv = control
         if not is_traced(fv):
             fv = np.array(fv, dtype=np.float64)
-        return AdaptResult(mesh=res.mesh, converged=res.converged,
-                           iterations=res.iterations, history=res.history,
-                           message=res.message, solver=res.solver,
-                           seconds=time.perf_counter() - t0, status=res.status,
-                           energy=res.energy, control_values=fv)
+        out = AdaptResult(mesh=res.mesh, converged=res.converged,
+                          iterations=res.iterations, history=res.history,
+                          message=res.message, solver=res.solver,
+                          seconds=time.perf_counter() - t0, status=res.status,
+                          energy=res.energy, control_values=fv)
+        warn_if_max_iter(out, "gj.adapt", tol, max_iter)
+        return out
     if metric != "frozen":
         raise GridError("a host solution gives nodal values: use metric='frozen'")
-    return _host_loop(mesh, host, c_a, int(host_every), functional, target, scale,
-                      solver, tol, max_iter, progress, options, t0)
+    out = _host_loop(mesh, host, c_a, int(host_every), functional, target, scale,
+                     solver, tol, max_iter, progress, options, t0)
+    warn_if_max_iter(out, "gj.adapt(host=...)", tol, max_iter)
+    return out
 
 
 def _host_loop(mesh, host, c_a, every, functional, target, scale, solver, tol,

@@ -71,6 +71,11 @@ class TopologyError(GridError):
     shared by more than two cells."""
 
 
+class ConvergenceWarning(UserWarning):
+    """A run stopped at ``max_iter`` before reaching ``tol`` (its ``status`` is
+    ``"max_iter"``; the result is the last iterate, unfolded if the start was)."""
+
+
 class MeshWarning(UserWarning):
     """Valid but suspicious input (e.g. a mesh of several disconnected pieces)."""
 

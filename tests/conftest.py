@@ -1,7 +1,36 @@
+import os
+
+import jax
 import numpy as np
 import pytest
 
 import gridjax as gj
+
+try:
+    from hypothesis import settings as _hsettings
+    # The property tests are the same examples on every run (a CI run must not
+    # turn red on a new random draw); GRIDJAX_HYPOTHESIS_RANDOM=1 explores anew.
+    _hsettings.register_profile("gridjax", derandomize=True, print_blob=True)
+    _hsettings.register_profile("explore", derandomize=False, print_blob=True)
+    _hsettings.load_profile("explore" if os.environ.get("GRIDJAX_HYPOTHESIS_RANDOM")
+                            else "gridjax")
+except ImportError:   # hypothesis is in the [test] extra; the property tests skip
+    pass
+
+
+def pytest_configure(config):
+    """One persistent JAX compilation cache for the whole run: the xdist workers,
+    and the CLI / example subprocesses (they inherit the environment), load a
+    program another process compiled instead of compiling it again.  It lives in
+    pytest's cache folder, so a second run on the same machine compiles less."""
+    cache = getattr(config, "cache", None)
+    folder = (cache.mkdir("jax-compilation-cache") if cache is not None
+              else config.rootpath / ".pytest_cache" / "jax-compilation-cache")
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(folder))
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+    jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+    jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                      float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
 
 
 def unit_grid(istar, jstar):

@@ -276,8 +276,51 @@ def test_quality_of_folded_mesh_exits_1(capsys, swan3, tmp_path):
 def test_help_and_domains(capsys):
     assert main(["--help"]) == 0
     assert "smooth" in capsys.readouterr().out
-    assert main(["domains"]) == 0
-    assert "swan3" in capsys.readouterr().out.split()
+    assert main(["domains", "--shape", "9", "9"]) == 0
+    lines = {ln.split()[0]: ln for ln in capsys.readouterr().out.splitlines()}
+    assert set(lines) == set(gj.domains.names())
+    for name in ("square", "swan3"):
+        folded = gj.count_folded(gj.domains.structured(name, (9, 9)))
+        state = f"{folded} folded" if folded else "unfolded"
+        assert f"TFI 9x9: {state}" in lines[name], lines[name]
+        assert gj.domains.get(name).description in lines[name]
+    assert "folded" in lines["swan3"] and "unfolded" in lines["square"]
+    assert main(["domains", "--quiet", "--shape", "5", "5"]) == 0
+    assert capsys.readouterr().out == ""
+
+
+def test_info_summarises_a_file(tmp_path, capsys):
+    m = gj.domains.structured("swan3", (9, 9))
+    gj.io.write(tmp_path / "s.vtu", m)
+    assert main(["info", str(tmp_path / "s.vtu")]) == 1          # folded: exit 1
+    out = capsys.readouterr().out
+    rep = gj.quality.report(m)
+    assert f"64 quad cells, 81 nodes ({int(m.fixed.sum())} fixed, 49 movable)" in out
+    assert f"folded cells: {rep['folded_cells']} ({rep['folded_simplices']} simplices" in out
+    assert f"min J {rep['min_jacobian']:.4g}" in out
+    sq = square(5)
+    gj.io.write(tmp_path / "q.vtu", sq)
+    assert main(["info", "--quiet", str(tmp_path / "q.vtu")]) == 0
+    assert capsys.readouterr().out == ""
+    assert main(["info", str(tmp_path / "missing.vtu")]) == 2
+
+
+def test_every_command_takes_quiet_and_help_does_not_import_jax():
+    """--quiet is accepted everywhere; --help answers without importing JAX
+    (the speed is measured by benchmarks/bench_cli.py, not timed here)."""
+    from gridjax.cli import build_parser
+    p = build_parser()
+    sub = next(a for a in p._actions if a.dest == "cmd")
+    for name, sp in sub.choices.items():
+        assert any("--quiet" in a.option_strings for a in sp._actions), name
+    code = ("import sys, gridjax.cli\n"
+            "rc = gridjax.cli.main(['smooth', '--help'])\n"
+            "assert rc == 0\n"
+            "assert 'jax' not in sys.modules, sorted(m for m in sys.modules if 'jax' in m)\n")
+    p = subprocess.run([sys.executable, "-W", "error", "-c", code], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "--control" not in p.stdout        # smooth takes no control
 
 
 def test_parse_expression():

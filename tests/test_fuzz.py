@@ -38,8 +38,8 @@ def malformed(draw):
         c = draw(st.integers(0, max(len(cells), 1) - 1))
         if len(cells) == 0 and kind not in ("nan", "inf", "shape", "object", "fixed"):
             continue
-        if kind == "nan" and pts.dtype != object:
-            pts[i, draw(st.integers(0, 1))] = np.nan
+        if kind == "nan" and pts.ndim == 2 and pts.dtype != object:
+            pts[i, draw(st.integers(0, pts.shape[1] - 1))] = np.nan
         elif kind == "inf" and pts.ndim == 2 and pts.dtype != object:
             pts[i, 0] = np.inf
         elif kind == "shape":

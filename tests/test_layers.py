@@ -330,3 +330,27 @@ def test_checker_catches_violations(tmp_path):
     # as the shortest one through the smallest name of the strongly connected set)
     assert ["gridjax.sub", "gridjax.sub.a", "gridjax.sub"] in cycles
     assert len(cycles) == 3, cycles
+
+
+def test_import_is_lazy_quiet_and_float64():
+    """``import gridjax`` imports no JAX (the CLI's --help stays fast) and warns
+    nothing; the first attribute loads the library without jaxopt (an optional,
+    archived backend imported only by solver='lbfgs'); float64 holds for JAX
+    imported after gridjax."""
+    import subprocess
+    import sys
+    code = "\n".join([
+        "import sys, gridjax",
+        "assert 'jax' not in sys.modules",
+        "import jax.numpy as jnp",
+        "assert jnp.ones(2).dtype == jnp.float64",
+        "m = gridjax.QuadMesh.structured([[[0., 0.], [0., 1.]], [[1., 0.], [1., 1.]]])",
+        "assert 'jaxopt' not in sys.modules, 'jaxopt imported'",
+        "assert 'lbfgs' in gridjax.solvers.names()",
+        "from gridjax import optimize, GridError, adapt",
+        "assert callable(optimize) and callable(adapt) and 'adapt' in dir(gridjax)",
+    ])
+    p = subprocess.run([sys.executable, "-W", "error", "-c", code], capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert p.stderr == ""

@@ -51,11 +51,7 @@ def test_no_recompilation_for_new_mesh_of_same_shape():
 UNFOLDED_DOMAINS = ["square", "quarter_annulus", "swan", "horseshoe", "dome", "shell"]
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(name=st.sampled_from(UNFOLDED_DOMAINS), n=st.integers(5, 14),
-       seed=st.integers(0, 2**31 - 1), amp=st.floats(0.05, 0.45),
-       accept=st.sampled_from(["energy", "barrier"]))
-def test_barrier_property(name, n, seed, amp, accept):
+def _barrier_property(name, n, seed, amp, accept):
     """Random unfolded starts never give a folded iterate; energy never rises."""
     base = gj.domains.structured(name, (n, n))
     rng = np.random.default_rng(seed)
@@ -71,6 +67,25 @@ def test_barrier_property(name, n, seed, amp, accept):
     assert gj.is_unfolded(res.mesh, active_only=True)
     if accept == "energy":
         assert (np.diff(hist["energy"]) <= 1e-13 * np.abs(hist["energy"][:-1])).all()
+
+
+_PROPERTY = dict(name=st.sampled_from(UNFOLDED_DOMAINS), seed=st.integers(0, 2**31 - 1),
+                 amp=st.floats(0.05, 0.45), accept=st.sampled_from(["energy", "barrier"]))
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.sampled_from([6, 9]), **_PROPERTY)
+def test_barrier_property(name, n, seed, amp, accept):
+    """Random unfolded starts on every domain never fold (two grid sizes: every
+    new size compiles the solver anew; the slow variant draws any size)."""
+    _barrier_property(name, n, seed, amp, accept)
+
+
+@pytest.mark.slow
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.integers(5, 14), **_PROPERTY)
+def test_barrier_property_any_size(name, n, seed, amp, accept):
+    _barrier_property(name, n, seed, amp, accept)
 
 
 @pytest.mark.parametrize("shape", [(21, 21), (41, 41)])
@@ -182,3 +197,36 @@ def test_demo_cli_writes_files(tmp_path):
     import json
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["folded_before"] > 0 and s["folded_after"] == 0
+
+
+def test_stopping_at_max_iter_warns_and_says_so():
+    """A run cut off by max_iter warns (gj.ConvergenceWarning) and its status says
+    max_iter; a converged run warns nothing; adapt and untangle warn the same."""
+    import warnings
+    base = gj.domains.structured("square", (9, 9))
+    p = base.points.copy()
+    p[base.movable] += 0.02 * np.sin(np.arange(2 * base.movable.sum())).reshape(-1, 2)
+    start = base.with_points(p)
+    with pytest.warns(gj.ConvergenceWarning, match=r"max_iter=2 .*residual"):
+        res = gj.optimize(start, max_iter=2)
+    assert res.status == "max_iter" and not res.converged and res.iterations == 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", gj.ConvergenceWarning)
+        assert gj.optimize(start).status == "converged"
+    with pytest.warns(gj.ConvergenceWarning, match="gj.adapt"):
+        assert gj.adapt(start, control=lambda x: x[:, 0], max_iter=2).status == "max_iter"
+    with pytest.warns(gj.ConvergenceWarning, match="barrier_iter=3"):
+        r = gj.untangle(gj.domains.structured("swan3", (9, 9)), barrier_iter=3)
+    assert r.status == "max_iter" and gj.is_unfolded(r.mesh)
+
+
+@pytest.mark.parametrize("method", ["gk", "book"])
+def test_untangle_keeps_fixed_nodes_bit_identical(method):
+    """The Garanzha-Kaporin stage works in coordinates scaled to unit mean |J|;
+    the fixed (boundary) nodes must come back bit for bit, so that meshes joined
+    along a boundary still match."""
+    m = gj.domains.structured("swan3", (9, 9))
+    m = m.with_points(m.points * 3.7 + 0.1)          # a scale that does not round-trip
+    res = gj.untangle(m, method=method, optimize=False)
+    assert gj.is_unfolded(res.mesh)
+    assert np.array_equal(res.mesh.points[m.fixed], m.points[m.fixed])

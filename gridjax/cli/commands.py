@@ -10,6 +10,7 @@ gridjax are imported inside the commands, so ``gridjax --help`` stays quick.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -40,9 +41,10 @@ def demo(args) -> int:
     print(f"gridjax demo: domain {args.domain!r}, {args.shape[0]}x{args.shape[1]} nodes; "
           f"TFI start has {folded0} folded corner triangles "
           f"(min J {gj.min_jacobian(mesh):.3e})")
-    prog = Progress()
+    prog = None if args.quiet else Progress()
     res = gj.untangle(mesh, tol=args.tol, barrier_iter=args.max_iter, progress=prog)
-    prog.close()
+    if prog is not None:
+        prog.close()
     seconds = time.perf_counter() - t0
     out = res.mesh
     st = res.history["stage"]
@@ -89,10 +91,40 @@ def demo(args) -> int:
 
 
 def domains_cmd(args) -> int:
+    """One line per built-in domain: name, whether its TFI start at --shape folds,
+    and the domain's description."""
     import gridjax as gj
-    for name in gj.domains.names():
-        print(name)
+    names = gj.domains.names()
+    width = max(map(len, names))
+    for name in names:
+        mesh = gj.domains.structured(name, shape=tuple(args.shape))
+        folded = gj.count_folded(mesh)
+        state = f"TFI {args.shape[0]}x{args.shape[1]}: " + (
+            f"{folded} folded" if folded else "unfolded")
+        print(f"{name:<{width}}  {state:<22}  {gj.domains.get(name).description}")
     return 0
+
+
+def info_cmd(args) -> int:
+    """What is in a mesh file: cells, nodes, fixed nodes, extent, data, folds, quality."""
+    import numpy as np
+
+    from .. import quality
+    mesh = _read(args.input)
+    rep = quality.report(mesh)
+    p = np.asarray(mesh.points)
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    print(f"{args.input}: {rep['cells']} {rep['cell_type']} cells, {rep['nodes']} nodes "
+          f"({int(mesh.fixed.sum())} fixed, {int(mesh.movable.sum())} movable), "
+          f"{p.shape[1]}D")
+    print("extent: " + " x ".join(f"[{a:.6g}, {b:.6g}]" for a, b in zip(lo, hi)))
+    print(f"folded cells: {rep['folded_cells']} ({rep['folded_simplices']} simplices with "
+          f"J <= 0); min J {rep['min_jacobian']:.4g}")
+    shape = rep["measures"].get("shape")
+    if shape is not None:
+        print(f"shape quality (9.2), 1 ideal: min {shape['min']:.3g}, median {shape['q50']:.3g}, "
+              f"mean {shape['mean']:.3g}")
+    return EXIT_OK if rep["folded_cells"] == 0 else EXIT_NOT_CONVERGED
 
 
 # -- mesh files --------------------------------------------------------------
@@ -381,14 +413,16 @@ class _Parser(argparse.ArgumentParser):
                           f"(see '{self.prog} --help')")
 
 
-def _iterative_options(sp, what):
+def _iterative_options(sp, what, adaptive=False):
     sp.add_argument("input", metavar="IN", help="input mesh file (.vtu, .msh, .vtk, ...)")
     sp.add_argument("output", metavar="OUT", help="output mesh file (format from the "
                     "extension)")
     sp.add_argument("--functional", default="harmonic", metavar="NAME",
-                    help="harmonic: barrier harmonic (4.12) (with --control: adaptive "
-                    "(5.19)); energy_density: energy density from square/equilateral "
-                    "targets (9.3)-(9.5); module:function or file.py:function: your own "
+                    help=("harmonic: adaptive harmonic (5.19)" if adaptive else
+                          "harmonic: barrier harmonic (4.12)")
+                    + "; energy_density: energy density from square/equilateral "
+                    "targets (9.3)-(9.5)" + (" with the control metric of 9.5" if adaptive
+                                             else "") + "; module:function or file.py:function: your own "
                     "density(J, gbar, detJ) for one simplex (or a gridjax Functional) "
                     "(default harmonic)")
     sp.add_argument("--solver", default="block_jacobi", metavar="NAME",
@@ -429,6 +463,10 @@ def build_parser() -> argparse.ArgumentParser:
     dbg = _Parser(add_help=False)
     dbg.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                      help=argparse.SUPPRESS)
+    # commands that only print take --quiet too: exit code only, nothing on stdout
+    quiet = _Parser(add_help=False)
+    quiet.add_argument("--quiet", action="store_true",
+                       help="print nothing on stdout (the exit code tells)")
     sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
     d = sub.add_parser("demo", parents=[dbg], help="untangle and optimise a TFI grid that folds",
                        description="Build the transfinite-interpolation grid of a built-in "
@@ -445,9 +483,20 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="gridjax-demo", help="output folder (default ./gridjax-demo)")
     d.add_argument("--max-iter", type=int, default=20_000, help="barrier iterations at most")
     d.add_argument("--tol", type=float, default=1e-8, help="scale-free residual tolerance")
+    d.add_argument("--quiet", action="store_true", help="no progress line on stderr")
     d.set_defaults(func=demo)
-    s = sub.add_parser("domains", parents=[dbg], help="list the built-in domains")
+    s = sub.add_parser("domains", parents=[dbg, quiet], help="list the built-in domains",
+                       description="One line per built-in domain: its name, whether its "
+                       "transfinite-interpolation start at --shape folds, and where it "
+                       "comes from.")
+    s.add_argument("--shape", type=int, nargs=2, default=(41, 41), metavar=("I", "J"),
+                   help="nodes of the TFI start checked for folds (default 41 41)")
     s.set_defaults(func=domains_cmd)
+    inf = sub.add_parser("info", parents=[dbg, quiet], help="summarise a mesh file",
+                         description="Cells, nodes (fixed / movable), extent, folded cells "
+                         "and min J, shape quality of IN. Exit 1 when it has folded cells.")
+    inf.add_argument("input", metavar="IN", help="mesh file")
+    inf.set_defaults(func=info_cmd)
 
     sm = sub.add_parser("smooth", parents=[dbg], help="optimise an unfolded mesh file",
                         description="Minimise a barrier functional over the movable nodes of "
@@ -473,7 +522,7 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Minimise the adaptive-harmonic functional (5.19) (or, "
                         "with --functional energy_density, the two-metric functional of 9.5) "
                         "for the control function f(x, y) given by --control, and write OUT.")
-    _iterative_options(ad, "solver")
+    _iterative_options(ad, "solver", adaptive=True)
     _checkpoint_options(ad)
     ad.add_argument("--control", required=True, metavar="EXPR",
                     help="f as an expression in x and y with jax.numpy functions, e.g. "
@@ -486,7 +535,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "the diagonal of the bounding box, 9.5)")
     ad.set_defaults(func=adapt_cmd)
 
-    qu = sub.add_parser("quality", parents=[dbg], help="print the quality report of a mesh "
+    qu = sub.add_parser("quality", parents=[dbg, quiet], help="print the quality report of a mesh "
                         "file",
                         description="Print the per-cell quality measures of IN (angles, "
                         "shape 1/e (9.2), aspect ratio, skewness, orthogonality, conformality "
@@ -519,11 +568,24 @@ def main(argv=None) -> int:
     except SystemExit as exc:       # --help
         return exc.code if isinstance(exc.code, int) else EXIT_OK
     debug = bool(getattr(args, "debug", False))
+    import warnings
+
+    from ..errors import ConvergenceWarning
+    # the summary line and exit code 1 say "not converged": no Python warning too
+    warnings.filterwarnings("ignore", category=ConvergenceWarning)
     try:
+        if getattr(args, "quiet", False) and args.cmd in ("domains", "info", "quality"):
+            with open(os.devnull, "w") as null, contextlib.redirect_stdout(null):
+                return int(args.func(args))
         return int(args.func(args))
     except KeyboardInterrupt:
         print("gridjax: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # stdout closed early (`gridjax domains | head`): not an error; keep the
+        # interpreter's final flush from failing again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except (GridError, OSError) as exc:
         error, code, msg = exc, EXIT_BAD_INPUT, _one_line(exc)
         if isinstance(exc, OSError):

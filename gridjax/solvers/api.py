@@ -27,19 +27,10 @@ _SOLVERS = {
     "lbfgs_optx": optimize_optimistix("lbfgs_optx"),
     "ncg": optimize_optimistix("ncg"),
     "newton": optimize_newton,
+    # jaxopt (archived upstream) is imported only when "lbfgs" runs: no import
+    # cost and no deprecation warning on ``import gridjax``
+    "lbfgs": optimize_jaxopt_lbfgs,
 }
-
-
-def _jaxopt_available() -> bool:
-    try:
-        import jaxopt  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-if _jaxopt_available():
-    _SOLVERS["lbfgs"] = optimize_jaxopt_lbfgs
 
 #: the traceable loop of each solver (jax.jit around gj.optimize)
 _TRACED = {
@@ -59,7 +50,21 @@ def names() -> list[str]:
 
 def optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
              tol: float = 1e-8, max_iter: int = 50_000, **options) -> OptimizeResult:
-    """Minimise ``functional`` (default: harmonic (4.12)) over the movable nodes.
+    """Minimise ``functional`` (default: harmonic (4.12)) over the movable nodes;
+    see :func:`run_optimize`.  A run that stops at ``max_iter`` warns
+    (:class:`gridjax.errors.ConvergenceWarning`; ``res.status == "max_iter"``)."""
+    res = run_optimize(mesh, functional, solver, tol=tol, max_iter=max_iter, **options)
+    from .result import warn_if_max_iter
+    warn_if_max_iter(res, f"gj.optimize(solver={solver!r})", tol, max_iter)
+    return res
+
+
+def run_optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
+                 tol: float = 1e-8, max_iter: int = 50_000, **options) -> OptimizeResult:
+    """:func:`optimize` without the max_iter warning (for drivers that stop it on
+    purpose: the host loop of ``adapt``, ``untangle``'s barrier stage).
+
+    Minimise ``functional`` (default: harmonic (4.12)) over the movable nodes.
 
     The start must be unfolded (every active J_k > 0); a folded start raises
     :class:`gridjax.errors.FoldedMeshError` -- use :func:`untangle`.

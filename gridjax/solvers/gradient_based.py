@@ -201,9 +201,20 @@ def optimize_optimistix(name):
 # ---------------------------------------------------------------------------
 # jaxopt LBFGS (optional backend)
 # ---------------------------------------------------------------------------
+def _import_jaxopt():
+    """jaxopt, imported on first use (an optional backend, archived upstream)."""
+    try:
+        import jaxopt
+    except ImportError as e:
+        from ..errors import GridError
+        raise GridError("solver 'lbfgs' needs jaxopt (pip install jaxopt); optimistix's "
+                        "'lbfgs_optx' needs nothing extra") from e
+    return jaxopt
+
+
 @partial(jax.jit, static_argnames=("spec", "chunk"))
 def _jaxopt_chunk(x, prob, spec, n_iter, tol, *, chunk):
-    import jaxopt
+    jaxopt = _import_jaxopt()
     metric = asm.nodal_metric(x, prob, spec)
     E0, rel0, maxr0, jmin0, f0, B = _residual_row(x, prob, spec, metric)
     x0, mov, L, Linv_T = _scaled_tree(x, prob, B)
@@ -241,6 +252,7 @@ def _jaxopt_chunk(x, prob, spec, n_iter, tol, *, chunk):
 
 def optimize_jaxopt_lbfgs(mesh, functional, *, tol=1e-8, max_iter=10_000, progress=None,
                           chunk=CHUNK):
+    _import_jaxopt()
     return _run(mesh, functional, _jaxopt_chunk, "lbfgs", tol=tol, max_iter=max_iter,
                 progress=progress, chunk=chunk)
 

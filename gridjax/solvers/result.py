@@ -41,6 +41,23 @@ class OptimizeResult:
                 f"iterations={self.iterations}, message={self.message!r}, mesh={self.mesh!r})")
 
 
+def warn_if_max_iter(res, entry: str, tol, max_iter, stacklevel: int = 3,
+                     limit: str = "max_iter"):
+    """:class:`~gridjax.errors.ConvergenceWarning` when ``res`` stopped at
+    ``max_iter`` (status "max_iter"); other statuses say why themselves."""
+    if res.status != "max_iter":
+        return
+    import warnings
+
+    from ..errors import ConvergenceWarning
+    r = np.asarray(res.history.get("residual", ()))
+    r = r[np.isfinite(r)]
+    last = f"residual {r[-1]:.2g} > tol {tol:g}" if r.size else f"tol {tol:g} not reached"
+    warnings.warn(f"{entry} stopped at {limit}={max_iter} without converging ({last}, "
+                  f"{res.iterations} iterations in all); raise {limit} or tol, or look at "
+                  "res.history", ConvergenceWarning, stacklevel=stacklevel)
+
+
 def concat_history(parts: list[dict]) -> dict:
     keys = []
     for p in parts:

@@ -29,7 +29,7 @@ from ..errors import GridError
 from ..mesh import Mesh
 from .drive import Interrupted, iterate
 from ..errors import NonFiniteEnergyError
-from .result import OptimizeResult, concat_history
+from .result import OptimizeResult, concat_history, warn_if_max_iter
 
 
 @lru_cache(maxsize=None)
@@ -56,6 +56,24 @@ def _chi(D, eps):
     return 0.5 * (D + np.sqrt(D * D + eps * eps))
 
 
+def _warns_at_max_iter(fn):
+    """Warn (ConvergenceWarning) when the barrier stage stopped at barrier_iter."""
+    import functools
+    import inspect
+    sig = inspect.signature(fn)
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        res = fn(*args, **kwargs)
+        b = sig.bind(*args, **kwargs)
+        b.apply_defaults()
+        warn_if_max_iter(res, "gj.untangle", b.arguments["tol"],
+                         b.arguments["barrier_iter"], limit="barrier_iter")
+        return res
+    return wrapper
+
+
+@_warns_at_max_iter
 def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | None = None,
              max_iter: int = 5000, patience: int = 300, gk_outer: int = 200,
              gk_inner: int = 40, theta: float = 1.0 / 128, optimize: bool = True,
@@ -71,7 +89,7 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
     the barrier stage (any name of ``gridjax.solvers.names()``).
     """
     from .. import functionals as F
-    from .api import optimize as _optimize
+    from .api import run_optimize as _optimize
     if not isinstance(mesh, Mesh):
         raise GridError(f"untangle needs a gridjax Mesh, got {type(mesh).__name__}")
     if not 0.3 <= alpha <= 0.7:
@@ -137,7 +155,9 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
             mu = (1.0 - sigma) * _chi(J.min(), eps)
             eps = 2.0 * np.sqrt(mu * (mu - J.min())) if J.min() < mu else 1e-10
             E_prev = E
-        x = xs * s
+        # unscaling moves every coordinate by up to an ulp: the fixed nodes come
+        # back bit-identical, so meshes joined along a boundary still match
+        x = jnp.where(jnp.asarray(mesh.fixed)[:, None], jnp.asarray(mesh.points), xs * s)
         unfolded = float(np.min(simplex_jacobians(x, prob.nodes))) > 0
 
     hist = concat_history(parts)
@@ -174,7 +194,8 @@ def _fault(mesh, exc, parts, scale, stage, t0):
     x, _, _, _, h = exc.state
     hist = concat_history(parts + [h])
     n = len(hist["energy"])
-    out = mesh.with_points(np.asarray(x) * scale)
+    out = mesh.with_points(np.where(mesh.fixed[:, None], mesh.points,
+                                    np.asarray(x) * scale))   # fixed nodes exact
     from ..cells import count_folded
     folded = count_folded(out, active_only=True)
     if isinstance(exc, Interrupted):
