@@ -11,6 +11,7 @@ it (JAX reads it when it is imported); if it is, its config is switched now.
 """
 import os as _os
 import sys as _sys
+import types as _types
 
 if "jax" in _sys.modules:
     _sys.modules["jax"].config.update("jax_enable_x64", True)
@@ -29,6 +30,16 @@ __all__ = [
 ]
 
 _loaded = False
+#: public names that are functions although a submodule has the same name
+_FUNCTION_NAMES = {"adapt"}
+
+
+def _is_submodule(name):
+    import importlib.util
+    try:
+        return importlib.util.find_spec(f"{__name__}.{name}") is not None
+    except (ImportError, ValueError):
+        return False
 
 
 def _load():
@@ -41,6 +52,16 @@ def _load():
         _import_all()
     except BaseException:
         _loaded = False
+#: public names that are functions although a submodule has the same name
+_FUNCTION_NAMES = {"adapt"}
+
+
+def _is_submodule(name):
+    import importlib.util
+    try:
+        return importlib.util.find_spec(f"{__name__}.{name}") is not None
+    except (ImportError, ValueError):
+        return False
         raise
 
 
@@ -61,16 +82,19 @@ def _import_all():
                        node_number)
     from .solvers import OptimizeResult, optimize, untangle
     g.update({k: v for k, v in locals().items() if k in __all__})
-    # Recipes that run the solvers but are documented with the lower layers they
-    # serve: attached here, since functionals/ and boundary/ must not import the
-    # solvers (tests/test_layers.py).
-    functionals.orthogonalize = functionals.orthogonal.orthogonalize = orthogonalize.orthogonalize
-    boundary.nearly_conformal = conformal.nearly_conformal
+    # (functionals.orthogonalize and boundary.nearly_conformal, recipes that run
+    # the solvers, resolve through those packages' own __getattr__)
 
 
 def __getattr__(name):
     if name.startswith("__"):
         raise AttributeError(name)
+    if name not in _FUNCTION_NAMES and _is_submodule(name):
+        # ``from .. import assemble`` inside a submodule being imported: import
+        # just that module (loading everything here would re-enter half-imported
+        # packages)
+        import importlib
+        return importlib.import_module(f"{__name__}.{name}")
     _load()
     if name in globals():
         return globals()[name]
@@ -79,3 +103,17 @@ def __getattr__(name):
 
 def __dir__():
     return sorted(set(globals()) | set(__all__))
+
+
+class _Package(_types.ModuleType):
+    """``import gridjax.adapt`` binds the submodule as the package attribute
+    ``adapt``; the public ``gridjax.adapt`` is the function, so such a binding
+    is dropped (the function then loads through __getattr__)."""
+
+    def __setattr__(self, name, value):
+        if name in _FUNCTION_NAMES and isinstance(value, _types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+_sys.modules[__name__].__class__ = _Package

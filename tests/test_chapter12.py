@@ -51,13 +51,14 @@ def test_problem_12_solution_satisfies_the_equation():
         assert np.abs(np.asarray(P.u(a, b))).max() < 1e-12
 
 
-def test_adaptive_E0_first_order_eps_02():
+@pytest.mark.parametrize("sizes", [(9, 17), pytest.param((9, 17, 33), marks=pytest.mark.slow)])
+def test_adaptive_E0_first_order_eps_02(sizes):
     """Fig. 12.2b, eps = 0.2: E0 = O(h) on adaptive grids.  Measured (frozen
     metric, analytic nodal values) 0.256, 0.137, 0.0705 (0.0351 at 65^2):
-    orders 0.90, 0.96, 1.01."""
-    E = errors("analytic", 0.2, "adaptive", "E0")
+    orders 0.90, 0.96, 1.01 (the default run checks the first; 33^2 is slow)."""
+    E = errors("analytic", 0.2, "adaptive", "E0", sizes=sizes)
     assert np.all(np.abs(order(E) - 1.0) < 0.15)
-    for n in (9, 17, 33):
+    for n in sizes:
         r = case("analytic", 0.2, n, "adaptive")
         assert r["converged"] and r["unfolded"]
 

@@ -354,3 +354,18 @@ def test_import_is_lazy_quiet_and_float64():
                        text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     assert p.stderr == ""
+
+
+@pytest.mark.parametrize("code", [
+    "import gridjax.solvers.block_jacobi",              # a deep module first
+    "from gridjax.cells import simplices; import gridjax as gj; gj.QuadMesh",
+    "import gridjax.functionals as F; F.orthogonalize; F.orthogonal.orthogonalize",
+    "import gridjax.boundary as b; b.nearly_conformal",
+    "import gridjax.adapt; import gridjax as gj; assert callable(gj.adapt)",
+])
+def test_any_submodule_imports_first(code):
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, "-W", "error", "-c", code], capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 0, p.stderr

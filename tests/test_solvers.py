@@ -148,8 +148,12 @@ def test_prokopov_barrier_gives_unfolded_grid():
     np.testing.assert_array_equal(res.mesh.points[m.fixed], m.points[m.fixed])
 
 
-def test_tetra_mesh_d3_path():
-    """d = 3 through the same assembly and solver: centre of an octahedron."""
+@pytest.mark.parametrize("name", ["harmonic", pytest.param("energy_density",
+                                                           marks=pytest.mark.slow)])
+def test_tetra_mesh_d3_path(name):
+    """d = 3 through the same assembly and solver: centre of an octahedron.
+    (Each 3D functional compiles its own solver, ~15 s: energy_density is slow;
+    tests/test_book_formulas.py checks its 3D residual and blocks by default.)"""
     pts = np.array([[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0],
                     [0, 0, 1], [0, 0, -1.0]])
     tets = []
@@ -164,10 +168,9 @@ def test_tetra_mesh_d3_path():
     p = pts.copy()
     p[0] = [0.2, -0.15, 0.1]
     m = gj.TetMesh(p, np.array(tets), fixed=fixed)
-    for fn in (gj.functionals.harmonic(), gj.functionals.energy_density()):
-        res = gj.optimize(m, fn, tol=1e-10)
-        assert res.converged
-        assert np.abs(res.mesh.points[0]).max() < 1e-8
+    res = gj.optimize(m, getattr(gj.functionals, name)(), tol=1e-10)
+    assert res.converged
+    assert np.abs(res.mesh.points[0]).max() < 1e-8
 
 
 def test_line_mesh_d1_path():

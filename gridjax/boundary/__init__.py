@@ -49,3 +49,12 @@ __all__ = ["Line", "Circle", "Implicit", "Explicit", "Parametric", "Spline", "Se
            "nearly_conformal", "resolve", "distance"]
 # ``nearly_conformal`` runs the solvers, which sit above this package: it is defined
 # in gridjax/conformal.py and ``import gridjax`` attaches it here (tests/test_layers.py).
+
+
+def __getattr__(name):
+    # ``nearly_conformal`` is a recipe above this layer (it runs the solvers): resolved on
+    # first use by name, so this package imports nothing above it
+    if name == "nearly_conformal":
+        import importlib
+        return getattr(importlib.import_module("gridjax.conformal"), "nearly_conformal")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -29,3 +29,12 @@ from .orthogonal import boundary_orthogonal, orthogonal_targets  # noqa: E402
 __all__ = ["Functional", "harmonic", "adaptive", "energy_density", "custom", "densities",
            "metric", "target_references", "REFERENCE", "orthogonal",
            "boundary_orthogonal", "orthogonal_targets", "orthogonalize"]
+
+
+def __getattr__(name):
+    # ``orthogonalize`` is a recipe above this layer (it runs the solvers): resolved on
+    # first use by name, so this package imports nothing above it
+    if name == "orthogonalize":
+        import importlib
+        return getattr(importlib.import_module("gridjax.orthogonalize"), "orthogonalize")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

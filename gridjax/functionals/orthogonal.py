@@ -400,3 +400,12 @@ def boundary_layer(mesh, sides=SIDES) -> dict:
 # as ``orthogonal.orthogonalize`` (and ``functionals.orthogonalize``).
 __all__ = ["orthogonal_targets", "boundary_orthogonal", "orthogonalize", "boundary_vectors",
            "boundary_layer", "SIDES"]
+
+
+def __getattr__(name):
+    # ``orthogonalize`` is a recipe above this layer (it runs the solvers): resolved on
+    # first use by name, so this package imports nothing above it
+    if name == "orthogonalize":
+        import importlib
+        return getattr(importlib.import_module("gridjax.orthogonalize"), "orthogonalize")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

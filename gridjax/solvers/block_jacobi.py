@@ -125,29 +125,28 @@ def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
     else:
         bstate0 = ()
     hist0 = jnp.full((chunk, len(COLUMNS)), jnp.nan)
-    if mode != "book":
-        # cap tau so that tau lambda_max(B^-1 H) <= 1.8: a fixed-tau Jacobi sweep
-        # is stable for tau lambda_max < 2 (see module docstring)
-        metric0 = asm.nodal_metric(x, prob, spec)
-        _, R0, B0 = asm.energy_residual_blocks(x, prob, spec, metric0, mode, eps)
-        lam = jacobi_spectral_radius(x, solve_blocks(B0, R0), prob, spec, metric0, B0,
-                                     mode, eps)
-        tau_cap = jnp.clip(1.8 / jnp.where(lam > 0, lam, 1.0), 1e-3, tau_max)
-    else:
-        tau_cap = tau_max
 
     def cond(s):
-        it, x, tau, eps, hist, conv, stall, bst = s
+        it, x, tau, eps, hist, conv, stall, bst, tau_cap = s
         return (it < jnp.minimum(n_iter, chunk)) & ~conv & ~stall
 
     def body(s):
-        it, x, tau, eps, hist, conv, stall, bst = s
+        it, x, tau, eps, hist, conv, stall, bst, tau_cap = s
         if eps_rule == "book":
             eps = _book_eps(simplex_jacobians(x, prob.nodes), alpha, eps1)
         metric = asm.nodal_metric(x, prob, spec)
         E, R, B, J = asm.energy_residual_blocks(x, prob, spec, metric, mode, eps,
                                                 with_jacobians=True)
         delta = solve_blocks(B, R)
+        if mode != "book":
+            # once per chunk, from the first iteration's blocks (a second copy of
+            # the block assembly before the loop would double the compile time):
+            # cap tau so that tau lambda_max(B^-1 H) <= 1.8 -- a fixed-tau Jacobi
+            # sweep is stable for tau lambda_max < 2 (see module docstring)
+            def cap():
+                lam = jacobi_spectral_radius(x, delta, prob, spec, metric, B, mode, eps)
+                return jnp.clip(1.8 / jnp.where(lam > 0, lam, 1.0), 1e-3, tau_max)
+            tau_cap = jax.lax.cond(it == 0, cap, lambda: tau_cap)
         t0 = jnp.minimum(tau_cap, 2.0 * tau)
         if bspec is not None:
             bplan = _bnd.plan(bspec, bdata, bst, x, R, B, delta, prob, spec, t0)
@@ -212,9 +211,9 @@ def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
         hist = hist.at[it].set(row)
         stall = (~ok & ~conv) | bad
         tau_next = jnp.where(t > 0, t, tau)
-        return it + 1, x_new, tau_next, eps, hist, conv, stall, bst_new
+        return it + 1, x_new, tau_next, eps, hist, conv, stall, bst_new, tau_cap
 
-    it, x, tau, eps, hist, conv, stall, _ = jax.lax.while_loop(
+    it, x, tau, eps, hist, conv, stall, _, _ = jax.lax.while_loop(
         cond, body, (jnp.array(0), x, tau, eps, hist0, jnp.array(False), jnp.array(False),
-                     bstate0))
+                     bstate0, jnp.asarray(tau_max, x.dtype)))
     return x, tau, eps, it, conv, stall, hist

@@ -203,8 +203,12 @@ def optimize_optimistix(name):
 # ---------------------------------------------------------------------------
 def _import_jaxopt():
     """jaxopt, imported on first use (an optional backend, archived upstream)."""
+    import warnings
     try:
-        import jaxopt
+        with warnings.catch_warnings():
+            # "JAXopt is no longer maintained": known, and said in the docs
+            warnings.simplefilter("ignore", DeprecationWarning)
+            import jaxopt
     except ImportError as e:
         from ..errors import GridError
         raise GridError("solver 'lbfgs' needs jaxopt (pip install jaxopt); optimistix's "
