@@ -59,15 +59,26 @@ FIGURES = {   # figure: (series, [(measure, grid)])
 }
 
 
+def _analytic_u(x, p):
+    return fem.problem_12(p["eps"]).u(x[:, 0], x[:, 1])
+
+
+def _analytic_grad(x, p):
+    return jnp.stack(fem.problem_12(p["eps"]).grad(x[:, 0], x[:, 1]), axis=1)
+
+
 def control_for(series, problem, mesh):
-    """The control function of a series: f(points) -> (n,) or (n, 2)."""
+    """(control, control_params) of a series: f(points[, p]) -> (n,) or (n, 2).
+
+    The analytic controls are one function f(x, p) with p = {"eps": eps}: eps is
+    data, so every eps of a grid size runs the same compiled solver."""
     P = problem
     if series == "analytic":
-        return lambda x: P.u(x[:, 0], x[:, 1])
+        return _analytic_u, {"eps": P.eps}
     if series in ("standard", "upstream"):
-        return lambda x: fem.solve(mesh, P.r, P.p, P.f, series, points=x)
+        return (lambda x: fem.solve(mesh, P.r, P.p, P.f, series, points=x)), None
     if series == "gradient":
-        return lambda x: jnp.stack(P.grad(x[:, 0], x[:, 1]), axis=1)
+        return _analytic_grad, {"eps": P.eps}
     raise ValueError(f"unknown series {series!r}")
 
 
@@ -98,8 +109,9 @@ def run_case(series, eps, n, grid, *, c_a=0.5, tol=1e-6, max_iter=None, samples=
     u = None
     if grid == "adaptive":
         max_iter = max_iter or 40 * n * n
-        res = gj.adapt(mesh, control_for(series, P, mesh), c_a=c_a, tol=tol,
-                       max_iter=max_iter, metric=metric)
+        control, params = control_for(series, P, mesh)
+        res = gj.adapt(mesh, control, c_a=c_a, tol=tol, max_iter=max_iter, metric=metric,
+                       control_params=params)
         mesh = res.mesh
         row.update(converged=bool(res.converged), iterations=int(res.iterations),
                    min_jacobian=float(np.min(res.history["min_jacobian"]))

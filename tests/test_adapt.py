@@ -40,11 +40,13 @@ def test_consistent_residual_and_blocks_are_autodiff_of_full_energy(square13):
     fun = gj.functionals.adaptive(circle, c_a=0.4, metric="consistent")
     prob, spec = asm.build(mesh, fun)
     x = jnp.asarray(mesh.points)
-    E, R, B = asm.energy_residual_blocks(x, prob, spec, asm.nodal_metric(x, prob, spec))
+    # jitted: op-by-op autodiff would compile some 300 small programs
+    E, R, B = jax.jit(lambda y: asm.energy_residual_blocks(
+        y, prob, spec, asm.nodal_metric(y, prob, spec)))(x)
     mov = mesh.movable
-    energy = lambda y: asm.energy(y, prob, spec, None)  # noqa: E731
-    g = np.asarray(jax.grad(energy)(x))
-    H = np.asarray(jax.hessian(energy)(x))
+    energy = jax.jit(lambda y: asm.energy(y, prob, spec, None))
+    g = np.asarray(jax.jit(jax.grad(energy))(x))
+    H = np.asarray(jax.jit(jax.hessian(energy))(x))
     idx = np.flatnonzero(mov)
     Hd = H[idx, :, idx, :]
     assert np.allclose(np.asarray(R)[mov], g[mov], rtol=0, atol=1e-12 * np.abs(g).max())
