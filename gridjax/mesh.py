@@ -351,8 +351,13 @@ class Mesh:
     # -- orientation -------------------------------------------------------
     @classmethod
     def _signed_measure(cls, pts, cells):
-        """Signed area (2D) of each cell by the shoelace formula."""
-        x, y = pts[cells, 0], pts[cells, 1]
+        """Signed area (2D) of each cell by the shoelace formula, in coordinates
+        relative to the cell's first vertex: in absolute ones the products
+        cancel catastrophically far from the origin (a unit grid at offset 1e10
+        came out clockwise)."""
+        v = pts[cells]
+        v = v - v[:, :1]
+        x, y = v[..., 0], v[..., 1]
         return 0.5 * (x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y).sum(1)
 
     @classmethod

@@ -92,3 +92,23 @@ def test_folded_start_points_to_untangle():
     with pytest.raises(errors.FoldedMeshError, match="untangle") as info:
         gj.optimize(m, max_iter=5)
     assert "cell" in str(info.value)
+
+
+@pytest.mark.parametrize("offset,scale", [(1e10, 1.0), (5e6, 1e-3), (1e12, 1.0),
+                                          (-3e11, 1e2), (0.0, 1e-150), (0.0, 1e100)])
+def test_orientation_is_translation_and_scale_free(offset, scale):
+    """A valid counter-clockwise grid far from the origin or at an extreme scale is
+    kept as it is (no 'clockwise' warning, unfolded); its mirror image is
+    reoriented with the warning."""
+    import warnings
+    g = np.stack(np.meshgrid(np.linspace(0, 1, 5), np.linspace(0, 1, 5), indexing="ij"), -1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        m = gj.QuadMesh.structured(g * scale + offset)
+    assert np.array_equal(m.cells, gj.QuadMesh.structured(g).cells)
+    assert gj.is_unfolded(m)
+    mirrored = np.array(m.points)
+    mirrored[:, 0] = 2 * offset - mirrored[:, 0]
+    with pytest.warns(UserWarning, match="clockwise"):
+        r = gj.QuadMesh(mirrored, m.cells)
+    assert gj.is_unfolded(r)
