@@ -52,16 +52,6 @@ def _load():
         _import_all()
     except BaseException:
         _loaded = False
-#: public names that are functions although a submodule has the same name
-_FUNCTION_NAMES = {"adapt"}
-
-
-def _is_submodule(name):
-    import importlib.util
-    try:
-        return importlib.util.find_spec(f"{__name__}.{name}") is not None
-    except (ImportError, ValueError):
-        return False
         raise
 
 

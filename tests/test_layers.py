@@ -362,6 +362,10 @@ def test_import_is_lazy_quiet_and_float64():
     "import gridjax.functionals as F; F.orthogonalize; F.orthogonal.orthogonalize",
     "import gridjax.boundary as b; b.nearly_conformal",
     "import gridjax.adapt; import gridjax as gj; assert callable(gj.adapt)",
+    # a failing load raises (and is tried again), never a silent half-loaded package
+    "import gridjax as gj\ngj._import_all = lambda: 1 / 0\ntry:\n    gj.QuadMesh\n"
+    "except ZeroDivisionError:\n    pass\nelse:\n    raise SystemExit('swallowed')\n"
+    "assert not gj._loaded",
 ])
 def test_any_submodule_imports_first(code):
     import subprocess
