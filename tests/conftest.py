@@ -27,7 +27,9 @@ def pytest_configure(config):
     folder = (cache.mkdir("jax-compilation-cache") if cache is not None
               else config.rootpath / ".pytest_cache" / "jax-compilation-cache")
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(folder))
-    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+    # every program, also the small eager ones: each CLI subprocess would compile
+    # dozens of them again
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
     jax.config.update("jax_persistent_cache_min_compile_time_secs",
                       float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))

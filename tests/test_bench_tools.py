@@ -145,6 +145,7 @@ def test_tail_extrapolation_linear_rate():
     assert tail_extrapolation({"residual": np.ones(50)}, 50, 1e-8) is None
 
 
+@pytest.mark.slow   # 22 s of compiles on CPU; the GPU script is for a GPU machine
 def test_gpu_script_quick_on_cpu(tmp_path):
     path = tmp_path / "gpu.json"
     env = dict(os.environ, JAX_PLATFORMS="cpu")

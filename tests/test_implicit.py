@@ -39,7 +39,8 @@ def test_boundary_nodes(annulus):
               {"boundary": xb * (0.01 + 0.001 * rng.standard_normal(xb.shape))})
 
 
-def test_parametric_boundary(annulus):
+@pytest.mark.slow   # the older side entrance; the boundary gradient through gj.optimize
+def test_parametric_boundary(annulus):   # is test_differentiable_core's, by default
     """theta = (outer radius, inner radius) of the quarter annulus."""
     fx = np.flatnonzero(annulus.fixed)
     xb = annulus.points[fx]

@@ -233,3 +233,15 @@ def test_untangle_keeps_fixed_nodes_bit_identical(method):
     res = gj.untangle(m, method=method, optimize=False)
     assert gj.is_unfolded(res.mesh)
     assert np.array_equal(res.mesh.points[m.fixed], m.points[m.fixed])
+
+
+def test_functional_by_name():
+    m = gj.domains.structured("square", (9, 9))
+    p = m.points.copy()
+    p[m.movable] += 0.02 * np.cos(np.arange(2 * m.movable.sum())).reshape(-1, 2)
+    m = m.with_points(p)
+    a = gj.optimize(m, "harmonic")
+    b = gj.optimize(m, gj.functionals.harmonic())
+    assert a.converged and np.array_equal(a.mesh.points, b.mesh.points)
+    with pytest.raises(gj.GridError, match="unknown functional 'winslow'.*harmonic"):
+        gj.optimize(m, "winslow")

@@ -89,6 +89,13 @@ def run_optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
     if not isinstance(solver, str) or solver not in _SOLVERS:
         raise GridError(f"unknown solver {solver!r}; installed: {names()}")
     functional = F.harmonic() if functional is None else functional
+    if isinstance(functional, str):
+        # the CLI's names, for a quick start: gj.optimize(mesh, "energy_density")
+        named = {"harmonic": F.harmonic, "energy_density": F.energy_density}
+        if functional not in named:
+            raise GridError(f"unknown functional {functional!r}; by name: "
+                            f"{', '.join(named)} (or a gridjax Functional)")
+        functional = named[functional]()
     if not isinstance(functional, F.Functional):
         raise GridError(f"functional must be a gridjax Functional (gj.functionals.harmonic(), "
                         f"...), got {type(functional).__name__}")
