@@ -27,9 +27,9 @@ def pytest_configure(config):
     folder = (cache.mkdir("jax-compilation-cache") if cache is not None
               else config.rootpath / ".pytest_cache" / "jax-compilation-cache")
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(folder))
-    # every program, also the small eager ones: each CLI subprocess would compile
-    # dozens of them again
-    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+    # programs under 0.2 s are not worth a file (measured: caching every small
+    # eager program made the run ~1 min slower)
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
     jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
     jax.config.update("jax_persistent_cache_min_compile_time_secs",
                       float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
@@ -56,19 +56,3 @@ def tangle(mesh, seed, frac=0.05, amp=1.5):
 def square11():
     return gj.QuadMesh.structured(unit_grid(11, 11))
 
-
-# Files by their measured CPU time in the default run (seconds on 2 cores,
-# mostly compilation; /tmp profiles of 2026-12-17), heaviest first.  xdist's
-# --dist loadfile hands files to the workers in collection order, so starting
-# with the heavy ones keeps one worker from finishing long after the other.
-HEAVY_FIRST = ["test_adapt.py", "test_solvers.py", "test_boundary.py",
-               "test_differentiable_core.py", "test_chapter12.py", "test_book_formulas.py",
-               "test_implicit.py", "test_oned.py", "test_mixed.py", "test_faults.py",
-               "test_cli.py", "test_notebooks.py", "test_fem.py", "test_solvers_gradient.py",
-               "test_benchmarks.py", "test_differentiable_adaptation.py", "test_fd.py",
-               "test_sharding.py", "test_bench_tools.py", "test_readme.py"]
-
-
-def pytest_collection_modifyitems(session, config, items):
-    rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
-    items.sort(key=lambda it: rank.get(it.path.name, len(rank)))   # stable: order kept inside a file

@@ -96,7 +96,7 @@ BAD_OPTIONS = [
     dict(tol=-1.0), dict(tol=float("nan")), dict(tol="1e-8"), dict(max_iter=-3),
     dict(max_iter=2.5), dict(max_iter=True), dict(solver="nosuch"), dict(solver=3),
     dict(tau_max=0.0), dict(tau_max=float("inf")), dict(accept="maybe"), dict(chunk=0),
-    dict(nonsense_option=1), dict(functional="harmonic"), dict(functional=3),
+    dict(nonsense_option=1), dict(functional="winslow"), dict(functional=3),
     dict(checkpoint_every=0, checkpoint="x.npz"), dict(resume=True),
 ]
 
