@@ -60,9 +60,8 @@ def _import_all():
 
     jax.config.update("jax_enable_x64", True)
     g = globals()
-    from . import (adapt as _adapt_mod, assemble, boundary, cells, conformal, domains,  # noqa: F401
-                   errors, fd, fem, functionals, implicit, io, oned, orthogonalize, plot,
-                   quality, solvers)
+    from . import (assemble, boundary, cells, conformal, domains, errors, fd, fem,  # noqa: F401
+                   functionals, implicit, io, oned, orthogonalize, plot, quality, solvers)
     from .adapt import AdaptResult, adapt
     from .cells import (corner_jacobians, corner_triangles, count_folded, folded_cells,
                         is_unfolded, min_jacobian, simplices)

@@ -48,7 +48,8 @@ __all__ = ["Line", "Circle", "Implicit", "Explicit", "Parametric", "Spline", "Se
            "Boundary", "METHODS", "from_domain", "from_mesh", "square", "quarter_annulus",
            "nearly_conformal", "resolve", "distance"]
 # ``nearly_conformal`` runs the solvers, which sit above this package: it is defined
-# in gridjax/conformal.py and ``import gridjax`` attaches it here (tests/test_layers.py).
+# in gridjax/conformal.py and resolved by name on first use (``__getattr__`` at the
+# end; tests/test_layers.py).
 
 
 def __getattr__(name):

@@ -571,13 +571,15 @@ def main(argv=None) -> int:
     import warnings
 
     from ..errors import ConvergenceWarning
-    # the summary line and exit code 1 say "not converged": no Python warning too
-    warnings.filterwarnings("ignore", category=ConvergenceWarning)
     try:
-        if getattr(args, "quiet", False) and args.cmd in ("domains", "info", "quality"):
-            with open(os.devnull, "w") as null, contextlib.redirect_stdout(null):
-                return int(args.func(args))
-        return int(args.func(args))
+        with warnings.catch_warnings():
+            # the summary line and exit code 1 say "not converged": no Python
+            # warning too (scoped: main() may run inside a caller's process)
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            if getattr(args, "quiet", False) and args.cmd in ("domains", "info", "quality"):
+                with open(os.devnull, "w") as null, contextlib.redirect_stdout(null):
+                    return int(args.func(args))
+            return int(args.func(args))
     except KeyboardInterrupt:
         print("gridjax: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

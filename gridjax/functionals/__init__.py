@@ -23,18 +23,17 @@ from . import orthogonal  # noqa: E402  (9.4: targets for orthogonality near the
 from .orthogonal import boundary_orthogonal, orthogonal_targets  # noqa: E402
 
 # ``orthogonalize`` (listed in __all__) runs the solvers, which sit above the
-# functionals: it is defined in gridjax/orthogonalize.py and ``import gridjax``
-# attaches it here (tests/test_layers.py).
+# functionals: it is defined in gridjax/orthogonalize.py and resolved by name on
+# first use (``__getattr__`` below and in .orthogonal; tests/test_layers.py).
 
 __all__ = ["Functional", "harmonic", "adaptive", "energy_density", "custom", "densities",
            "metric", "target_references", "REFERENCE", "orthogonal",
            "boundary_orthogonal", "orthogonal_targets", "orthogonalize"]
 
 
+
 def __getattr__(name):
-    # ``orthogonalize`` is a recipe above this layer (it runs the solvers): resolved on
-    # first use by name, so this package imports nothing above it
+    # the recipe ``orthogonalize`` resolves in .orthogonal (see there)
     if name == "orthogonalize":
-        import importlib
-        return getattr(importlib.import_module("gridjax.orthogonalize"), "orthogonalize")
+        return orthogonal.orthogonalize
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

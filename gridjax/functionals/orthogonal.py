@@ -396,8 +396,8 @@ def boundary_layer(mesh, sides=SIDES) -> dict:
 
 
 # ``orthogonalize`` (the recipe that minimises these functionals) lives in
-# gridjax/orthogonalize.py, above the solvers; ``import gridjax`` attaches it here
-# as ``orthogonal.orthogonalize`` (and ``functionals.orthogonalize``).
+# gridjax/orthogonalize.py, above the solvers; ``__getattr__`` at the end resolves
+# ``orthogonal.orthogonalize`` (and ``functionals.orthogonalize``) on first use.
 __all__ = ["orthogonal_targets", "boundary_orthogonal", "orthogonalize", "boundary_vectors",
            "boundary_layer", "SIDES"]
 
