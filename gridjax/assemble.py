@@ -26,7 +26,7 @@ from .cells import simplices as _simplices
 from .functionals import Functional
 from . import small
 from .functionals.densities import batched as _batched
-from .functionals.metric import control_metric, scale_factors
+from .functionals.metric import control_metric, graph_metric, scale_factors
 
 
 class Problem(NamedTuple):
@@ -266,8 +266,7 @@ def _pointwise_metric(X, prob: Problem, spec: Spec):
 
         q = prob.c.shape[0]
         grads = [jax.grad(lambda P, i=i: jnp.sum(f(P)[:, i]))(P) for i in range(q)]
-        g = [[sum(c2[i] * grads[i][:, a] * grads[i][:, b] for i in range(q)) + (a == b)
-              for b in range(d)] for a in range(d)]
+        g = graph_metric([[gr[:, a] for a in range(d)] for gr in grads], c2)
         acc = g if acc is None else [[acc[a][b] + g[a][b] for b in range(d)] for a in range(d)]
     n_v = len(verts)
     return acc if n_v == 1 else [[acc[a][b] / n_v for b in range(d)] for a in range(d)]

@@ -51,6 +51,7 @@ import numpy as np
 
 from . import assemble as asm
 from . import functionals as F
+from .functionals.metric import graph_metric
 from .errors import GridError, NonFiniteError, ParameterError, ShapeError, WeightError
 from .mesh import LineMesh
 from .solvers.result import OptimizeResult
@@ -694,7 +695,8 @@ class _ArcWeight:
         fx = jax.jvp(lambda y: jnp.asarray(_evaluate(self.fn, args, y)), (x,),
                      (jnp.ones_like(x),))[1]
         fx = fx[:, None] if fx.ndim == 1 else fx
-        return jnp.sqrt(1.0 + jnp.sum(c2 * fx ** 2, axis=1))
+        c2 = jnp.broadcast_to(c2, (fx.shape[1],))
+        return jnp.sqrt(graph_metric([[fx[:, i]] for i in range(fx.shape[1])], c2)[0][0])
 
     def __hash__(self):
         return hash((_ArcWeight, self.fn))

@@ -292,22 +292,27 @@ def test_grad_adapt_41_steep_front(metric):
 def test_grad_optimize_41_boundary(solver, metric):
     # Newton with the frozen metric does not converge here (each step minimises the
     # frozen energy, then the metric jumps: residual ~2 after 300 iterations,
-    # measured), so its gradient would be NaN; with the consistent metric it is a
-    # true minimisation, but at width 0.02 the energy has several minimisers and
-    # Newton lands in different ones for bumps 1e-5 apart (I = 744.03, 748.94,
-    # 746.41; block-Jacobi stays on one branch, 748.810 +- 0.0015): no finite
-    # difference exists there, so Newton's case uses width 0.05
+    # measured); with the consistent metric it is a true minimisation, but the
+    # energy has many minimisers and Newton from the uniform start lands in
+    # different ones for bumps 1e-5 apart (I = 3498.2, 3486.6, 3487.5; a trust
+    # radius of 0.5 h or 0.1 h per step does not change that, measured), so no
+    # finite difference exists.  Newton is a local method: it starts from a
+    # block-Jacobi grid (tol 1e-3), which follows one branch (I = 3485.61 +- 0.004);
+    # the gradient flows through both gj.optimize calls
     mesh = unit_square(41)
     p0 = np.asarray(mesh.points)
-    width = 0.02 if solver == "block_jacobi" else 0.05
-    f = lambda x: jnp.tanh((radius(x) - 0.3) / width)  # noqa: E731
+    f = lambda x: jnp.tanh((radius(x) - 0.3) / 0.02)  # noqa: E731
     fn = gj.functionals.adaptive(f, c_a=0.3, metric=metric)
 
     def loss(s):
         pts = jnp.asarray(p0).at[:, 1].add(s * jnp.sin(np.pi * p0[:, 0]) * p0[:, 1] ** 3)
-        res = gj.optimize(mesh.with_points(pts), fn, solver=solver, tol=1e-12,
+        start = mesh.with_points(pts)
+        if solver == "newton":
+            start = gj.optimize(start, fn, tol=1e-3).mesh
+        res = gj.optimize(start, fn, solver=solver, tol=1e-12,
                           max_iter=200_000 if solver == "block_jacobi" else 500)
         return moment(res.mesh.points)
 
     g = jax.grad(loss)(0.1)
     assert rel(g, central(loss, 0.1)) < 1e-6
+    assert rel(jax.jit(jax.grad(loss))(0.1), g) < 1e-8

@@ -138,21 +138,24 @@ def optimize_differentiable(mesh, functional, solver, *, run, run_traced, tol, m
         if not is_traced(points, theta):
             res = run(m, theta)
             info["result"] = res
-            return jnp.asarray(res.mesh.points), jnp.asarray(res.converged)
+            return (jnp.asarray(res.mesh.points), jnp.asarray(res.converged),
+                    jnp.asarray(res.iterations))
         prob, spec = asm.build(m, theta)
-        x, conv, it = run_traced(jnp.asarray(points), prob, spec)
-        info["traced"] = (conv, it)
-        return x, conv
+        return run_traced(jnp.asarray(points), prob, spec)
 
+    # converged and iterations are outputs of the custom_vjp too (with no
+    # cotangent): under jit they are traced values of this trace, which must not
+    # leak out through a closure
     @jax.custom_vjp
     def solve(points, theta):
-        return forward(points, theta)[0]
+        return forward(points, theta)
 
     def fwd(points, theta):
-        x, conv = forward(points, theta)
-        return x, (x, points, theta, conv)
+        x, conv, it = forward(points, theta)
+        return (x, conv, it), (x, points, theta, conv)
 
-    def bwd(res, g):
+    def bwd(res, cts):
+        g = cts[0]
         x, points, theta, conv = res
         pbar, thbar, ok, rel = _backward(mesh.with_points(points), theta, x, conv, g,
                                          symmetric=symmetric)
@@ -164,7 +167,7 @@ def optimize_differentiable(mesh, functional, solver, *, run, run_traced, tol, m
         return pbar, thbar
 
     solve.defvjp(fwd, bwd)
-    x = solve(mesh.points, functional)
+    x, conv, it = solve(mesh.points, functional)
     out = mesh.with_points(x)
     prob, spec = asm.build(out, functional)
     energy = asm.energy(x, prob, spec, asm.nodal_metric(x, prob, spec))
@@ -175,7 +178,6 @@ def optimize_differentiable(mesh, functional, solver, *, run, run_traced, tol, m
                           RuntimeWarning, stacklevel=3)
         return OptimizeResult(out, r.converged, r.iterations, r.history, r.message, r.solver,
                               r.seconds, r.status, energy=energy)
-    conv, it = info["traced"]
     return OptimizeResult(out, conv, it, {}, "ran under a JAX trace (jit): converged is a "
                           "traced bool; the gradient is NaN if it is False", solver,
                           time.perf_counter() - t0, "traced", energy=energy)
