@@ -159,43 +159,69 @@ def adapt(mesh: Mesh, control=None, c_a=0.3, *, host=None, host_every: int = 1,
     return out
 
 
+def _history_rows(hist):
+    """A solver's history dict as the driver's rows (its COLUMNS; NaN where absent)."""
+    from .solvers.block_jacobi import COLUMNS
+    n = len(hist.get("energy", ()))
+    return np.stack([np.asarray(hist[c], np.float64) if c in hist else np.full(n, np.nan)
+                     for c in COLUMNS], axis=1).reshape(n, len(COLUMNS))
+
+
 def _host_loop(mesh, host, c_a, every, functional, target, scale, solver, tol,
                max_iter, progress, options, t0):
-    """f <- host(grid); ``every`` solver iterations with f frozen at the nodes; repeat."""
-    m, done, parts, k = mesh, 0, [], 0
-    conv = False
-    msg, status = "max_iter reached", "max_iter"
-    while done < max_iter:
-        f = _host_values(host, m, k)
-        k += 1
+    """f <- host(grid); ``every`` solver iterations with f frozen at the nodes; repeat.
+
+    One host evaluation and its solver run are one chunk of the common driver
+    (:func:`gridjax.solvers.driver.run_chunks`): progress after each, Ctrl-C in
+    the host or in the solver returns the last grid with ``status="interrupted"``,
+    a NaN energy raises :class:`~gridjax.errors.NonFiniteEnergyError` whose
+    ``.result`` holds the last finite grid and the whole history.
+    """
+    from .errors import NonFiniteEnergyError
+    from .solvers.block_jacobi import COLUMNS
+    from .solvers.driver import Chunk, run_chunks
+    parts, state = [], {"k": 0, "f": None, "message": "", "error": None}
+
+    def step(x, carry, left):
+        m = mesh.with_points(x)
+        f = _host_values(host, m, state["k"])
+        state["k"] += 1
         fun = adaptive_functional(f, c_a, functional=functional, target=target,
                                   scale=scale)
-        res = optimize(m, fun, solver, tol=tol, max_iter=min(every, max_iter - done),
-                       **options)
+        try:
+            res = optimize(m, fun, solver, tol=tol, max_iter=min(every, left), **options)
+        except NonFiniteEnergyError as exc:
+            state["error"] = exc
+            r = exc.result
+            if r is None:
+                raise
+            parts.append(r.history)
+            return Chunk(np.asarray(r.mesh.points), carry, max(r.iterations, 1), False,
+                         False, _history_rows(r.history), nonfinite=True)
+        state["f"], state["message"] = f, res.message
         parts.append(res.history)
-        done += res.iterations
-        m = res.mesh
-        if progress is not None and res.iterations:
-            h = res.history
-            progress({"iteration": done, "max_iter": max_iter, "stage": 2,
-                      "energy": h["energy"][-1], "residual": h["residual"][-1],
-                      "min_jacobian": h["min_jacobian"][-1], "folded": int(h["folded"][-1]),
-                      "seconds": time.perf_counter() - t0, "converged": res.converged,
-                      "host_evaluations": k})
-        if res.converged:
-            conv, msg, status = True, "converged", "converged"
-            break
-        if res.status == "interrupted":
-            msg, status = f"interrupted after {k} host evaluations: {res.message}", \
-                "interrupted"
-            break
-        if res.iterations == 0 or res.status == "stalled":
-            msg, status = f"stalled after {k} host evaluations: {res.message}", "stalled"
-            break
-    hist = concat_history(parts)
-    return AdaptResult(mesh=m, converged=conv, iterations=done, history=hist, message=msg,
-                       solver=solver, seconds=time.perf_counter() - t0, status=status,
-                       control_values=f, host_evaluations=k)
+        return Chunk(np.asarray(res.mesh.points), carry, res.iterations, res.converged,
+                     res.status == "stalled", _history_rows(res.history),
+                     {"host_evaluations": state["k"]},
+                     interrupted=res.status == "interrupted")
+
+    out = run_chunks(step, np.asarray(mesh.points), (), max_iter=max_iter,
+                     n_columns=len(COLUMNS), progress=progress, t0=t0)
+    k, hist = state["k"], concat_history(parts)
+    m = mesh.with_points(out.x)
+    msg = {"converged": "converged", "max_iter": "max_iter reached",
+           "stalled": f"stalled after {k} host evaluations: {state['message']}",
+           "interrupted": f"interrupted after {k} host evaluations at iteration {out.done}",
+           "nonfinite": f"the energy became non-finite after {k} host evaluations"}[out.status]
+    result = AdaptResult(mesh=m, converged=out.status == "converged", iterations=out.done,
+                         history=hist, message=msg, solver=solver,
+                         seconds=time.perf_counter() - t0, status=out.status,
+                         control_values=state["f"], host_evaluations=k)
+    if out.status == "nonfinite":
+        exc = state["error"] or NonFiniteEnergyError(msg)
+        exc.result, exc.iteration = result, out.bad_row
+        raise exc
+    return result
 
 
 __all__ = ["adapt", "adaptive_functional", "AdaptResult", "FUNCTIONALS"]

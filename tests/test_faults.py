@@ -247,3 +247,35 @@ def test_ctrl_c_under_optimistix_returns_the_last_chunk(monkeypatch):
     assert res.status == "interrupted" and res.iterations == 8
     assert res.message == "interrupted at iteration 8"
     assert gj.is_unfolded(res.mesh) and len(res.history["energy"]) == 8
+
+
+def test_adapt_host_loop_ctrl_c_in_the_host_keeps_the_last_grid(mesh):
+    """Ctrl-C inside the third host evaluation: the grid of the two finished ones."""
+    def host(m, calls=[]):                      # noqa: B006  (counts its calls)
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return np.asarray(tanh_control(jnp.asarray(m.points)))
+
+    res = gj.adapt(mesh, host=host, c_a=0.3, host_every=8, tol=1e-12, max_iter=100)
+    two = gj.adapt(mesh, host=lambda m: np.asarray(tanh_control(jnp.asarray(m.points))),
+                   c_a=0.3, host_every=8, tol=1e-12, max_iter=16)
+    assert res.status == "interrupted" and not res.converged
+    assert res.host_evaluations == 2 and res.iterations == 16
+    assert "interrupted after 2 host evaluations at iteration 16" == res.message
+    assert np.array_equal(res.mesh.points, two.mesh.points)
+    same_history(res.history, two.history)
+    assert np.array_equal(res.control_values, two.control_values)
+
+
+def test_untangle_ctrl_c_in_the_garanzha_kaporin_stage():
+    """The chi stage runs on the common driver: Ctrl-C after its first chunk
+    returns that chunk's grid (still folded), fixed nodes exact."""
+    swan = gj.domains.structured("swan3", (11, 11))
+    progress, calls = interrupt_after(1)
+    res = gj.untangle(swan, method="gk", progress=progress, gk_inner=3)
+    assert res.status == "interrupted" and "(stage 1" in res.message
+    assert res.iterations == 3 and (res.history["stage"] == 1).all()
+    assert np.array_equal(res.mesh.points[swan.fixed], swan.points[swan.fixed])
+    full = gj.untangle(swan, method="gk", optimize=False, gk_inner=3)
+    assert full.converged and full.iterations > 3

@@ -8,7 +8,8 @@ the chunks and does, once for all of them, what a long run needs:
 
 * the history (rows concatenated, resumed rows first);
 * progress (a dict per chunk to ``progress``) and checkpoints (``on_chunk``);
-* Ctrl-C: the state after the last *completed* chunk, ``status="interrupted"``;
+* Ctrl-C: the state after the last *completed* chunk, ``status="interrupted"``
+  (or a chunk's own last iterate, when the chunk caught it: ``Chunk.interrupted``);
 * NaN/inf: the first non-finite energy (or residual) row stops the run; the
   iterate kept is the chunk's (the chunks stop before moving into a NaN) or,
   should it not be finite, the chunk's start -- ``status="nonfinite"``;
@@ -34,6 +35,8 @@ class Chunk(NamedTuple):
     rows: np.ndarray     # (r, len(COLUMNS)) history rows of the chunk
     report: dict | None = None   # overrides of the progress dict (e.g. the residual)
     nonfinite: bool = False      # the solver saw a NaN/inf not in the rows' columns
+    interrupted: bool = False    # a Ctrl-C inside the chunk ended it early (x is its
+    #                              last completed iterate): the run ends "interrupted"
 
 
 class Outcome(NamedTuple):
@@ -96,6 +99,9 @@ def run_chunks(step: Callable[[Any, Any, int], Chunk], x, carry, *, max_iter: in
                         "seconds": time.perf_counter() - t0, "converged": conv}
                 info.update(ch.report or {})
                 progress(info)
+            if ch.interrupted:
+                status = "interrupted"
+                break
             if stop is not None and stop(np.concatenate(parts)):
                 status = "stopped"
                 break

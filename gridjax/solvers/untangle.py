@@ -27,8 +27,10 @@ from .. import assemble as asm
 from ..cells import simplex_jacobians
 from ..errors import GridError
 from ..mesh import Mesh
-from .drive import Interrupted, iterate
 from ..errors import NonFiniteEnergyError
+from .block_jacobi import COLUMNS, run_chunk
+from .drive import DEFAULT_CHUNK, Interrupted, _history, iterate
+from .driver import Chunk, run_chunks
 from .result import OptimizeResult, concat_history, warn_if_max_iter
 
 
@@ -136,25 +138,12 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
         eps = float(np.sqrt(1e-12 + 0.04 * min(J.min(), 0.0) ** 2))
         E_prev = float(asm.energy(xs, gk_prob, gk_spec, None, "chi", eps)) \
             if not spec.has_control else None
-        for _ in range(gk_outer):
-            try:
-                xs, _, _, n1, ok, _, h1 = iterate(
-                    xs, gk_prob, gk_spec, max_iter=gk_inner, tol=0.0, accept="energy",
-                    mode="chi", eps=eps, tau=0.5, tau_max=1.0, stage=1, progress=progress)
-            except (Interrupted, NonFiniteEnergyError) as exc:
-                return _fault(mesh, exc, parts, s, 1, t0)
-            h1["eps"] = h1["eps"] * 0 + eps
-            parts.append(h1)
-            J = np.asarray(simplex_jacobians(xs, prob.nodes))
-            if J.min() > 0:
-                break
-            metric = asm.nodal_metric(xs, gk_prob, gk_spec)
-            E = float(asm.energy(xs, gk_prob, gk_spec, metric, "chi", eps))
-            E_prev = E if E_prev is None else E_prev
-            sigma = max(1.0 - E / E_prev, 0.1)
-            mu = (1.0 - sigma) * _chi(J.min(), eps)
-            eps = 2.0 * np.sqrt(mu * (mu - J.min())) if J.min() < mu else 1e-10
-            E_prev = E
+        out = _gk_stage(xs, gk_prob, gk_spec, prob.nodes, eps, E_prev, gk_outer, gk_inner,
+                        progress)
+        xs = out.x
+        parts.append(_history([out.rows], 1))
+        if out.status in ("interrupted", "nonfinite"):
+            return _stage_fault(mesh, out, parts, s, 1, t0)
         # unscaling moves every coordinate by up to an ulp: the fixed nodes come
         # back bit-identical, so meshes joined along a boundary still match
         x = jnp.where(jnp.asarray(mesh.fixed)[:, None], jnp.asarray(mesh.points), xs * s)
@@ -186,6 +175,54 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
                                if res.status == "interrupted" else res.message)
     return OptimizeResult(res.mesh, res.converged, n + res.iterations, hist,
                           msg, "untangle", time.perf_counter() - t0, res.status)
+
+
+def _gk_stage(xs, prob, spec, nodes, eps, E_prev, outer, inner, progress):
+    """Garanzha-Kaporin's outer loop on the common driver: one chunk = ``inner``
+    block-Jacobi iterations on chi(J, eps), then their eps update (mu, sigma);
+    the run ends when every simplex is unfolded (``converged``) or after
+    ``outer`` chunks."""
+    dt = xs.dtype
+    args = dict(chunk=DEFAULT_CHUNK, accept="energy", mode="chi", eps_rule="fixed",
+                bspec=None, bdata=None)
+    consts = (jnp.asarray(0.0, dt), jnp.asarray(1.0, dt))        # tol, tau_max
+    eps_col = COLUMNS.index("eps")
+
+    def step(xs, carry, left):
+        eps, E_prev = carry
+        x1, _, _, it, _, _, h = run_chunk(
+            xs, jnp.asarray(0.5, dt), prob, spec, jnp.asarray(min(inner, left)), *consts,
+            jnp.asarray(eps, dt), jnp.asarray(0.5, dt), jnp.asarray(0.0, dt), **args)
+        it = int(it)
+        rows = np.array(h)[:it]
+        rows[:, eps_col] = eps
+        J = np.asarray(simplex_jacobians(x1, nodes))
+        if J.min() > 0:
+            return Chunk(x1, carry, it, True, False, rows)
+        metric = asm.nodal_metric(x1, prob, spec)
+        E = float(asm.energy(x1, prob, spec, metric, "chi", eps))
+        E_prev = E if E_prev is None else E_prev
+        sigma = max(1.0 - E / E_prev, 0.1)
+        mu = (1.0 - sigma) * _chi(J.min(), eps)
+        eps = 2.0 * np.sqrt(mu * (mu - J.min())) if J.min() < mu else 1e-10
+        return Chunk(x1, (eps, E), it, False, False, rows)
+
+    return run_chunks(step, xs, (eps, E_prev), max_iter=outer * inner,
+                      n_columns=len(COLUMNS), progress=progress, stage=1)
+
+
+def _stage_fault(mesh, out, parts, scale, stage, t0):
+    """:func:`_fault` for a stage run on the driver (its Outcome, not an exception);
+    ``parts[-1]`` is the stage's history."""
+    state = (out.x, None, None, out.done, parts[-1])
+    if out.status == "interrupted":
+        return _fault(mesh, Interrupted(state), parts[:-1], scale, stage, t0)
+    k = out.bad_row
+    exc = NonFiniteEnergyError(
+        f"the energy became non-finite ({parts[-1]['energy'][k]}) at iteration {k} (stage "
+        f"{stage}); the grid of the last finite state is kept -- check the control "
+        "function / functional for NaN there", iteration=k, state=state)
+    return _fault(mesh, exc, parts[:-1], scale, stage, t0)
 
 
 def _fault(mesh, exc, parts, scale, stage, t0):
