@@ -102,6 +102,56 @@ def test_grad_optimize_wrt_boundary_matches_fd(solver):
     assert rel(g, fd) < 1e-6, (float(g), float(fd))
 
 
+def top_side(method):
+    """The top side slides on the curve through its nodes (derived from the mesh)."""
+    from gridjax.boundary.segments import Boundary, from_mesh
+    return Boundary([s for s in from_mesh(SQUARE).segments if s.nodes[0] == N * (N - 1)],
+                    method)
+
+
+def sliding_loss(s, ca, boundary):
+    # front width 0.1: at 0.05 the sliding methods' forward solve does not reach
+    # 1e-12 (it cycles near 1e-4 with tau = 1, measured), so its gradient is NaN
+    res = gj.adapt(SQUARE.with_points(bumped(s)), control=front, c_a=ca, tol=1e-12,
+                   control_params={"w": 0.1}, boundary=boundary, max_iter=100_000)
+    return moment(res.mesh.points)
+
+
+@pytest.mark.parametrize("method", [
+    "parametric",
+    pytest.param("project", marks=pytest.mark.slow),
+    pytest.param("constrained", marks=pytest.mark.slow),
+    pytest.param("oned", marks=pytest.mark.slow)])
+def test_grad_with_a_sliding_side_on_a_given_curve(method):
+    """The Appendix's methods with the top side sliding on a given curve (the
+    line y = 1, a constant): the gradient w.r.t. c_a matches FD, and the bump of
+    the start's top nodes has no effect (they are snapped back onto the curve)."""
+    b = top_side(method)
+    gs, gc = jax.grad(sliding_loss, argnums=(0, 1))(0.1, 0.3, b)
+    assert rel(gc, central(lambda c: sliding_loss(0.1, c, b), 0.3)) < 1e-6
+    assert abs(float(gs)) < 1e-12
+    assert abs(float(central(lambda s: sliding_loss(s, 0.3, b), 0.1))) < 1e-8
+    # the sliding nodes do move: the gradient differs from the fixed-boundary one
+    gf = jax.grad(sliding_loss, argnums=1)(0.1, 0.3, "fixed")
+    assert abs(float(gc) - float(gf)) > 1e-3 * abs(float(gf))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["parametric", "project", "constrained", "oned"])
+def test_grad_with_every_side_sliding_on_the_curves_through_the_start(method):
+    """boundary=METHOD: every side slides on the curve through the start's nodes
+    (a spline through the bumped top), so the gradient w.r.t. the bump follows
+    the curve.  Measured at 9^2: FD agreement ~1e-10 for every method."""
+    gs, gc = jax.grad(sliding_loss, argnums=(0, 1))(0.1, 0.3, method)
+    assert rel(gs, central(lambda s: sliding_loss(s, 0.3, method), 0.1)) < 1e-6
+    assert rel(gc, central(lambda c: sliding_loss(0.1, c, method), 0.3)) < 1e-6
+
+
+def test_sliding_boundary_under_jit_is_refused():
+    with pytest.raises(gj.GridError, match="jax.grad without jit works"):
+        jax.jit(lambda c: sliding_loss(0.1, c, "parametric"))(0.3)
+
+
 def adapt_loss(ca, p=None, metric="frozen"):
     res = gj.adapt(SQUARE, control=front, c_a=ca, metric=metric, tol=1e-12,
                    control_params=p)

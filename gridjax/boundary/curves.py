@@ -194,7 +194,8 @@ class Spline(Curve):
     bc: ``"clamped"`` (end tangents ``d0``, ``d1`` given, default: the
     one-sided 3-point estimates), ``"natural"`` or ``"periodic"`` (closed
     contour; a repeated last point is dropped).  The moments M_k solve the
-    usual tridiagonal system (numpy, once); evaluation is JAX.
+    usual tridiagonal system (:func:`spline_arrays`, JAX: differentiable in the
+    points); evaluation is JAX.
     """
     points: Any
     bc: str = "clamped"
@@ -223,47 +224,55 @@ class Spline(Curve):
                                 f"{int(np.flatnonzero(seg <= 0)[0]) + 1} coincide")
         if len(p) < 3:
             raise BoundaryError("a Spline needs at least 3 points (use Line for 2)")
-        t = np.concatenate([[0.0], np.cumsum(seg)])
-        K = len(p) - 1
-        h = np.diff(t)
-        A = np.zeros((K + 1, K + 1))
-        rhs = np.zeros((K + 1, 2))
-        for k in range(1, K):      # setup only (numpy, once per curve)
-            A[k, k - 1], A[k, k], A[k, k + 1] = h[k - 1], 2 * (h[k - 1] + h[k]), h[k]
-            rhs[k] = 6 * ((p[k + 1] - p[k]) / h[k] - (p[k] - p[k - 1]) / h[k - 1])
-        if self.bc == "natural":
-            A[0, 0] = A[K, K] = 1.0
-        elif self.bc == "clamped":
-            d0 = self._end(p, t, 0) if self.d0 is None else np.asarray(self.d0, float)
-            d1 = self._end(p, t, 1) if self.d1 is None else np.asarray(self.d1, float)
-            A[0, 0], A[0, 1] = 2 * h[0], h[0]
-            rhs[0] = 6 * ((p[1] - p[0]) / h[0] - d0)
-            A[K, K - 1], A[K, K] = h[K - 1], 2 * h[K - 1]
-            rhs[K] = 6 * (d1 - (p[K] - p[K - 1]) / h[K - 1])
-        else:
-            A[0, K - 1], A[0, 0], A[0, 1] = h[K - 1], 2 * (h[K - 1] + h[0]), h[0]
-            rhs[0] = 6 * ((p[1] - p[0]) / h[0] - (p[K] - p[K - 1]) / h[K - 1])
-            A[K, 0], A[K, K] = 1.0, -1.0
-        M = np.linalg.solve(A, rhs)
-        object.__setattr__(self, "_arr", {
-            "knots": jnp.asarray(t), "y": jnp.asarray(p), "M": jnp.asarray(M),
-            "t_lo": jnp.asarray(0.0), "t_hi": jnp.asarray(t[-1])})
-
-    @staticmethod
-    def _end(p, t, which):
-        """Unit-speed end tangent from the parabola through three end points."""
-        if which == 0:
-            (a, b, c), (ta, tb, tc) = p[:3], t[:3]
-            d = (b - a) / (tb - ta) * (1 + (tb - ta) / (tc - ta)) - (c - a) / (tc - ta) * \
-                (tb - ta) / (tc - tb)
-        else:
-            (a, b, c), (ta, tb, tc) = p[-3:], t[-3:]
-            d = (c - b) / (tc - tb) * (1 + (tc - tb) / (tc - ta)) - (c - a) / (tc - ta) * \
-                (tc - tb) / (tb - ta)
-        return d / np.hypot(*d)
+        d0 = None if self.d0 is None else np.asarray(self.d0, float)
+        d1 = None if self.d1 is None else np.asarray(self.d1, float)
+        object.__setattr__(self, "_arr", spline_arrays(jnp.asarray(p), self.bc, d0, d1))
 
     def kernel(self):
         return _SplineK(periodic=self.bc == "periodic")
 
     def arrays(self):
         return dict(self._arr)
+
+
+def _end_tangent(p, t, which):
+    """Unit-speed end tangent from the parabola through three end points."""
+    if which == 0:
+        (a, b, c), (ta, tb, tc) = p[:3], t[:3]
+        d = (b - a) / (tb - ta) * (1 + (tb - ta) / (tc - ta)) - (c - a) / (tc - ta) * \
+            (tb - ta) / (tc - tb)
+    else:
+        (a, b, c), (ta, tb, tc) = p[-3:], t[-3:]
+        d = (c - b) / (tc - tb) * (1 + (tc - tb) / (tc - ta)) - (c - a) / (tc - ta) * \
+            (tc - tb) / (tb - ta)
+    return d / jnp.sqrt(jnp.sum(d * d))
+
+
+def spline_arrays(p, bc, d0=None, d1=None):
+    """Knots (chord length), points and moments M_k of the cubic spline through
+    ``p`` (K+1, 2) (closed: the first point repeated last), in JAX -- so the
+    curve is differentiable in its points.  The moments solve the usual
+    tridiagonal system (periodic: cyclic), assembled without a loop."""
+    seg = jnp.sqrt(jnp.sum(jnp.diff(p, axis=0) ** 2, axis=1))
+    t = jnp.concatenate([jnp.zeros(1, p.dtype), jnp.cumsum(seg)])
+    K = p.shape[0] - 1
+    h = jnp.diff(t)
+    slope = jnp.diff(p, axis=0) / h[:, None]                     # (K, 2)
+    k = np.arange(1, K)
+    A = jnp.zeros((K + 1, K + 1), p.dtype)
+    A = A.at[k, k - 1].set(h[:-1]).at[k, k].set(2 * (h[:-1] + h[1:])).at[k, k + 1].set(h[1:])
+    rhs = jnp.zeros((K + 1, 2), p.dtype).at[1:K].set(6 * (slope[1:] - slope[:-1]))
+    if bc == "natural":
+        A = A.at[0, 0].set(1.0).at[K, K].set(1.0)
+    elif bc == "clamped":
+        d0 = _end_tangent(p, t, 0) if d0 is None else jnp.asarray(d0, p.dtype)
+        d1 = _end_tangent(p, t, 1) if d1 is None else jnp.asarray(d1, p.dtype)
+        A = A.at[0, 0].set(2 * h[0]).at[0, 1].set(h[0])
+        A = A.at[K, K - 1].set(h[K - 1]).at[K, K].set(2 * h[K - 1])
+        rhs = rhs.at[0].set(6 * (slope[0] - d0)).at[K].set(6 * (d1 - slope[K - 1]))
+    else:
+        A = A.at[0, K - 1].set(h[K - 1]).at[0, 0].set(2 * (h[K - 1] + h[0])).at[0, 1].set(h[0])
+        A = A.at[K, 0].set(1.0).at[K, K].set(-1.0)
+        rhs = rhs.at[0].set(6 * (slope[0] - slope[K - 1]))
+    M = jnp.linalg.solve(A, rhs)
+    return {"knots": t, "y": p, "M": M, "t_lo": jnp.zeros((), p.dtype), "t_hi": t[-1]}

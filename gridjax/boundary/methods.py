@@ -51,7 +51,8 @@ from .projection import (_chart, _d1, _d2, _explicit_mode, _explicit_put, _grad_
 from .segments import Boundary, resolve
 
 __all__ = ["BSpec", "compile_boundary", "sliding_mask", "init_state", "Plan", "plan",
-           "prepare_boundary", "prepare"]
+           "prepare_boundary", "prepare", "boundary_problem", "keep_simplices",
+           "fixed_point_step", "through_nodes", "curves_through"]
 
 
 # ---------------------------------------------------------------------------
@@ -313,13 +314,20 @@ def prepare_boundary(boundary, mesh, functional):
     sliding nodes become movable; corner triangles made of boundary nodes only
     that are not convex at the start (a corner angle >= pi) are dropped, as the
     book drops the terms that depend on no movable node (end of 4.5)."""
+    return boundary_problem(boundary, mesh, functional)[:4]
+
+
+def boundary_problem(boundary, mesh, functional):
+    """:func:`prepare_boundary` plus what the implicit adjoint rebuilds from traced
+    values: (work mesh, problem, spec, (bspec, bdata) or None, the resolved
+    Boundary, the indices of the kept simplices or None)."""
     from .. import assemble as asm
     from ..cells import simplex_jacobians
     if boundary is None or (isinstance(boundary, str) and boundary == "fixed"):
-        return (mesh, *asm.build(mesh, functional), None)
+        return (mesh, *asm.build(mesh, functional), None, None, None)
     bnd = resolve(boundary, mesh)
     if bnd.method == "fixed":
-        return (mesh, *asm.build(mesh, functional), None)
+        return (mesh, *asm.build(mesh, functional), None, None, None)
     if mesh.dim != 2:
         raise GridError("boundary redistribution is implemented for 2D meshes")
     seen = np.zeros(mesh.n_nodes, int)
@@ -341,15 +349,70 @@ def prepare_boundary(boundary, mesh, functional):
     prob, spec = asm.build(work, functional)
     J = np.asarray(simplex_jacobians(jnp.asarray(pts), prob.nodes))
     allb = onb[np.asarray(prob.nodes)].all(axis=1)
-    drop = allb & (J <= 0)
-    if drop.any():
-        keep = ~drop
-        prob = prob._replace(
-            nodes=prob.nodes[keep], weight=prob.weight[keep],
-            cinv=None if prob.cinv is None else prob.cinv[keep],
-            metric_nodes=prob.metric_nodes[keep], active_idx=prob.active_idx[keep])
+    keep = None
+    if (allb & (J <= 0)).any():
+        keep = np.flatnonzero(~(allb & (J <= 0)))
+        prob = keep_simplices(prob, keep)
     bspec, bdata = compile_boundary(bnd, work)
-    return work, prob, spec, (bspec, bdata)
+    return work, prob, spec, (bspec, bdata), bnd, keep
+
+
+def keep_simplices(prob, keep):
+    """The problem restricted to the simplices ``keep`` (indices)."""
+    return prob._replace(
+        nodes=prob.nodes[keep], weight=prob.weight[keep],
+        cinv=None if prob.cinv is None else prob.cinv[keep],
+        metric_nodes=prob.metric_nodes[keep], active_idx=prob.active_idx[keep])
+
+
+def fixed_point_step(bspec: BSpec, bdata, x, R, B, delta, prob, spec):
+    """The sliding nodes' step of one iteration at factor 1, from the state of x
+    itself (curve parameters located, multipliers estimated): zero exactly at a
+    fixed point of the method -- the constrained minimiser for "constrained" and
+    "parametric" (R tangential to the curve vanishes), the projected
+    quasi-Newton fixed point for "project", the 1D functional's minimiser along
+    the curve for "oned".  (n, d), zero off the sliding rows; what the implicit
+    adjoint differentiates on those rows.  ``delta``: the interior step -B^-1 R."""
+    state = init_state(bspec, bdata, x)
+    one = jnp.asarray(1.0, x.dtype)
+    return plan(bspec, bdata, state, x, R, B, delta, prob, spec, one).unit
+
+
+def through_nodes(bnd: Boundary):
+    """Per segment, what ``jax.grad`` rebuilds from the start grid: (curve
+    nodes, spline bc) for a curve through the mesh's nodes, else None."""
+    from .curves import Spline
+    out = []
+    for s in bnd.segments:
+        if s.curve_nodes is None:
+            out.append(None)
+        else:
+            bc = s.curve.bc if isinstance(s.curve, Spline) else "clamped"
+            out.append((tuple(int(i) for i in s.curve_nodes), bc))
+    return tuple(out)
+
+
+def curves_through(bspec: BSpec, bdata, derived, points):
+    """(bspec, bdata) with every curve through mesh nodes (``derived`` from
+    :func:`through_nodes`) rebuilt as the spline through ``points`` (traced):
+    the same curve at the start (a line through collinear nodes is that
+    spline), now a function of the points.  The segment's kernel becomes the
+    spline's, so the method's fixed point is unchanged."""
+    from .curves import _SplineK, spline_arrays
+    kernels, segs = [], []
+    for (K, closed), d, der in zip(bspec.kernels, bdata["segs"], derived):
+        if der is None:
+            kernels.append((K, closed))
+            segs.append(d)
+            continue
+        nodes, bc = der
+        p = points[np.asarray(nodes)]
+        if bc == "periodic":
+            p = jnp.concatenate([p, p[:1]])
+        kernels.append((_SplineK(periodic=bc == "periodic"), closed))
+        segs.append({**d, "curve": spline_arrays(p, bc)})
+    return (BSpec(tuple(kernels), bspec.method, bspec.barrier, bspec.own_tau, bspec.own_c,
+                  bspec.parabola), {"segs": segs, "opts": bdata["opts"]})
 
 
 #: the old name (``gridjax.solvers.drive`` imports it); other modules of gridjax

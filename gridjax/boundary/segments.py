@@ -35,11 +35,15 @@ class Segment:
 
     Open segments keep their first and last node fixed (the corners where
     segments meet); ``closed=True`` (a whole closed curve, e.g. a circle or a
-    periodic spline) moves every node.
+    periodic spline) moves every node.  ``curve_nodes``: set when the curve is
+    the one through those nodes of the start grid (segments derived from the
+    mesh), so that ``jax.grad`` follows the curve when the start moves; None
+    for a given curve (a constant).
     """
     nodes: Any
     curve: Curve
     closed: bool = False
+    curve_nodes: Any = None
 
     def __post_init__(self):
         n = np.asarray(self.nodes)
@@ -52,6 +56,9 @@ class Segment:
             raise GridError(f"Segment curve must be a gridjax.boundary curve, got "
                             f"{type(self.curve).__name__}")
         object.__setattr__(self, "nodes", n.astype(np.int64).copy())
+        if self.curve_nodes is not None:
+            object.__setattr__(self, "curve_nodes",
+                               np.asarray(self.curve_nodes).astype(np.int64).copy())
 
     @property
     def sliding(self) -> np.ndarray:
@@ -158,7 +165,8 @@ def from_mesh(mesh, sliding=None) -> Boundary:
     """
     sides = _structured_sides(mesh)
     if sides is not None:
-        segs = [Segment(n, _curve_through(mesh.points[n])) for n in sides.values()]
+        segs = [Segment(n, _curve_through(mesh.points[n]), curve_nodes=n)
+                for n in sides.values()]
     else:
         segs = _loop_segments(mesh)
     if sliding is not None:
@@ -185,7 +193,7 @@ def _restrict(segs, sliding, n):
             stops = np.union1d(np.flatnonzero(~sliding[ids]), [0, len(ids) - 1])
         for a, b in zip(stops[:-1], stops[1:]):
             if b - a >= 2:
-                out.append(Segment(ids[a:b + 1], s.curve))
+                out.append(Segment(ids[a:b + 1], s.curve, curve_nodes=s.curve_nodes))
     return out
 
 
@@ -213,7 +221,7 @@ def _loop_segments(mesh, corner_deg=30.0):
                                            (d_in * d_out).sum(1))))
         corners = np.flatnonzero(ang > corner_deg)
         if corners.size == 0:
-            segs.append(Segment(loop, Spline(p, "periodic"), closed=True))
+            segs.append(Segment(loop, Spline(p, "periodic"), closed=True, curve_nodes=loop))
             continue
         loop = np.roll(loop, -corners[0])
         corners = corners - corners[0]
@@ -221,7 +229,7 @@ def _loop_segments(mesh, corner_deg=30.0):
         for a, b in zip(bounds[:-1], bounds[1:]):
             ids = np.concatenate([loop[a:b], loop[b % len(loop):b % len(loop) + 1]]) \
                 if b < len(loop) else np.concatenate([loop[a:], loop[:1]])
-            segs.append(Segment(ids, _curve_through(mesh.points[ids])))
+            segs.append(Segment(ids, _curve_through(mesh.points[ids]), curve_nodes=ids))
     return segs
 
 

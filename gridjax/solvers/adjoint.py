@@ -24,6 +24,13 @@ dependence on them adds.  The optimum does not depend on the interior start
 points (their cotangent is zero) -- except, with the consistent metric, through
 the 9.5 scaling that is evaluated once on the start grid, which is included.
 
+With a sliding boundary (the Appendix's methods) the fixed point is the
+method's own: G = R on the interior rows and the method's step on the sliding
+rows (``gridjax.boundary.methods.fixed_point_step``), differentiated the same
+way (:func:`_backward_sliding`); curves derived from the mesh are rebuilt as
+the splines through the start's nodes, so they follow a boundary deformation.
+Under ``jax.grad`` only: the boundary set-up is NumPy, so ``jax.jit`` refuses.
+
 If the forward solve did not converge, or the adjoint linear solve does not
 reach its tolerance, the gradient is NaN (never a silently wrong number) and
 ``res.status`` / a warning says why.
@@ -60,16 +67,13 @@ def fixed_point_residual(x, prob, spec):
     return jnp.where(prob.movable[:, None], g, 0.0)
 
 
-def _adjoint_solve(x, prob, spec, g, symmetric):
-    """lambda with (dG/dx)^T lambda = g on the movable rows; (lambda, relative residual)."""
-    mov = prob.movable[:, None]
+def _transposed_solve(Gx, x, g, mov, M, symmetric):
+    """lambda with (dG/dx)^T lambda = g on the rows ``mov`` (identity on the
+    others, which keeps the operator non-singular), preconditioned by ``M``;
+    (lambda, relative residual)."""
     g = jnp.where(mov, g, 0.0)
-    _, vjp_x = jax.vjp(lambda y: fixed_point_residual(y, prob, spec), x)
-    # identity on the fixed rows keeps the operator non-singular
+    _, vjp_x = jax.vjp(Gx, x)
     A = lambda v: jnp.where(mov, vjp_x(v)[0], v)  # noqa: E731
-    metric = asm.nodal_metric(x, prob, spec)
-    _, _, B = asm.energy_residual_blocks(x, prob, spec, metric)
-    M = lambda v: jnp.where(mov, _block_solve(B, v), v)  # noqa: E731
     n = x.size
 
     def relres(lam):
@@ -92,6 +96,16 @@ def _adjoint_solve(x, prob, spec, g, symmetric):
             lambda l0: l0, lam)
     lam = jnp.where(mov, lam, 0.0)
     return lam, relres(lam)
+
+
+def _adjoint_solve(x, prob, spec, g, symmetric):
+    """lambda with (dG/dx)^T lambda = g on the movable rows; (lambda, relative residual)."""
+    mov = prob.movable[:, None]
+    metric = asm.nodal_metric(x, prob, spec)
+    _, _, B = asm.energy_residual_blocks(x, prob, spec, metric)
+    M = lambda v: jnp.where(mov, _block_solve(B, v), v)  # noqa: E731
+    return _transposed_solve(lambda y: fixed_point_residual(y, prob, spec), x, g, mov, M,
+                             symmetric)
 
 
 @partial(jax.jit, static_argnames=("symmetric",))
@@ -118,6 +132,88 @@ def _backward(start, functional, x, conv, g, *, symmetric):
     return pbar, thbar, ok, rel
 
 
+def _snapped(bspec, bdata, points):
+    """Every segment node moved onto its curve (traceable: ``boundary.snap``)."""
+    from ..boundary.measures import _snap_points
+    y = points
+    for (K, _), d in zip(bspec.kernels, bdata["segs"]):
+        y = y.at[d["all"]].set(_snap_points(K, d["curve"], y[d["all"]]))
+    return y
+
+
+@partial(jax.jit, static_argnames=("keep", "bspec", "derived"))
+def _backward_sliding(work, functional, keep, bspec, bdata, derived, slide, x, conv, g,
+                      points):
+    """:func:`_backward` for a sliding boundary (the Appendix's methods).
+
+    The fixed point is G(x) = 0 with G = R on the interior movable rows and, on
+    the sliding rows, the method's step at factor 1 from the state of x
+    (``boundary.fixed_point_step``: zero exactly at the method's fixed point).
+    The start enters through the curves (rebuilt as splines through the start's
+    nodes when they were derived from the mesh), the snapped fixed nodes and
+    the functional; the sliding nodes' start positions do not matter.
+    """
+    from ..boundary.methods import curves_through, fixed_point_step, keep_simplices
+    from .block_jacobi import solve_blocks
+    mov_n = np.asarray(work.movable)
+    mov, sl, inner = mov_n[:, None], slide[:, None], (mov_n & ~slide)[:, None]
+
+    def parts(pts, th):
+        bs, bd = curves_through(bspec, bdata, derived, pts)
+        y = _snapped(bs, bd, pts)
+        prob, spec = asm.build(work.with_points(y), th)
+        if keep is not None:
+            prob = keep_simplices(prob, np.asarray(keep))
+        return bs, bd, y, prob, spec
+
+    def G(z, pts, th):
+        bs, bd, y, prob, spec = parts(pts, th)
+        z = jnp.where(mov, z, y)
+        R = fixed_point_residual(z, prob, spec)
+        if bspec.method == "project":
+            # "project" steps by -B^-1 R with R's normal part non-zero: B matters
+            _, _, B = asm.energy_residual_blocks(z, prob, spec, asm.nodal_metric(z, prob, spec))
+        else:
+            # the steps of "parametric", "constrained" and "oned" are B-scaled
+            # versions of residuals that vanish at the fixed point, so the
+            # derivative of B drops out there (exact, and much cheaper to compile)
+            zs = jax.lax.stop_gradient(z)
+            _, _, B = asm.energy_residual_blocks(zs, prob, spec, asm.nodal_metric(zs, prob, spec))
+            B = jax.lax.stop_gradient(B)
+        U = fixed_point_step(bs, bd, z, R, B, solve_blocks(B, R), prob, spec)
+        return jnp.where(sl, U, jnp.where(mov, R, 0.0))
+
+    _, _, _, prob, spec = parts(points, functional)
+    _, _, B = asm.energy_residual_blocks(x, prob, spec, asm.nodal_metric(x, prob, spec))
+    M = lambda v: jnp.where(inner, _block_solve(B, v), jnp.where(sl, -v, v))  # noqa: E731
+    lam, rel = _transposed_solve(lambda z: G(z, points, functional), x, g, mov, M, False)
+
+    def H(pts, th):
+        # the residual, and the output's fixed rows (the snapped start nodes)
+        return G(x, pts, th), jnp.where(mov, 0.0, parts(pts, th)[2])
+
+    _, vjp = jax.vjp(H, points, functional)
+    pbar, thbar = vjp((-lam, g))
+    ok = conv & (rel < ADJOINT_RTOL)
+    nan = jnp.where(ok, 1.0, jnp.nan)
+    return pbar * nan, jax.tree_util.tree_map(lambda a: a * nan, thbar), ok, rel
+
+
+def _sliding_backward(start, functional, boundary, x, conv, g):
+    """Set up the boundary on the (concrete) start as the forward solve did, then
+    :func:`_backward_sliding`."""
+    from ..boundary.methods import boundary_problem, sliding_mask, through_nodes
+    work, _, _, (bspec, bdata), bnd, keep = boundary_problem(boundary, start, functional)
+    keep = None if keep is None else tuple(int(k) for k in keep)
+    slide = jnp.asarray(sliding_mask(bnd, start.n_nodes))
+    # curves derived from this start (a method name) follow its nodes; the
+    # curves of a given Boundary are constants, as in the forward solve
+    derived = through_nodes(bnd) if isinstance(boundary, str) or boundary.segments is None \
+        else (None,) * len(bnd.segments)
+    return _backward_sliding(work, functional, keep, bspec, bdata, derived, slide,
+                             x, conv, g, jnp.asarray(start.points))
+
+
 def optimize_differentiable(mesh, functional, solver, *, run, run_traced, tol, max_iter,
                             options):
     """``gj.optimize`` when the mesh points or the functional's numbers are traced.
@@ -125,10 +221,8 @@ def optimize_differentiable(mesh, functional, solver, *, run, run_traced, tol, m
     ``run(mesh, functional)`` is the solver's ordinary driver (concrete values);
     ``run_traced(x0, prob, spec)`` its traceable loop -> (x, converged, iterations).
     """
-    if options.get("boundary") not in (None, "fixed"):
-        raise GridError("jax.grad/jit through a sliding boundary (boundary="
-                        f"{options['boundary']!r}) is not supported yet: the implicit "
-                        "adjoint differentiates the fixed-boundary optimum")
+    boundary = options.get("boundary")
+    sliding = not (boundary is None or (isinstance(boundary, str) and boundary == "fixed"))
     t0 = time.perf_counter()
     info = {}
     symmetric = functional.control is None or functional.metric == "consistent"
@@ -140,6 +234,10 @@ def optimize_differentiable(mesh, functional, solver, *, run, run_traced, tol, m
             info["result"] = res
             return (jnp.asarray(res.mesh.points), jnp.asarray(res.converged),
                     jnp.asarray(res.iterations))
+        if sliding:
+            raise GridError(f"jax.jit around gj.optimize with a sliding boundary (boundary="
+                            f"{boundary!r}) is not supported: the boundary set-up runs in "
+                            "NumPy on the start grid; jax.grad without jit works")
         prob, spec = asm.build(m, theta)
         return run_traced(jnp.asarray(points), prob, spec)
 
@@ -157,8 +255,12 @@ def optimize_differentiable(mesh, functional, solver, *, run, run_traced, tol, m
     def bwd(res, cts):
         g = cts[0]
         x, points, theta, conv = res
-        pbar, thbar, ok, rel = _backward(mesh.with_points(points), theta, x, conv, g,
-                                         symmetric=symmetric)
+        if sliding:
+            pbar, thbar, ok, rel = _sliding_backward(mesh.with_points(points), theta,
+                                                     boundary, x, conv, g)
+        else:
+            pbar, thbar, ok, rel = _backward(mesh.with_points(points), theta, x, conv, g,
+                                             symmetric=symmetric)
         if not is_traced(ok) and not bool(ok):
             warnings.warn("gradient through gj.optimize is NaN: " + (
                 "the forward solve did not converge" if not bool(conv) else
