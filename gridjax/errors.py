@@ -34,6 +34,11 @@ class FoldedMeshError(GridError):
     """A barrier solver was given a folded start (use ``gridjax.untangle``)."""
 
 
+class ScaleError(GridError):
+    """The mesh's cells are too small or too large for float64 barrier derivatives
+    (the second derivative of 1/det J carries det J^3); rescale the coordinates."""
+
+
 class OrientationError(GridError):
     """Cells have mixed orientation that cannot be repaired by reordering."""
 

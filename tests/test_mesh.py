@@ -112,3 +112,25 @@ def test_orientation_is_translation_and_scale_free(offset, scale):
     with pytest.warns(UserWarning, match="clockwise"):
         r = gj.QuadMesh(mirrored, m.cells)
     assert gj.is_unfolded(r)
+
+
+@pytest.mark.parametrize("scale", [1e-50, 1e50])
+def test_extreme_but_representable_scales_give_the_unit_grid(scale):
+    """The built-in functionals are scale-free: the same iterations and grid."""
+    m = gj.domains.structured("quarter_annulus", (7, 7))
+    ref = gj.optimize(m, tol=1e-8)
+    res = gj.optimize(m.with_points(m.points * scale), tol=1e-8)
+    assert res.converged and res.iterations == ref.iterations
+    assert np.abs(res.mesh.points / scale - ref.mesh.points).max() < 1e-9
+
+
+@pytest.mark.parametrize("scale", [1e-100, 1e-150, 1e100])
+def test_scales_float64_cannot_differentiate_are_refused_by_name(scale):
+    # measured before this check: 1e-100 gave a NaN residual blamed on the control
+    # function, 1e100 ran 50 000 iterations, 1e120 "converged" after one
+    m = gj.domains.structured("quarter_annulus", (7, 7))
+    m = m.with_points(m.points * scale)
+    for run in (lambda: gj.optimize(m), lambda: gj.optimize(m, solver="newton"),
+                lambda: gj.untangle(m)):
+        with pytest.raises(gj.errors.ScaleError, match=r"typical \|det J\| is .*e[-+]\d+"):
+            run()

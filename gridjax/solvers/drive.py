@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import assemble as asm
-from ..errors import FoldedMeshError, GridError, NonFiniteEnergyError
+from ..errors import FoldedMeshError, GridError, NonFiniteEnergyError, ScaleError
 from .block_jacobi import COLUMNS, run_chunk
 from .driver import Chunk, run_chunks
 from .result import OptimizeResult
@@ -36,8 +36,35 @@ def _history(parts, stage):
     return history
 
 
+#: the typical |det J| of a cell must lie in [1/JACOBIAN_RANGE, JACOBIAN_RANGE]: the
+#: barrier's second derivatives carry det J^3 (d^2/dx^2 of 1/D = 2 D'^2 / D^3),
+#: which leaves float64's 1e+-308 beyond |D| ~ 1e+-102 (measured on the quarter
+#: annulus 9x9: scales 1e-50 ... 1e50, |D| ~ 4e-102 ... 4e98, converge like the
+#: unit grid, same iterations, 2e-10 apart; at 1e+-60 the solver stalls after one
+#: iteration, at 1e+-80 the residual is NaN or it never converges)
+JACOBIAN_RANGE = 1e102
+
+
+def check_scale(J, d):
+    """ScaleError naming the scale when the median |det J| of the active simplices
+    is outside [1e-102, 1e102] (length scale ~1e+-51 in 2D, ~1e+-34 in 3D)."""
+    if not J.size:
+        return
+    m = float(np.median(np.abs(J)))
+    if m > 0 and 1.0 / JACOBIAN_RANGE <= m <= JACOBIAN_RANGE:
+        return
+    raise ScaleError(
+        f"the cells' typical |det J| is {m:.1e} (a cell size ~{m ** (1.0 / d):.1e}), outside "
+        f"{1 / JACOBIAN_RANGE:.0e} ... {JACOBIAN_RANGE:.0e}: the barrier's derivatives "
+        "(1/det J^3) over- or underflow in float64 there.  Rescale the coordinates, e.g. "
+        "x -> (x - x.mean(0)) / s with s the domain size, optimise, and map back "
+        "(the built-in functionals are scale-free; scale targets and c_a without 9.5 "
+        "scaling with them)")
+
+
 def check_unfolded_start(mesh, prob):
-    """Raise FoldedMeshError naming the first folded active simplex."""
+    """Raise FoldedMeshError naming the first folded active simplex, ScaleError if
+    the cells are too small or too large for float64 (:func:`check_scale`)."""
     from ..cells import simplex_jacobians, simplices
     J = np.asarray(simplex_jacobians(jnp.asarray(mesh.points), prob.nodes))
     bad = np.flatnonzero(J <= 0)
@@ -50,6 +77,7 @@ def check_unfolded_start(mesh, prob):
             f"the start is folded: cell {cell} (corner node {int(simp.nodes[s, 0])}) has "
             f"J = {J[bad[0]]:.3g} <= 0, {bad.size} folded simplices in all; a barrier "
             f"solver needs an unfolded start -- run gridjax.untangle(mesh) first")
+    check_scale(J, mesh.dim)
 
 
 def iterate(x, prob, spec, *, max_iter, tol, accept="energy", mode="barrier",

@@ -106,6 +106,8 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
     prob, spec = asm.build(mesh, functional)
     x = jnp.asarray(mesh.points)
     J0 = np.asarray(simplex_jacobians(x, prob.nodes))
+    from .drive import check_scale
+    check_scale(J0, mesh.dim)
     scale = float(np.mean(np.abs(J0))) if J0.size else 1.0
     eps1 = 1e-3 * scale if eps1 is None else eps1
     parts = []
