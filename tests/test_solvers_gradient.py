@@ -56,3 +56,21 @@ def test_adaptive_functional_with_newton():
     b = gj.optimize(m, fn, solver="newton", tol=1e-10, max_iter=2000)
     assert a.converged and b.converged
     assert np.abs(a.mesh.points - b.mesh.points).max() < 1e-7
+
+
+def test_an_optimistix_minimiser_instance_is_a_solver(references):
+    """solver=optx.LBFGS(...) runs in the block-scaled coordinates; its own
+    tolerances end a chunk, gridjax's scale-free tol ends the run."""
+    import optimistix as optx
+    m, ref = references["horseshoe"]
+    res = gj.optimize(m, solver=optx.LBFGS(rtol=1e-10, atol=1e-10), tol=1e-9,
+                      max_iter=20_000)
+    assert res.converged and res.solver == "optimistix.LBFGS"
+    assert np.abs(res.mesh.points - ref.points).max() < 1e-7 * np.ptp(m.points, axis=0).max()
+    assert (res.history["min_jacobian"] > 0).all() and gj.is_unfolded(res.mesh)
+    # the same instance again: the same compiled chunk (equal by value)
+    again = gj.optimize(m, solver=optx.LBFGS(rtol=1e-10, atol=1e-10), tol=1e-9,
+                        max_iter=20_000)
+    assert np.array_equal(again.mesh.points, res.mesh.points)
+    with pytest.raises(gj.GridError, match="optimistix minimiser instance"):
+        gj.optimize(m, solver=object())

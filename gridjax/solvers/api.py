@@ -48,6 +48,20 @@ def names() -> list[str]:
     return sorted(_SOLVERS)
 
 
+def _resolve(solver):
+    """(label, driver, traceable loop) of a solver name or an optimistix minimiser."""
+    if isinstance(solver, str) and solver in _SOLVERS:
+        return solver, _SOLVERS[solver], _TRACED[solver]
+    if not isinstance(solver, str):
+        import optimistix as optx
+        if isinstance(solver, optx.AbstractMinimiser):
+            run = optimize_optimistix(solver)
+            label = f"optimistix.{type(solver).__name__}"
+            return label, run, chunked_traced(_optx_chunk, solver_name=solver)
+    raise GridError(f"unknown solver {solver!r}; installed: {names()}, or an optimistix "
+                    "minimiser instance (e.g. optimistix.BFGS(rtol=1e-8, atol=1e-8))")
+
+
 def optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
              tol: float = 1e-8, max_iter: int = 50_000, **options) -> OptimizeResult:
     """Minimise ``functional`` (default: harmonic (4.12)) over the movable nodes;
@@ -76,6 +90,11 @@ def run_optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
     traced loop.
     Convergence: the scale-free residual max_n |B_n^{-1} R_n| / h (the nodal
     quasi-Newton step measured in mean cell sizes h) falls below ``tol``.
+    ``solver``: a name of :func:`names`, or an optimistix minimiser instance
+    (``optimistix.BFGS(rtol=..., atol=...)``, ``LBFGS``, ``NonlinearCG``, ...): it
+    runs on the block-scaled coordinates in chunks; its own tolerances end a
+    chunk, ``tol`` on the scale-free residual ends the run
+    (:func:`gridjax.solvers.gradient_based.optimize_optimistix`).
     Options of ``block_jacobi``: ``accept`` ("energy" | "barrier"),
     ``tau_max`` (1.0), ``chunk`` (iterations per jitted call), ``progress``
     (callable receiving a dict after each chunk), ``boundary`` (None/"fixed",
@@ -86,8 +105,7 @@ def run_optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
     from .. import functionals as F
     if not isinstance(mesh, Mesh):
         raise GridError(f"optimize needs a gridjax Mesh, got {type(mesh).__name__}")
-    if not isinstance(solver, str) or solver not in _SOLVERS:
-        raise GridError(f"unknown solver {solver!r}; installed: {names()}")
+    solver, run, run_traced = _resolve(solver)
     functional = F.harmonic() if functional is None else functional
     if isinstance(functional, str):
         # the CLI's names, for a quick start: gj.optimize(mesh, "energy_density")
@@ -102,19 +120,18 @@ def run_optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
     from .drive import check_run_options
     check_run_options(tol, max_iter)
     import inspect
-    params = inspect.signature(_SOLVERS[solver]).parameters
+    params = inspect.signature(run).parameters
     unknown = sorted(set(options) - set(params))
     if unknown and not any(p.kind is p.VAR_KEYWORD for p in params.values()):
         raise GridError(f"solver {solver!r} has no option {unknown[0]!r}; its options: "
                         + ", ".join(k for k in params if k not in ("mesh", "functional")))
-    run = _SOLVERS[solver]
     if adjoint.is_traced(mesh.points, functional):
         # jax.grad / jax.jit / jax.vmap: the implicit adjoint (gridjax.solvers.adjoint)
         def concrete(m, fn):
             return run(m, fn, tol=tol, max_iter=max_iter, **options)
 
         def traced(x0, prob, spec):
-            return _TRACED[solver](x0, prob, spec, tol=tol, max_iter=max_iter, **options)
+            return run_traced(x0, prob, spec, tol=tol, max_iter=max_iter, **options)
 
         return adjoint.optimize_differentiable(mesh, functional, solver, run=concrete,
                                                run_traced=traced, tol=tol,

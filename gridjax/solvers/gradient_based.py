@@ -90,7 +90,12 @@ def _hist_row(E, rel, maxr, jmin, folded, tau, x):
 # optimistix minimisers
 # ---------------------------------------------------------------------------
 def _optx_solver(name, atol):
+    """The optimistix minimiser of a gridjax solver name -- or the user's own
+    minimiser instance (``gj.optimize(mesh, solver=optx.BFGS(rtol, atol))``),
+    which keeps its tolerances."""
     import optimistix as optx
+    if isinstance(name, optx.AbstractMinimiser):
+        return name
     if name == "bfgs":
         return optx.BFGS(rtol=0.0, atol=atol)
     if name == "lbfgs_optx":
@@ -188,12 +193,25 @@ def _result(mesh, out, name, t0, n_real, rename=None):
 
 
 def optimize_optimistix(name):
+    """The driver of an optimistix minimiser: a gridjax name ("bfgs", "lbfgs_optx",
+    "ncg") or an ``optimistix.AbstractMinimiser`` instance.
+
+    Each chunk of ``chunk`` steps runs the minimiser on the energy in the
+    coordinates z_n = L_n^T x_n scaled by the nodal blocks B_n = L_n L_n^T (so one
+    unit of z is about one step of the book's quasi-Newton method); the
+    minimiser's own termination (an instance's ``rtol``/``atol``: Cauchy tests
+    on z and on the energy) only ends a chunk early.  The run ends -- converged
+    -- when gridjax's scale-free residual max_n |B_n^-1 R_n| / h at a chunk's
+    start is below ``tol``, the same test as every other solver.
+    """
+    label = name if isinstance(name, str) else f"optimistix.{type(name).__name__}"
+
     def run(mesh, functional, *, tol=1e-8, max_iter=10_000, progress=None, chunk=CHUNK):
-        if name == "bfgs" and 2 * int(mesh.movable.sum()) > 20_000:
+        if isinstance(name, str) and name == "bfgs" and 2 * int(mesh.movable.sum()) > 20_000:
             from ..errors import GridError
             raise GridError("solver 'bfgs' keeps a dense inverse Hessian; use 'lbfgs_optx', "
                             "'lbfgs' or 'newton' for meshes with more than 10,000 movable nodes")
-        return _run(mesh, functional, _optx_chunk, name, tol=tol, max_iter=max_iter,
+        return _run(mesh, functional, _optx_chunk, label, tol=tol, max_iter=max_iter,
                     progress=progress, chunk=chunk, solver_name=name)
     return run
 
