@@ -84,8 +84,8 @@ from .errors import (EmptyMeshError, GridError, MeshFileError, MeshFileNotFoundE
                      NonFiniteError, ShapeError, UnsupportedMeshError)
 from .mesh import Mesh, MixedMesh, QuadMesh, TetMesh, TriMesh, boundary_edges
 
-__all__ = ["write", "read", "standard_cell_data", "MeshFileError", "MeshFileNotFoundError",
-           "UnsupportedMeshError", "FORMATS"]
+__all__ = ["write", "read", "to_meshio", "from_meshio", "standard_cell_data",
+           "MeshFileError", "MeshFileNotFoundError", "UnsupportedMeshError", "FORMATS"]
 
 
 _RESERVED = ("fixed", "i", "j")
@@ -293,6 +293,55 @@ def _atomic(path, fmt, write_into):
         shutil.rmtree(tmpdir, ignore_errors=True)
 
 
+def _user_data(mesh, point_data, cell_data, quality):
+    """The user's point and cell data, checked, plus :func:`standard_cell_data`."""
+    pdata = _check_data(point_data, mesh.n_nodes, "point data")
+    cdata = _check_data(cell_data, mesh.n_cells, "cell data")
+    if quality:
+        for name, a in standard_cell_data(mesh).items():
+            if name in cdata:
+                raise ShapeError(f"cell data {name!r} is also written by quality=True; "
+                                 "rename it or drop quality=True")
+            cdata[name] = a
+    return pdata, cdata
+
+
+def _bookkeeping(mesh, pdata):
+    """The reserved point data: ``fixed`` (int8) and, structured, ``i``, ``j``."""
+    pdata["fixed"] = mesh.fixed.astype(np.int8)
+    if mesh.shape is not None:
+        istar, jstar = mesh.shape
+        i, j = np.meshgrid(np.arange(1, istar + 1), np.arange(1, jstar + 1), indexing="xy")
+        pdata["i"] = i.ravel().astype(np.int32)  # node n(i, j) - 1 = (i-1) + (j-1) i*
+        pdata["j"] = j.ravel().astype(np.int32)
+
+
+def _meshio_mesh(meshio, mesh, pts, pdata, cdata):
+    if mesh.cell_type == "mixed":
+        # one meshio block per cell type, quads first (MixedMesh's own order)
+        blocks = mesh.blocks()
+        cuts = np.cumsum([len(c) for _, c in blocks])[:-1]
+        return meshio.Mesh(pts, blocks, point_data=pdata,
+                           cell_data={k: np.split(v, cuts) for k, v in cdata.items()})
+    return meshio.Mesh(pts, [(mesh.cell_type, mesh.cells)], point_data=pdata,
+                       cell_data={k: [v] for k, v in cdata.items()})
+
+
+def to_meshio(mesh: Mesh, point_data=None, cell_data=None, *, quality=False):
+    """The mesh as a ``meshio.Mesh`` in memory (points (n, d) as they are, one
+    cell block per type, point data ``fixed`` / ``i`` / ``j`` as :func:`write`
+    stores them, the user's data, ``quality=True``: ``J_min`` and ``folded``).
+    :func:`from_meshio` gives the mesh and data back."""
+    meshio = _meshio()
+    if not isinstance(mesh, Mesh):
+        raise ShapeError(f"to_meshio expects a gridjax Mesh, got {type(mesh).__name__}")
+    if mesh.cell_type not in _MESH_TYPES:
+        raise UnsupportedMeshError(f"cannot convert cell type {mesh.cell_type!r}")
+    pdata, cdata = _user_data(mesh, point_data, cell_data, quality)
+    _bookkeeping(mesh, pdata)
+    return _meshio_mesh(meshio, mesh, np.array(mesh.points), pdata, cdata)
+
+
 def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None,
           binary=None, quality=False) -> None:
     """Write ``mesh`` (and optional data) to ``path`` with meshio, atomically.
@@ -336,14 +385,7 @@ def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None
     spath = os.fspath(path)
     fmt = _format(spath, file_format)
     fam = _family(fmt)
-    pdata = _check_data(point_data, mesh.n_nodes, "point data")
-    cdata = _check_data(cell_data, mesh.n_cells, "cell data")
-    if quality:
-        for name, a in standard_cell_data(mesh).items():
-            if name in cdata:
-                raise ShapeError(f"cell data {name!r} is also written by quality=True; "
-                                 "rename it or drop quality=True")
-            cdata[name] = a
+    pdata, cdata = _user_data(mesh, point_data, cell_data, quality)
 
     if fam == "obj":
         if mesh.cell_type == "tetra":
@@ -374,13 +416,7 @@ def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None
     if pts.shape[1] == 2 and fam != "xdmf":
         pts = np.concatenate([pts, np.zeros((pts.shape[0], 1))], axis=1)
     if fam != "obj":
-        pdata["fixed"] = mesh.fixed.astype(np.int8)
-        if mesh.shape is not None:
-            istar, jstar = mesh.shape
-            i, j = np.meshgrid(np.arange(1, istar + 1), np.arange(1, jstar + 1),
-                               indexing="xy")
-            pdata["i"] = i.ravel().astype(np.int32)  # node n(i, j) - 1 = (i-1) + (j-1) i*
-            pdata["j"] = j.ravel().astype(np.int32)
+        _bookkeeping(mesh, pdata)
     if fam in ("vtk", "gmsh") and mesh.dim == 2:
         for what, d in (("point data", pdata), ("cell data", cdata)):
             for name, a in d.items():
@@ -415,15 +451,7 @@ def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None
                 pdata["gmsh:dim_tags"] = np.stack([np.full(mesh.n_nodes, 2), tags], 1)
         else:
             cdata.setdefault("gmsh:geometrical", zeros)
-    if mesh.cell_type == "mixed":
-        # one meshio block per cell type, quads first (MixedMesh's own order)
-        blocks = mesh.blocks()
-        cuts = np.cumsum([len(c) for _, c in blocks])[:-1]
-        out = meshio.Mesh(pts, blocks, point_data=pdata,
-                          cell_data={k: np.split(v, cuts) for k, v in cdata.items()})
-    else:
-        out = meshio.Mesh(pts, [(mesh.cell_type, mesh.cells)], point_data=pdata,
-                          cell_data={k: [v] for k, v in cdata.items()})
+    out = _meshio_mesh(meshio, mesh, pts, pdata, cdata)
     kw = {} if binary is None else {"binary": bool(binary)}
 
     def write_into(tmp):
@@ -693,7 +721,25 @@ def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=
         raise MeshFileError(f"{path}: truncated or corrupt mesh file ({said})")
     if fam == "vtk":
         _check_vtk_counts(path, m)
+    return _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data)
 
+
+def from_meshio(m, *, fixed=None, return_data=False, fixed_groups=None, sliding_groups=None):
+    """A gridjax mesh from a ``meshio.Mesh`` in memory, with the rules and options
+    of :func:`read` (``fixed`` point data, structured order, Gmsh physical groups
+    in ``m.field_data``/``gmsh:physical``, lower-dimensional blocks ignored)."""
+    meshio = _meshio()
+    if not isinstance(m, meshio.Mesh):
+        raise ShapeError(f"from_meshio expects a meshio.Mesh, got {type(m).__name__}")
+    if fixed is not None and fixed_groups is not None:
+        raise GridError("from_meshio: give fixed or fixed_groups, not both")
+    return _from_meshio(m, "meshio.Mesh", None, fixed, fixed_groups, sliding_groups,
+                        return_data)
+
+
+def _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data):
+    """:func:`read` after meshio: checks, cells, the fixed mask, data (``path``
+    labels the messages)."""
     pts = _native(m.points)
     if pts.ndim != 2 or pts.shape[0] == 0:
         raise EmptyMeshError(f"{path}: the file has no points")

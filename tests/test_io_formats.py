@@ -686,3 +686,30 @@ def test_gmsh_sliding_groups_feed_the_boundary_methods(tmp_path):
             field_data={"inner": np.array([1, 1]), "fluid": np.array([2, 2])}),
             file_format="gmsh22", binary=False)
         gio.read(q, sliding_groups=["inner"])
+
+
+@pytest.mark.parametrize("kind", list(MESHES))
+def test_meshio_in_memory_round_trip_is_exact(kind):
+    """to_meshio / from_meshio: the same mesh, mask, shape and data, bit for bit,
+    without a file (points stay (n, d); the reserved fields are bookkeeping)."""
+    rng = np.random.default_rng(2)
+    mesh = MESHES[kind]()
+    fixed = mesh.fixed.copy()
+    fixed[mesh.n_nodes // 2] = True
+    mesh = type(mesh)(mesh.points + 1e-3 * rng.standard_normal(mesh.points.shape),
+                      mesh.cells, fixed=fixed, shape=mesh.shape)
+    pd = {"control": rng.random((mesh.n_nodes, mesh.dim)),
+          "label": rng.integers(-9, 9, mesh.n_nodes).astype(np.int8)}
+    cd = {"region": rng.integers(0, 4, mesh.n_cells)}
+    m = gio.to_meshio(mesh, pd, cd, quality=True)
+    assert m.points.shape == mesh.points.shape and "fixed" in m.point_data
+    back, pd2, cd2 = gio.from_meshio(m, return_data=True)
+    assert type(back) is type(mesh) and back.shape == mesh.shape
+    assert back.points.tobytes() == mesh.points.tobytes()
+    assert np.array_equal(back.cells, mesh.cells) and np.array_equal(back.fixed, fixed)
+    for k in pd:
+        same_bits(pd2[k], pd[k], True)
+    for k, v in dict(cd, **gio.standard_cell_data(mesh)).items():
+        same_bits(cd2[k], v, True)
+    with pytest.raises(GridError, match="meshio.Mesh"):
+        gio.from_meshio(mesh)
