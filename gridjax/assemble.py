@@ -88,11 +88,16 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
     elif fv is None:
         fv = np.zeros((n, 0))
     q = fv.shape[1]
+    if not is_traced(functional.c_a):
+        _check_c_a(functional.c_a, q)
     c = jnp.broadcast_to(jnp.asarray(functional.c_a, dtype=jnp.float64), (q,))
     if isinstance(C, np.ndarray):            # a concrete target (or none)
-        cinv_all = np.linalg.inv(C)
-        cinv = None if np.allclose(cinv_all, np.eye(cinv_all.shape[-1]), rtol=0, atol=0) \
-            else jnp.asarray(cinv_all[act])
+        # only the active simplices enter the functional (a concave boundary
+        # corner of a target mesh may be degenerate: it is dropped, end of 4.5)
+        _check_targets(C[act], simp, np.flatnonzero(act))
+        cinv_act = np.linalg.inv(C[act])
+        cinv = None if np.allclose(cinv_act, np.eye(C.shape[-1]), rtol=0, atol=0) \
+            else jnp.asarray(cinv_act)
     else:
         cinv = jnp.linalg.inv(jnp.asarray(C)[act])
     h = mean_cell_size(mesh.points, simp, act)
@@ -123,6 +128,37 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
                 control_fn=functional.control if callable(functional.control) else None,
                 has_control=has_control, scale=functional.scale, consistent=consistent)
     return prob, spec
+
+
+def _check_c_a(c_a, q):
+    """c_a: a number >= 0, or one per control component (9.5)."""
+    from .errors import ShapeError
+    try:
+        c = np.asarray(c_a, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ShapeError(f"c_a must be a number or one number per control component, "
+                         f"got {c_a!r}") from None
+    if c.ndim > 1 or (c.ndim == 1 and c.shape[0] not in (1, max(q, 1))):
+        raise ShapeError(f"c_a must be a scalar or one entry per component of the control "
+                         f"({q}), got shape {c.shape}")
+    if not np.isfinite(c).all() or (c < 0).any():
+        raise ShapeError(f"c_a must be finite and >= 0, got {c_a!r}")
+
+
+def _check_targets(C, simp, ids):
+    """Target edge matrices ``C`` of the simplices ``ids``: finite, non-degenerate,
+    positively oriented (9.3)."""
+    from .errors import ShapeError
+    fin = np.isfinite(C.reshape(len(C), -1)).all(axis=1)
+    det = np.where(fin, np.linalg.det(np.where(fin[:, None, None], C, 1.0)), np.nan) \
+        if C.size else np.zeros(0)
+    bad = ~fin | ~(det > 0)
+    if bad.any():
+        j = int(np.flatnonzero(bad)[0])
+        k = int(ids[j])
+        raise ShapeError(f"the target of simplex {k} (cell {int(simp.cell[k])}) has "
+                         f"det C = {det[j]:.3g}: a target must be a finite, positively "
+                         f"oriented, non-degenerate simplex ({int(bad.sum())} bad in all)")
 
 
 def mean_cell_size(points, simp, act):

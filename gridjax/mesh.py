@@ -75,13 +75,30 @@ def points_to_grid(points, shape) -> np.ndarray:
 
 
 def _check_shape(shape):
+    import numbers
     try:
-        istar, jstar = (int(s) for s in shape)
+        istar, jstar = shape
     except Exception as exc:  # noqa: BLE001
         raise ShapeError(f"structured shape must be (i*, j*), got {shape!r}") from exc
+    for s in (istar, jstar):
+        # no silent coercion: (2.5, 5) is an error, not (2, 5)
+        if isinstance(s, bool) or not isinstance(s, numbers.Integral):
+            raise ShapeError(f"structured shape must be two integers (i*, j*), got {shape!r}")
+    istar, jstar = int(istar), int(jstar)
     if istar < 2 or jstar < 2:
         raise ShapeError(f"structured shape needs i*, j* >= 2, got {(istar, jstar)}")
     return istar, jstar
+
+
+def _cell_array(cells):
+    """np.asarray of the cells, a ShapeError naming the first ragged row."""
+    try:
+        return np.asarray(cells)
+    except ValueError:
+        lens = [len(c) for c in cells]
+        k = next(i for i, n in enumerate(lens) if n != lens[0])
+        raise ShapeError(f"cells must be a rectangular (m, k) array: cell 0 has {lens[0]} "
+                         f"vertices, cell {k} has {lens[k]}") from None
 
 
 def is_traced(*trees) -> bool:
@@ -137,7 +154,7 @@ def _fixed_mask(fixed, boundary, used) -> np.ndarray:
 
 
 def _as_cells(cells, k: int, n_nodes: int) -> np.ndarray:
-    arr = np.asarray(cells)
+    arr = _cell_array(cells)
     if arr.size == 0:
         raise EmptyMeshError("mesh has no cells")
     if not np.issubdtype(arr.dtype, np.integer):
@@ -560,7 +577,7 @@ class MixedMesh(Mesh):
 
     @staticmethod
     def _as_mixed_cells(cells, n_nodes):
-        arr = np.asarray(cells)
+        arr = _cell_array(cells)
         if arr.size == 0:
             raise EmptyMeshError("mesh has no cells")
         if not np.issubdtype(arr.dtype, np.integer):

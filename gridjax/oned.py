@@ -762,7 +762,10 @@ def harmonic_grid(f=None, n: int = 41, a: float = 0.0, b: float = 1.0, *, c_a=1.
         if c.ndim and c.shape != (fv.shape[1],):
             raise ShapeError(f"c_a must be a scalar or have {fv.shape[1]} entries (one per "
                              f"component of f), got shape {c.shape}")
-    if method == "frozen" or fun.control is None or n == 2:
+    if n == 2:                       # no interior node: the grid is the interval
+        return OptimizeResult(line_mesh(x0), True, 0, {}, "converged (no interior node)",
+                              solver, 0.0, "converged")
+    if method == "frozen" or fun.control is None:
         from .solvers import optimize
         return optimize(line_mesh(x0), fun, solver=solver, tol=tol, max_iter=max_iter)
     t0 = time.perf_counter()

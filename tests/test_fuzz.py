@@ -158,3 +158,41 @@ def test_mixed_orientation_duplicates_nonmanifold_are_named():
         gj.QuadMesh(two, np.concatenate([BASE.cells, BASE.cells + 16]))
     # coincident fixed nodes (a degenerate corner) stay allowed
     assert gj.domains.structured("airfoil", (7, 7)).n_nodes == 49
+
+
+# -- the inputs of classes 4 and 8 of the reliability issue: each was a raw
+# exception (or a silent coercion) before; each now names what is wrong
+def _adapt(**kw):
+    return lambda: gj.adapt(BASE, max_iter=2, **kw)
+
+
+CLASS_4_AND_8 = {
+    "no movable node": (lambda: gj.optimize(BASE.with_fixed(np.ones(16, bool))), "fixed"),
+    "max_iter 2**70": (lambda: gj.optimize(BASE, max_iter=2 ** 70), "max_iter"),
+    "progress=5": (lambda: gj.optimize(BASE, progress=5), "progress"),
+    "c_a a string": (_adapt(control=lambda x: x[:, 0], c_a="big"), "c_a"),
+    "c_a wrong length": (_adapt(control=lambda x: x[:, 0], c_a=[0.1, 0.2, 0.3]), "c_a"),
+    "control a scalar": (_adapt(control=lambda x: x.sum()), r"shape \(\)"),
+    "control (n,1,1)": (_adapt(control=lambda x: x[:, :1, None]), r"\(16, 1, 1\)"),
+    "control in NumPy": (_adapt(control=lambda x: np.sin(np.asarray(x)[:, 0])), "jax.numpy"),
+    "control too short": (_adapt(control=lambda x: x[:-3, 0]), r"\(13,\)"),
+    "control complex": (_adapt(control=lambda x: x[:, 0] + 1j * x[:, 1]), "complex"),
+    "singular target": (lambda: gj.optimize(BASE, gj.functionals.energy_density(
+        target=np.zeros((36, 2, 2))), max_iter=2), "target of simplex"),
+    "mirrored target": (lambda: gj.optimize(BASE, gj.functionals.energy_density(
+        target=np.broadcast_to(np.diag([1.0, -1.0]), (36, 2, 2))), max_iter=2), "det C = -1"),
+    "host_every nan": (lambda: gj.adapt(BASE, host=lambda m: m.points[:, 0],
+                                        host_every=float("nan")), "host_every"),
+    "patience 0": (lambda: gj.untangle(BASE, patience=0), "patience"),
+    "shape (2.5, 5)": (lambda: gj.domains.structured("square", (2.5, 5)), "integers"),
+    "ragged cells": (lambda: gj.QuadMesh(BASE.points, [[0, 1, 5, 4], [1, 2, 6]]), "cell 1"),
+}
+
+
+@pytest.mark.parametrize("name", list(CLASS_4_AND_8))
+def test_bad_numbers_and_shapes_are_named(name):
+    call, says = CLASS_4_AND_8[name]
+    pts = BASE.points.copy()
+    with pytest.raises(gj.GridError, match=says):
+        call()
+    assert np.array_equal(BASE.points, pts)

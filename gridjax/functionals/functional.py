@@ -19,6 +19,33 @@ from .densities import harmonic as _harmonic_fn
 METRIC_MODES = ("frozen", "consistent")
 
 
+def _control_shape(fn, xshape):
+    """Shape of f(points) for points of shape ``xshape``, checked: (n,) or (n, q),
+    real; a ShapeError naming what is wrong (the control is traced to compile
+    the solver, so NumPy calls inside it fail)."""
+    import jax.numpy as jnp
+    from ..errors import GridError
+    try:
+        out = jax.eval_shape(fn, jax.ShapeDtypeStruct(xshape, np.float64))
+    except jax.errors.TracerArrayConversionError:
+        raise ShapeError("the control function must be written with jax.numpy: it is "
+                         "traced to compile the solver, and it called NumPy on the points "
+                         "(np.sin(x) -> jnp.sin(x))") from None
+    except GridError:
+        raise
+    except Exception as e:  # noqa: BLE001 - a user's function fails in many ways
+        raise ShapeError(f"the control function failed on the points of shape {xshape} "
+                         f"({type(e).__name__}: {e})") from None
+    n = xshape[0]
+    shape = getattr(out, "shape", None)
+    if shape is None or shape[:1] != (n,) or len(shape) > 2:
+        raise ShapeError(f"the control returned shape {shape}; expected ({n},) or ({n}, q): "
+                         "one value (or one per component) for every node")
+    if jnp.issubdtype(out.dtype, jnp.complexfloating):
+        raise ShapeError(f"the control returned complex values ({out.dtype}); it must be real")
+    return shape
+
+
 @dataclass(frozen=True, eq=False)
 class Functional:
     """A discrete functional I^h = sum_s w_s density(A_s C_s^{-1}, gbar_s).
@@ -99,8 +126,7 @@ class Functional:
         if self.control is None:
             return 0
         if callable(self.control):
-            out = jax.eval_shape(self.control_fn, jax.ShapeDtypeStruct(np.shape(x), np.float64)
-                                 ).shape
+            out = _control_shape(self.control_fn, np.shape(x))
             return 1 if len(out) == 1 else out[1]
         return self.control_values(n_nodes).shape[1]
 

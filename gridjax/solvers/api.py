@@ -117,8 +117,11 @@ def run_optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
     if not isinstance(functional, F.Functional):
         raise GridError(f"functional must be a gridjax Functional (gj.functionals.harmonic(), "
                         f"...), got {type(functional).__name__}")
-    from .drive import check_run_options
+    from .drive import check_movable, check_progress, check_run_options
     check_run_options(tol, max_iter)
+    check_progress(options.get("progress"))
+    if options.get("boundary") in (None, "fixed"):
+        check_movable(mesh)
     import inspect
     params = inspect.signature(run).parameters
     unknown = sorted(set(options) - set(params))

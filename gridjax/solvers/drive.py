@@ -134,6 +134,20 @@ def iterate(x, prob, spec, *, max_iter, tol, accept="energy", mode="barrier",
     return x, tau, eps, done, out.status == "converged", out.status == "stalled", hist
 
 
+def check_progress(progress):
+    """GridError unless ``progress`` is None or a callable."""
+    if progress is not None and not callable(progress):
+        raise GridError(f"progress must be a callable receiving a dict per chunk (or None), "
+                        f"got {progress!r}")
+
+
+def check_movable(mesh):
+    """GridError when no node may move (nothing to optimise)."""
+    if not np.asarray(mesh.movable).any():
+        raise GridError(f"every one of the {mesh.n_nodes} nodes is fixed: nothing to "
+                        "optimise (pass fixed= with some nodes free, or a sliding boundary)")
+
+
 def check_run_options(tol, max_iter, **named):
     """GridError naming a bad ``tol`` / ``max_iter`` (or other numeric option)."""
     import numbers
@@ -141,8 +155,8 @@ def check_run_options(tol, max_iter, **named):
             or tol < 0:
         raise GridError(f"tol must be a finite number >= 0, got {tol!r}")
     if isinstance(max_iter, bool) or not isinstance(max_iter, numbers.Integral) \
-            or max_iter < 0:
-        raise GridError(f"max_iter must be an integer >= 0, got {max_iter!r}")
+            or not 0 <= max_iter < 2 ** 62:
+        raise GridError(f"max_iter must be an integer in 0 ... 2**62, got {max_iter!r}")
     for k, v in named.items():
         if isinstance(v, bool) or not isinstance(v, numbers.Real) or not np.isfinite(v) \
                 or v <= 0:

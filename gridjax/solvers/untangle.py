@@ -98,9 +98,15 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
         raise GridError(f"alpha must be in [0.3, 0.7] (4.5), got {alpha}")
     if method not in ("auto", "book", "gk"):
         raise GridError(f"method must be 'auto', 'book' or 'gk', got {method!r}")
-    from .drive import check_run_options
+    from .drive import check_movable, check_progress, check_run_options
     check_run_options(tol, max_iter)
     check_run_options(tol, barrier_iter)
+    import numbers
+    for name, v in (("patience", patience), ("gk_outer", gk_outer), ("gk_inner", gk_inner)):
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
+            raise GridError(f"{name} must be an integer >= 1, got {v!r}")
+    check_progress(progress)
+    check_movable(mesh)
     functional = F.harmonic() if functional is None else functional
     t0 = time.perf_counter()
     prob, spec = asm.build(mesh, functional)
