@@ -208,3 +208,34 @@ def folded_cells(mesh: Mesh) -> np.ndarray:
 def is_unfolded(mesh: Mesh, *, active_only: bool = False) -> bool:
     """True iff every simplex of the decomposition has J_k > 0 (3.10)."""
     return count_folded(mesh, active_only=active_only) == 0
+
+
+def boundary_crossings(mesh: Mesh, block: int = 512) -> np.ndarray:
+    """Pairs of boundary edges of a 2D mesh that cross each other (a proper
+    intersection of two edges sharing no node), as rows (a0, a1, b0, b1) of node
+    ids.  A mesh whose fixed boundary polygon crosses itself has no unfolded
+    position of its interior nodes.  Vectorised over blocks of edges (O(m^2)
+    orientation tests, m the number of boundary edges)."""
+    if mesh.dim != 2:
+        return np.zeros((0, 4), np.int64)
+    from .mesh import MixedMesh, boundary_edges
+    cells = np.asarray(mesh.cells, np.int64)
+    e = MixedMesh._boundary_edges(cells) if mesh.cell_type == "mixed" else \
+        boundary_edges(cells, mesh.facets)
+    p = np.asarray(mesh.points)
+    a, b = p[e[:, 0]], p[e[:, 1]]
+
+    def orient(p0, p1, q):
+        return np.sign((p1[..., 0] - p0[..., 0]) * (q[..., 1] - p0[..., 1])
+                       - (p1[..., 1] - p0[..., 1]) * (q[..., 0] - p0[..., 0]))
+
+    out = []
+    for s in range(0, len(e), block):
+        A, B = a[s:s + block, None], b[s:s + block, None]
+        hit = (orient(A, B, a[None]) * orient(A, B, b[None]) < 0) & \
+              (orient(a[None], b[None], A) * orient(a[None], b[None], B) < 0)
+        i, j = np.nonzero(hit)
+        i = i + s
+        keep = i < j
+        out.append(np.concatenate([e[i[keep]], e[j[keep]]], axis=1))
+    return np.concatenate(out) if out else np.zeros((0, 4), np.int64)

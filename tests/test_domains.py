@@ -325,10 +325,17 @@ def test_from_contour_water_bodies(name):
     assert {tuple(c) for c in rdom.corners} == {tuple(c) for c in dom.corners}
 
 
+def test_open_contour_is_closed_implicitly():
+    """An open contour (last point != first, as GIS exports are) is closed by the
+    edge back to the first point, as shapely does: the same domain."""
+    p = D.water_body("thompson")
+    closed, open_ = D.from_contour(p), D.from_contour(p[:-1])
+    assert open_.signed_area() == pytest.approx(closed.signed_area(), rel=1e-14)
+    assert np.array_equal(np.asarray(open_.corners), np.asarray(closed.corners))
+
+
 def test_from_contour_errors():
     p = D.water_body("thompson")
-    with pytest.raises(BoundaryError, match="not closed"):
-        D.from_contour(p[:-1])
     q = p.copy()
     q[5, 1] = np.nan
     with pytest.raises(NonFiniteError, match="point 5"):

@@ -245,3 +245,18 @@ def test_functional_by_name():
     assert a.converged and np.array_equal(a.mesh.points, b.mesh.points)
     with pytest.raises(gj.GridError, match="unknown functional 'winslow'.*harmonic"):
         gj.optimize(m, "winslow")
+
+
+def test_untangle_refuses_a_self_crossing_fixed_boundary_at_once():
+    """A boundary polygon that crosses itself (a jagged contour sampled with too
+    few nodes) has no unfolded grid: untangle names the crossing edges at once
+    instead of iterating to 'could not unfold'."""
+    m = gj.domains.structured("square", (7, 7))
+    p = m.points.copy()
+    top = 7 * 6 + 3                               # the middle node of the top side
+    p[top] = [0.5, -0.2]                          # pulled below the bottom side
+    bad = m.with_points(p)
+    assert len(gj.cells.boundary_crossings(bad)) > 0
+    assert len(gj.cells.boundary_crossings(m)) == 0
+    with pytest.raises(gj.errors.BoundaryError, match=r"boundary edge \d+-\d+ crosses edge"):
+        gj.untangle(bad, progress=lambda info: pytest.fail("it iterated"))

@@ -59,10 +59,10 @@ def _clean_contour(points, rtol):
         raise BoundaryError("contour is degenerate: all points coincide")
     gap = float(np.hypot(*(pts[-1] - pts[0])))
     if gap > rtol * scale:
-        raise BoundaryError(
-            f"contour is not closed: first point {pts[0].tolist()} (index 0) and last "
-            f"point {pts[-1].tolist()} (index {n_in - 1}) are {gap:.3g} apart "
-            f"(tolerance {rtol * scale:.3g}); repeat the first point at the end")
+        # an open contour (most GIS exports): closed implicitly by the edge from
+        # the last point back to the first, as shapely and matplotlib do
+        pts = np.vstack([pts, pts[:1]])
+        n_in += 1
     tol = 1e-12 * scale
     kept, ids = _drop_repeats(pts[:-1], tol)
     # map every input index to the ring index of the kept point it repeats
@@ -170,16 +170,18 @@ def from_contour(points, corners=None, name: str = "contour", *, rtol: float = _
                  spacing: str = "arc") -> Domain:
     """A four-sided :class:`Domain` from a closed contour.
 
-    points:  (n, 2) closed contour, the first point repeated at the end (within
-             ``rtol`` times the contour's size); consecutive repeated points are
-             dropped; a clockwise contour is reversed (counter-clockwise sides).
+    points:  (n, 2) contour; closed (the first point repeated at the end, within
+             ``rtol`` times the contour's size) or open (then closed implicitly by
+             the edge from the last point to the first, as shapely does);
+             consecutive repeated points are dropped; a clockwise contour is
+             reversed (counter-clockwise sides).
     corners: None (chosen automatically, see :func:`_auto_corners`: sharp turns
              with balanced side lengths, quarter arc-length splits on smooth
              contours), four integer indices into ``points``, or a (4, 2) array of
              points each snapped to the nearest contour point.  The first corner
              becomes corner00; the others follow counter-clockwise along the
              contour (their order in the argument is otherwise ignored).
-    Raises BoundaryError (not closed, fewer than 4 distinct points, no area,
+    Raises BoundaryError (fewer than 4 distinct points, no area,
     repeated corners), NonFiniteError (NaN/inf) or ShapeError (bad shapes).
     """
     ring, imap, scale, area = _clean_contour(points, rtol)

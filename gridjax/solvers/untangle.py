@@ -54,6 +54,27 @@ def gk_density(base, theta):
     return density
 
 
+def _check_boundary_polygon(mesh):
+    """BoundaryError, at once, when fixed boundary edges cross each other: no
+    position of the interior nodes unfolds such a grid (a jagged contour sampled
+    with too few nodes; measured: untangle spent 90 s before 'could not unfold')."""
+    from ..cells import boundary_crossings
+    from ..errors import BoundaryError
+    c = boundary_crossings(mesh)
+    c = c[mesh.fixed[c].all(axis=1)] if c.size else c
+    if not c.size:
+        return
+    a0, a1, b0, b1 = (int(v) for v in c[0])
+    p = mesh.points
+    raise BoundaryError(
+        f"the fixed boundary crosses itself: boundary edge {a0}-{a1} crosses edge "
+        f"{b0}-{b1} near {np.round((p[a0] + p[a1]) / 2, 6).tolist()} ({len(c)} crossing "
+        "pair(s) in all), so no unfolded grid exists with these boundary nodes. Sample "
+        "the boundary with more nodes (a larger shape), simplify the contour first "
+        "(e.g. shapely's simplify(tol, preserve_topology=True)), choose other corners, "
+        "or let those boundary nodes slide")
+
+
 def _chi(D, eps):
     return 0.5 * (D + np.sqrt(D * D + eps * eps))
 
@@ -107,6 +128,7 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
             raise GridError(f"{name} must be an integer >= 1, got {v!r}")
     check_progress(progress)
     check_movable(mesh)
+    _check_boundary_polygon(mesh)
     functional = F.harmonic() if functional is None else functional
     t0 = time.perf_counter()
     prob, spec = asm.build(mesh, functional)
