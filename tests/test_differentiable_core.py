@@ -131,9 +131,12 @@ def test_grad_with_a_sliding_side_on_a_given_curve(method):
     assert rel(gc, central(lambda c: sliding_loss(0.1, c, b), 0.3)) < 1e-6
     assert abs(float(gs)) < 1e-12
     assert abs(float(central(lambda s: sliding_loss(s, 0.3, b), 0.1))) < 1e-8
-    # the sliding nodes do move: the gradient differs from the fixed-boundary one
-    gf = jax.grad(sliding_loss, argnums=1)(0.1, 0.3, "fixed")
-    assert abs(float(gc) - float(gf)) > 1e-3 * abs(float(gf))
+    # the sliding nodes do move along their line (a vacuous fixed boundary would not)
+    res = gj.adapt(SQUARE.with_points(bumped(0.1)), control=front, c_a=0.3, tol=1e-12,
+                   control_params={"w": 0.1}, boundary=b, max_iter=100_000)
+    top = b.segments[0].sliding
+    assert np.abs(res.mesh.points[top, 0] - P0[top, 0]).max() > 1e-3
+    assert np.abs(res.mesh.points[top, 1] - 1.0).max() < 1e-12
 
 
 @pytest.mark.slow
