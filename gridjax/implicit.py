@@ -52,12 +52,25 @@ def optimal_points(mesh: Mesh, functional: Functional, params: dict | None = Non
     it, as ``gj.optimize`` does).  If the start is folded or the solve does
     not converge, every entry is NaN.
     """
+    from .errors import ShapeError
     from .solvers.api import run_optimize
     params = {} if params is None else dict(params)
+    if boundary is None:
+        unknown = sorted(set(params) - set(_FIELDS) - {"boundary"}, key=str)
+        if unknown:
+            # a misspelt key would silently change nothing
+            raise ShapeError(f"optimal_points: unknown parameter {unknown[0]!r}; known: "
+                             "'boundary', 'c_a', 'control', 'target' (other keys need "
+                             "boundary=callable(params))")
     x0 = jnp.asarray(mesh.points if start is None else start)
     xb = boundary(params) if boundary is not None else params.get("boundary")
     if xb is not None:
-        x0 = x0.at[np.flatnonzero(mesh.fixed)].set(jnp.asarray(xb, x0.dtype))
+        fixed = np.flatnonzero(mesh.fixed)
+        if np.shape(xb) != (fixed.size, mesh.dim):
+            raise ShapeError(f"optimal_points: the boundary parameter must have shape "
+                             f"({fixed.size}, {mesh.dim}) (the fixed nodes, in the order of "
+                             f"np.flatnonzero(mesh.fixed)), got {np.shape(xb)}")
+        x0 = x0.at[fixed].set(jnp.asarray(xb, x0.dtype))
     fn = functional.replace(**{f: params[k] for k, f in _FIELDS.items() if k in params})
     try:
         res = run_optimize(mesh.with_points(x0), fn, solver="newton", tol=tol,

@@ -96,3 +96,11 @@ def test_folded_start_gives_nan_and_start_is_used(annulus):
     good = optimal_points(annulus, gj.functionals.harmonic(), {})
     again = optimal_points(annulus, gj.functionals.harmonic(), {}, start=good)
     assert np.abs(np.asarray(again) - np.asarray(good)).max() < 1e-10
+
+
+def test_unknown_keys_and_a_wrong_boundary_shape_are_named(annulus):
+    fn = gj.functionals.harmonic()
+    with pytest.raises(gj.GridError, match="unknown parameter 'c_aa'"):
+        optimal_points(annulus, fn, {"c_aa": 0.3})
+    with pytest.raises(gj.GridError, match=r"shape \(\d+, 2\)"):
+        optimal_points(annulus, fn, {"boundary": np.zeros((3, 2))})
