@@ -123,19 +123,12 @@ def adapt(mesh: Mesh, control=None, c_a=0.3, *, host=None, host_every: int = 1,
                         "values) and host= (a callable of the mesh)")
     if host is not None and not callable(host):
         raise GridError("host must be a callable host(mesh) -> nodal values")
-    import numbers
-    if isinstance(host_every, bool) or not isinstance(host_every, numbers.Integral) \
-            or host_every < 1:
-        raise GridError(f"host_every must be an integer >= 1, got {host_every!r}")
+    from .assemble import check_c_a
     from .mesh import is_traced
+    from .solvers.drive import check_count
+    check_count("host_every", host_every)
     if not is_traced(c_a):       # a traced c_a (jax.grad/jit) is checked by its caller
-        try:
-            c = np.asarray(c_a, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise GridError(f"c_a must be a number or one number per control component, "
-                            f"got {c_a!r}") from None
-        if not np.isfinite(c).all() or (c < 0).any():
-            raise GridError(f"c_a must be finite and >= 0, got {c_a!r}")
+        check_c_a(c_a)           # before the first host evaluation; its length in build
     if boundary not in (None, "fixed"):
         options["boundary"] = boundary
     t0 = time.perf_counter()

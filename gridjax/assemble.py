@@ -89,7 +89,7 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
         fv = np.zeros((n, 0))
     q = fv.shape[1]
     if not is_traced(functional.c_a):
-        _check_c_a(functional.c_a, q)
+        check_c_a(functional.c_a, q)
     c = jnp.broadcast_to(jnp.asarray(functional.c_a, dtype=jnp.float64), (q,))
     if isinstance(C, np.ndarray):            # a concrete target (or none)
         # only the active simplices enter the functional (a concave boundary
@@ -130,15 +130,16 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
     return prob, spec
 
 
-def _check_c_a(c_a, q):
-    """c_a: a number >= 0, or one per control component (9.5)."""
+def check_c_a(c_a, q=None):
+    """c_a: a number >= 0, or one per control component (9.5); ``q`` components
+    (None: the length is checked later, when the control is known)."""
     from .errors import ShapeError
     try:
         c = np.asarray(c_a, dtype=np.float64)
     except (TypeError, ValueError):
         raise ShapeError(f"c_a must be a number or one number per control component, "
                          f"got {c_a!r}") from None
-    if c.ndim > 1 or (c.ndim == 1 and c.shape[0] not in (1, max(q, 1))):
+    if c.ndim > 1 or (q is not None and c.ndim == 1 and c.shape[0] not in (1, max(q, 1))):
         raise ShapeError(f"c_a must be a scalar or one entry per component of the control "
                          f"({q}), got shape {c.shape}")
     if not np.isfinite(c).all() or (c < 0).any():
@@ -182,16 +183,13 @@ def _check_pointwise(control, x):
     """The consistent metric evaluates f at the simplices' corners, not at the
     nodes: f must accept any number of points, row by row."""
     from .errors import ShapeError
-    P = jnp.asarray(np.asarray(x)[:3])
+    from .functionals.functional import _control_shape
     try:
-        shape = jax.eval_shape(control, P).shape
-    except Exception as e:  # noqa: BLE001 - any failure means "not pointwise"
+        _control_shape(control, (3, np.shape(x)[1]))
+    except ShapeError as e:
         raise ShapeError("metric='consistent' needs a pointwise control: f(points) must "
                          "accept any number of points (row k of f(P) from row k of P), "
-                         f"but f(3 points) failed: {e}") from None
-    if shape[:1] != (3,) or len(shape) > 2:
-        raise ShapeError("metric='consistent' needs a pointwise control: f of 3 points "
-                         f"returned shape {shape}, expected (3,) or (3, q)")
+                         f"but for 3 points: {e}") from None
 
 
 def control_scale(f, x, scale=True):

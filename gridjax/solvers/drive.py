@@ -141,6 +141,13 @@ def check_progress(progress):
                         f"got {progress!r}")
 
 
+def check_count(name, v, least=1):
+    """GridError unless ``v`` is an integer (not a bool) >= ``least``."""
+    import numbers
+    if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < least:
+        raise GridError(f"{name} must be an integer >= {least}, got {v!r}")
+
+
 def check_movable(mesh):
     """GridError when no node may move (nothing to optimise)."""
     if not np.asarray(mesh.movable).any():

@@ -119,13 +119,12 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
         raise GridError(f"alpha must be in [0.3, 0.7] (4.5), got {alpha}")
     if method not in ("auto", "book", "gk"):
         raise GridError(f"method must be 'auto', 'book' or 'gk', got {method!r}")
-    from .drive import check_movable, check_progress, check_run_options
+    from .drive import (check_count, check_movable, check_progress, check_run_options,
+                        check_scale)
     check_run_options(tol, max_iter)
     check_run_options(tol, barrier_iter)
-    import numbers
     for name, v in (("patience", patience), ("gk_outer", gk_outer), ("gk_inner", gk_inner)):
-        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
-            raise GridError(f"{name} must be an integer >= 1, got {v!r}")
+        check_count(name, v)
     check_progress(progress)
     check_movable(mesh)
     _check_boundary_polygon(mesh)
@@ -134,7 +133,6 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
     prob, spec = asm.build(mesh, functional)
     x = jnp.asarray(mesh.points)
     J0 = np.asarray(simplex_jacobians(x, prob.nodes))
-    from .drive import check_scale
     check_scale(J0, mesh.dim)
     scale = float(np.mean(np.abs(J0))) if J0.size else 1.0
     eps1 = 1e-3 * scale if eps1 is None else eps1
