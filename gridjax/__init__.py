@@ -21,12 +21,12 @@ else:
 __version__ = "0.1.0"
 
 __all__ = [
-    "GridError", "ConvergenceWarning", "Mesh", "LineMesh", "QuadMesh", "TriMesh", "TetMesh", "MixedMesh", "node_number", "cell_number",
+    "GridError", "ConvergenceWarning", "Mesh", "LineMesh", "QuadMesh", "TriMesh", "TetMesh", "MixedMesh", "SurfaceMesh", "node_number", "cell_number",
     "simplices", "corner_triangles", "corner_jacobians", "min_jacobian", "is_unfolded",
     "count_folded", "folded_cells", "optimize", "untangle", "OptimizeResult", "optimal_points",
     "implicit", "quality", "oned", "adapt", "AdaptResult", "fem", "boundary",
     "assemble", "cells", "domains", "errors", "fd", "functionals", "io", "plot", "solvers",
-    "conformal", "orthogonalize",
+    "conformal", "orthogonalize", "surfaces",
 ]
 
 _loaded = False
@@ -61,7 +61,8 @@ def _import_all():
     jax.config.update("jax_enable_x64", True)
     g = globals()
     from . import (assemble, boundary, cells, conformal, domains, errors, fd, fem,  # noqa: F401
-                   functionals, implicit, io, oned, orthogonalize, plot, quality, solvers)
+                   functionals, implicit, io, oned, orthogonalize, plot, quality, solvers,
+                   surfaces)
     from .adapt import AdaptResult, adapt
     from .cells import (corner_jacobians, corner_triangles, count_folded, folded_cells,
                         is_unfolded, min_jacobian, simplices)
@@ -70,6 +71,7 @@ def _import_all():
     from .mesh import (LineMesh, Mesh, MixedMesh, QuadMesh, TetMesh, TriMesh, cell_number,
                        node_number)
     from .solvers import OptimizeResult, optimize, untangle
+    from .surfaces import SurfaceMesh
     g.update({k: v for k, v in locals().items() if k in __all__})
     # (functionals.orthogonalize and boundary.nearly_conformal, recipes that run
     # the solvers, resolve through those packages' own __getattr__)

@@ -47,6 +47,7 @@ class Problem(NamedTuple):
     cparams: Any = None  # parameters of a control f(x, p)
     fscale: Any = None   # (q,) 9.5 scaling of f fixed at the start (consistent metric)
     dparams: Any = None  # parameters of the density (its fourth argument)
+    surface: Any = None  # the Surface of a SurfaceMesh (its parameters are leaves)
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,7 @@ class Spec:
     has_control: bool = False
     scale: bool = True
     consistent: bool = False   # metric moves with the nodes (autodiff through f)
+    surface_nodal: bool = False  # a surface metric from nodal values (6.2.3), frozen
 
 
 def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
@@ -117,16 +119,21 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
         cparams=functional.control_params,
         dparams=functional.params,
     )
+    surface = getattr(mesh, "surface", None)
     consistent = functional.metric == "consistent"
     if consistent:
         x = mesh.points
         if not traced:
             _check_pointwise(functional.control_fn, x)
         f0 = functional.control_fn(jnp.asarray(x))
-        prob = prob._replace(fscale=control_scale(f0, x, functional.scale))
+        prob = prob._replace(fscale=control_scale(f0, _scale_points(x, surface),
+                                                  functional.scale))
     spec = Spec(functional.density,
                 control_fn=functional.control if callable(functional.control) else None,
-                has_control=has_control, scale=functional.scale, consistent=consistent)
+                has_control=has_control, scale=functional.scale, consistent=consistent,
+                surface_nodal=surface is not None and surface.metric == "nodal")
+    if surface is not None:
+        prob = prob._replace(surface=surface)
     return prob, spec
 
 
@@ -192,6 +199,12 @@ def _check_pointwise(control, x):
                          f"but for 3 points: {e}") from None
 
 
+def _scale_points(x, surface):
+    """The points whose bounding box scales a control (9.5): on a surface the
+    nodes in space, where f is the extra coordinate of (x, y, z, f) (6.3)."""
+    return x if surface is None else surface.xyz(jnp.asarray(x, jnp.float64))
+
+
 def control_scale(f, x, scale=True):
     """The 9.5 scaling factors s_i of nodal control values f (n,) or (n, q).
 
@@ -235,7 +248,11 @@ def nodal_metric(x, prob: Problem, spec: Spec):
 
     None as well for the consistent metric: the energy then evaluates the
     metric from the vertex positions it is given (see :func:`_pointwise_metric`).
+    On a surface: a :class:`~gridjax.surfaces.metric.SurfaceMetric` of the
+    frozen parts (the nodal surface metric, the frozen control part).
     """
+    if prob.surface is not None:
+        return _surface_nodal_metric(x, prob, spec)
     if not spec.has_control or spec.consistent:
         return None
     f = control_at_nodes(x, prob, spec)
@@ -243,6 +260,22 @@ def nodal_metric(x, prob: Problem, spec: Spec):
                        x.shape[0], scale=spec.scale)                 # (n, d, d)
     gs = jnp.mean(g[prob.metric_nodes], axis=1)                      # (S, d, d)
     return jnp.moveaxis(gs, 0, -1)
+
+
+def _surface_nodal_metric(x, prob: Problem, spec: Spec):
+    from .surfaces import metric as sm
+    n = x.shape[0]
+    G = M = None
+    if spec.surface_nodal:
+        G = sm.per_simplex(sm.nodal(prob.surface, x, prob.deriv_nodes, prob.deriv_owners, n),
+                           prob.metric_nodes)
+    if spec.has_control and not spec.consistent:
+        f = control_at_nodes(x, prob, spec)
+        f = f * scale_factors(prob.surface.xyz(x), f, spec.scale)
+        g = control_metric(x, f, prob.c, prob.deriv_nodes, prob.deriv_owners, n,
+                           scale=False, identity=False)
+        M = sm.per_simplex(g, prob.metric_nodes)
+    return sm.SurfaceMetric(G, M)
 
 
 def _vertices(x, prob):
@@ -273,11 +306,13 @@ def _context(x, prob, metric):
     cinv = None if prob.cinv is None else small.as_lists(_entry_major(prob.cinv))
     # the metric is an input, computed at the start of a step (frozen, 5.3.3):
     # derivatives with respect to x never see it
-    gbar = None if metric is None else small.as_lists(metric)
+    if metric is None or hasattr(metric, "G"):    # a SurfaceMetric: see _surface_gbar
+        return cinv, metric
+    gbar = small.as_lists(metric)
     return cinv, gbar
 
 
-def _pointwise_metric(X, prob: Problem, spec: Spec):
+def _pointwise_metric(X, prob: Problem, spec: Spec, identity=True):
     """Consistent metric gbar(x) = I + sum_i (c_i s_i)^2 grad f_i grad f_i^T.
 
     grad f_i is the exact gradient of the analytic control (autodiff) at the
@@ -300,14 +335,37 @@ def _pointwise_metric(X, prob: Problem, spec: Spec):
 
         q = prob.c.shape[0]
         grads = [jax.grad(lambda P, i=i: jnp.sum(f(P)[:, i]))(P) for i in range(q)]
-        g = graph_metric([[gr[:, a] for a in range(d)] for gr in grads], c2)
+        g = graph_metric([[gr[:, a] for a in range(d)] for gr in grads], c2, identity)
         acc = g if acc is None else [[acc[a][b] + g[a][b] for b in range(d)] for a in range(d)]
     n_v = len(verts)
     return acc if n_v == 1 else [[acc[a][b] / n_v for b in range(d)] for a in range(d)]
 
 
 def _gbar(X, prob, spec, gbar):
+    if prob.surface is not None:
+        return _surface_gbar(X, prob, spec, gbar)
     return _pointwise_metric(X, prob, spec) if spec.consistent else gbar
+
+
+def _surface_gbar(X, prob, spec, frozen):
+    """g^{ru} (+ the control part) of a surface (6.3, 6.7), with its det bound."""
+    from .surfaces import metric as sm
+    if spec.surface_nodal:
+        G = sm.lists(frozen.G)
+    else:      # exact: at the corner node (quads) or averaged over the vertices
+        d = len(X[0])
+        verts = range(1) if prob.metric_nodes.shape[1] == 1 else range(d + 1)
+        acc = None
+        for v in verts:
+            g = sm.exact(prob.surface, jnp.stack(X[v], axis=1))
+            acc = g if acc is None else [[acc[a][b] + g[a][b] for b in range(d)]
+                                         for a in range(d)]
+        G = [[e / len(verts) for e in row] for row in acc]
+    M = None
+    if spec.has_control:
+        M = (_pointwise_metric(X, prob, spec, identity=False) if spec.consistent
+             else sm.lists(frozen.M))
+    return sm.compose(G, M)
 
 
 def simplex_energies(x, prob: Problem, spec: Spec, metric=None, mode="barrier", eps=0.0):

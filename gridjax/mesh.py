@@ -342,6 +342,8 @@ class Mesh:
 
     def __init_subclass__(cls, **kw):
         super().__init_subclass__(**kw)
+        if getattr(cls, "_pytree", False):    # the class registers itself (SurfaceMesh)
+            return
         jax.tree_util.register_pytree_node(cls, _flatten_mesh,
                                            lambda aux, ch: _unflatten_mesh(cls, aux, ch))
 

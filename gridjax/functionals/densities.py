@@ -51,7 +51,10 @@ def _sqrt_det(gbar):
     if gbar is None:
         return 1.0
     d = len(gbar)
-    lower = small.trace(gbar) - (d - 1)
+    # a surface metric carries its own bound (gridjax.surfaces.metric.compose)
+    lower = getattr(gbar, "lower", None)
+    if lower is None:
+        lower = small.trace(gbar) - (d - 1)
     return jnp.sqrt(jnp.maximum(small.det(gbar), lower))
 
 
@@ -67,7 +70,9 @@ def entrywise(density):
 
 
 def _lists(J, gbar):
-    return small.as_lists(J), None if gbar is None else small.as_lists(gbar)
+    if gbar is None or hasattr(gbar, "lower"):    # keep a surface metric's det bound
+        return small.as_lists(J), gbar
+    return small.as_lists(J), small.as_lists(gbar)
 
 
 @entrywise

@@ -67,7 +67,7 @@ def scale_control(x, f):
     return f * scale_factors(x, f)
 
 
-def graph_metric(grads, c2):
+def graph_metric(grads, c2, identity=True):
     """gbar = I + sum_i c2_i grad f_i grad f_i^T, the metric of the graph surface
     (x, c_1 f_1, c_2 f_2, ...) (5.19, 9.5) -- the one place it is written.
 
@@ -75,19 +75,20 @@ def graph_metric(grads, c2):
     of any shape: per node, per simplex); ``c2`` (q,) the squared factors
     (times the 9.5 scale).  Returns nested lists ``g[a][b]`` of that shape.
     Used by the frozen metric (nodal derivatives of 5.3.4, :func:`control_metric`)
-    and by the consistent one (exact gradients, ``assemble``).
+    and by the consistent one (exact gradients, ``assemble``).  ``identity=False``
+    leaves out I: the control's part of a surface metric (6.3, 6.7).
     """
     d = len(grads[0])
-    return [[sum(c2[i] * grads[i][a] * grads[i][b] for i in range(len(grads))) + (a == b)
-             for b in range(d)] for a in range(d)]
+    return [[sum(c2[i] * grads[i][a] * grads[i][b] for i in range(len(grads)))
+             + (identity and a == b) for b in range(d)] for a in range(d)]
 
 
-def control_metric(x, f, c, nodes, owners, n_nodes, scale=True):
+def control_metric(x, f, c, nodes, owners, n_nodes, scale=True, identity=True):
     """Nodal frozen metric (:func:`graph_metric` of the 5.3.4 nodal gradients): (n, d, d)."""
     if scale:
         f = scale_control(x, f)
     grad = nodal_gradient(x, f, nodes, owners, n_nodes)        # (n, q, d)
     q, d = grad.shape[1], grad.shape[2]
     c2 = jnp.broadcast_to(jnp.asarray(c, x.dtype) ** 2, (q,))
-    g = graph_metric([[grad[:, i, a] for a in range(d)] for i in range(q)], c2)
+    g = graph_metric([[grad[:, i, a] for a in range(d)] for i in range(q)], c2, identity)
     return jnp.stack([jnp.stack(row, axis=-1) for row in g], axis=-2)

@@ -118,18 +118,27 @@ def _backward(start, functional, x, conv, g, *, symmetric):
     mov = start.movable[:, None]
 
     def G(pts, th):
-        prob, spec = asm.build(start.with_points(pts), th)
+        prob, spec = asm.build(_with(start, pts, th[1]), th[0])
         return fixed_point_residual(jnp.where(mov, x, pts), prob, spec)
 
+    theta = (functional, getattr(start, "surface", None))
     prob, spec = asm.build(start, functional)
     lam, rel = _adjoint_solve(x, prob, spec, g, symmetric)
-    _, vjp = jax.vjp(G, start.points, functional)
+    _, vjp = jax.vjp(G, start.points, theta)
     pbar, thbar = vjp(-lam)
     ok = conv & (rel < ADJOINT_RTOL)
     nan = jnp.where(ok, 1.0, jnp.nan)
     pbar = (pbar + jnp.where(mov, 0.0, g)) * nan
     thbar = jax.tree_util.tree_map(lambda a: a * nan, thbar)
     return pbar, thbar, ok, rel
+
+
+def _with(mesh, points, surface):
+    """``mesh`` with new points and (on a SurfaceMesh) a new surface: the
+    surface's parameters are differentiated like the functional's numbers."""
+    if surface is not None:
+        mesh = mesh.with_surface(surface)
+    return mesh.with_points(points)
 
 
 def _snapped(bspec, bdata, points):
@@ -225,11 +234,18 @@ def optimize_differentiable(mesh, functional, solver, *, run, run_traced, tol, m
     sliding = not (boundary is None or (isinstance(boundary, str) and boundary == "fixed"))
     t0 = time.perf_counter()
     info = {}
-    symmetric = functional.control is None or functional.metric == "consistent"
+    surface = getattr(mesh, "surface", None)
+    # one fixed energy (Hessian symmetric) unless a frozen metric moves with x
+    symmetric = ((functional.control is None or functional.metric == "consistent")
+                 and not (surface is not None and surface.metric == "nodal"))
+    if sliding and is_traced(surface):
+        raise GridError("gradients with respect to a surface's parameters with a sliding "
+                        "boundary are not supported: use boundary='fixed'")
 
     def forward(points, theta):
-        m = mesh.with_points(points)
-        if not is_traced(points, theta):
+        theta, surf = theta
+        m = _with(mesh, points, surf)
+        if not is_traced(points, theta, surf):
             res = run(m, theta)
             info["result"] = res
             return (jnp.asarray(res.mesh.points), jnp.asarray(res.converged),
@@ -254,12 +270,13 @@ def optimize_differentiable(mesh, functional, solver, *, run, run_traced, tol, m
 
     def bwd(res, cts):
         g = cts[0]
-        x, points, theta, conv = res
+        x, points, (theta, surf), conv = res
         if sliding:
             pbar, thbar, ok, rel = _sliding_backward(mesh.with_points(points), theta,
                                                      boundary, x, conv, g)
+            thbar = (thbar, jax.tree_util.tree_map(jnp.zeros_like, surf))
         else:
-            pbar, thbar, ok, rel = _backward(mesh.with_points(points), theta, x, conv, g,
+            pbar, thbar, ok, rel = _backward(_with(mesh, points, surf), theta, x, conv, g,
                                              symmetric=symmetric)
         if not is_traced(ok) and not bool(ok):
             warnings.warn("gradient through gj.optimize is NaN: " + (
@@ -269,7 +286,7 @@ def optimize_differentiable(mesh, functional, solver, *, run, run_traced, tol, m
         return pbar, thbar
 
     solve.defvjp(fwd, bwd)
-    x, conv, it = solve(mesh.points, functional)
+    x, conv, it = solve(mesh.points, (functional, surface))
     out = mesh.with_points(x)
     prob, spec = asm.build(out, functional)
     energy = asm.energy(x, prob, spec, asm.nodal_metric(x, prob, spec))

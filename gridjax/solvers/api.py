@@ -128,7 +128,7 @@ def run_optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
     if unknown and not any(p.kind is p.VAR_KEYWORD for p in params.values()):
         raise GridError(f"solver {solver!r} has no option {unknown[0]!r}; its options: "
                         + ", ".join(k for k in params if k not in ("mesh", "functional")))
-    if adjoint.is_traced(mesh.points, functional):
+    if adjoint.is_traced(mesh.points, functional, getattr(mesh, "surface", None)):
         # jax.grad / jax.jit / jax.vmap: the implicit adjoint (gridjax.solvers.adjoint)
         def concrete(m, fn):
             return run(m, fn, tol=tol, max_iter=max_iter, **options)

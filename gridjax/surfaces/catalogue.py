@@ -1,0 +1,248 @@
+"""Ready-made surfaces and curves, and start grids on them (chapter 6).
+
+Surfaces (each a function returning a :class:`~gridjax.surfaces.Surface`
+with its parameter rectangle ``uv``): :func:`plane`, :func:`cylinder`,
+:func:`sphere_octant`, :func:`torus`, :func:`saddle`, :func:`bump`; tabulated
+ones in :mod:`gridjax.surfaces.interpolate` (a height field, a structured
+patch of points).  Curves: :func:`ellipse`, :func:`graph_curve` (e.g. y =
+tanh(50 x)), :func:`semicircle` (the curve of 6.4).
+
+Start grids: :func:`structured` (a parameter rectangle, boundary nodes equally
+spaced in arc length *on the surface*), :func:`on` (any planar mesh of the
+parameter plane, e.g. from ``gj.domains``), :func:`octant_grid` (three quad
+blocks on the sphere octant, whose parameter domain is a triangle).
+"""
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..errors import ShapeError
+from ..mesh import QuadMesh, _check_shape
+from .mesh import CurveMesh, SurfaceMesh
+from .surface import Curve, Surface
+
+
+def _stack(*c):
+    return jnp.stack(jnp.broadcast_arrays(*c), axis=-1)
+
+
+# -- surfaces -----------------------------------------------------------------
+def plane(origin=(0.0, 0.0, 0.0), e1=(1.0, 0.0, 0.0), e2=(0.0, 1.0, 0.0),
+          uv=((0.0, 1.0), (0.0, 1.0))) -> Surface:
+    """r(u, v) = origin + u e1 + v e2 (metric constant: the planar functional)."""
+    o, a, b = (jnp.asarray(v, jnp.float64) for v in (origin, e1, e2))
+    return Surface(lambda p: o + p[..., :1] * a + p[..., 1:2] * b, name="plane", uv=uv)
+
+
+def cylinder(radius=1.0, angle=np.pi / 2, height=1.0) -> Surface:
+    """A cylinder sector r = (R cos u, R sin u, v), u in [0, angle], v in [0, height]:
+    developable (isometric to the rectangle [0, R angle] x [0, height])."""
+    def r(p, q):
+        return _stack(q["R"] * jnp.cos(p[..., 0]), q["R"] * jnp.sin(p[..., 0]), p[..., 1])
+    return Surface(r, params={"R": jnp.float64(radius)}, name="cylinder",
+                   uv=((0.0, float(angle)), (0.0, float(height))))
+
+
+def sphere_octant(radius=1.0) -> Surface:
+    """The octant x, y, z >= 0 of the sphere |r| = R as the central projection of
+    the triangle u, v >= 0, u + v <= 1 (p = (u, v, 1 - u - v), r = R p / |p|):
+    smooth and regular up to the corners (a longitude-latitude patch would be
+    singular at the pole).  Grid it with :func:`octant_grid`."""
+    def r(p, q):
+        P = _stack(p[..., 0], p[..., 1], 1.0 - p[..., 0] - p[..., 1])
+        return q["R"] * P / jnp.sqrt(jnp.sum(P * P, axis=-1, keepdims=True))
+    return Surface(r, params={"R": jnp.float64(radius)}, name="sphere octant")
+
+
+def torus(major=2.0, minor=1.0, uv=((0.0, np.pi / 2), (0.0, np.pi))) -> Surface:
+    """Torus patch r = ((a + b cos v) cos u, (a + b cos v) sin u, b sin v): positive
+    Gaussian curvature outside (v < pi/2), negative inside."""
+    def r(p, q):
+        w = q["a"] + q["b"] * jnp.cos(p[..., 1])
+        return _stack(w * jnp.cos(p[..., 0]), w * jnp.sin(p[..., 0]), q["b"] * jnp.sin(p[..., 1]))
+    return Surface(r, params={"a": jnp.float64(major), "b": jnp.float64(minor)},
+                   name="torus", uv=uv)
+
+
+def saddle(uv=((-1.0, 1.0), (-1.0, 1.0))) -> Surface:
+    """The hyperbolic paraboloid z = u^2 - v^2 over (u, v)."""
+    return Surface(lambda p: _stack(p[..., 0], p[..., 1], p[..., 0] ** 2 - p[..., 1] ** 2),
+                   name="saddle", uv=uv)
+
+
+def bump(height=0.5, width=0.3, uv=((-1.0, 1.0), (-1.0, 1.0))) -> Surface:
+    """A Gaussian bump z = A exp(-(u^2 + v^2) / sigma^2); A = ``params["A"]`` and
+    sigma = ``params["sigma"]`` are data (differentiable)."""
+    def r(p, q):
+        z = q["A"] * jnp.exp(-(p[..., 0] ** 2 + p[..., 1] ** 2) / q["sigma"] ** 2)
+        return _stack(p[..., 0], p[..., 1], z)
+    return Surface(r, params={"A": jnp.float64(height), "sigma": jnp.float64(width)},
+                   name="bump", uv=uv)
+
+
+# -- curves -------------------------------------------------------------------
+def ellipse(a=1.0, b=0.1, t=(0.0, np.pi)) -> Curve:
+    """r(t) = (a cos t, b sin t); curvature a b / (a^2 sin^2 t + b^2 cos^2 t)^{3/2}."""
+    def r(p, q):
+        return _stack(q["a"] * jnp.cos(p[..., 0]), q["b"] * jnp.sin(p[..., 0]))
+    return Curve(r, params={"a": jnp.float64(a), "b": jnp.float64(b)}, name="ellipse",
+                 uv=(tuple(map(float, t)),))
+
+
+def graph_curve(f, t=(-1.0, 1.0), name="graph") -> Curve:
+    """The plane curve y = f(x), r(t) = (t, f(t)) (e.g. f = tanh(50 t))."""
+    return Curve(lambda p: _stack(p[..., 0], f(p[..., 0])), name=name,
+                 uv=(tuple(map(float, t)),))
+
+
+def semicircle() -> Curve:
+    """The curve of 6.4: (x - 1/2)^2 + y^2 = 1/4, y >= 0, as r(t) = (t, sqrt(t (1 - t)))
+    (the book's parametrisation by x; singular slope at the ends)."""
+    return Curve(lambda p: _stack(p[..., 0], jnp.sqrt(p[..., 0] * (1.0 - p[..., 0]))),
+                 name="semicircle", uv=((0.0, 1.0),))
+
+
+# -- arc length -----------------------------------------------------------------
+_GAUSS = np.polynomial.legendre.leggauss(6)
+
+
+def arc_length_nodes(speed, t0, t1, n, samples=2048):
+    """Parameters t_0 = t0 < ... < t_{n-1} = t1 equally spaced in the arc length
+    s(t) = int |r'(t)| dt (``speed(t)`` = |r'(t)|, vectorised): cumulative
+    6-point Gauss quadrature on ``samples`` intervals, inverted by interpolation
+    and two Newton steps (s' = |r'|), so the spacing is equal to ~1e-12."""
+    x, w = _GAUSS
+    edges = np.linspace(t0, t1, samples + 1)
+    h = np.diff(edges)
+    mid = 0.5 * (edges[1:] + edges[:-1])
+    q = mid[:, None] + 0.5 * h[:, None] * x[None]
+    seg = 0.5 * h * (np.asarray(speed(q.ravel())).reshape(q.shape) @ w)
+    S = np.concatenate([[0.0], np.cumsum(seg)])
+    target = np.linspace(0.0, S[-1], n)
+    t = np.interp(target, S, edges)
+    for _ in range(2):
+        k = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, samples - 1)
+        a = edges[k]
+        qq = 0.5 * (a + t)[:, None] + 0.5 * (t - a)[:, None] * x[None]
+        s = S[k] + 0.5 * (t - a) * (np.asarray(speed(qq.ravel())).reshape(qq.shape) @ w)
+        t = t - (s - target) / np.asarray(speed(t))
+    t[0], t[-1] = t0, t1
+    return t
+
+
+def _side_speed(surface, fixed_value, axis):
+    """|dr/dt| along the side where parameter ``1 - axis`` equals ``fixed_value``."""
+    def speed(t):
+        t = jnp.asarray(t, jnp.float64)
+        p = jnp.stack([t, jnp.full_like(t, fixed_value)] if axis == 0
+                      else [jnp.full_like(t, fixed_value), t], axis=-1)
+        T = surface.tangents(p)[..., axis]
+        return np.asarray(jnp.sqrt(jnp.sum(T * T, axis=-1)))
+    return speed
+
+
+def _rectangle(surface, uv):
+    uv = surface.uv if uv is None else uv
+    if uv is None:
+        raise ShapeError(f"surface {surface.name!r} has no parameter rectangle: pass "
+                         "uv=((u0, u1), (v0, v1))")
+    try:
+        (u0, u1), (v0, v1) = uv
+        u0, u1, v0, v1 = map(float, (u0, u1, v0, v1))
+    except (TypeError, ValueError):
+        raise ShapeError(f"uv must be ((u0, u1), (v0, v1)), got {uv!r}") from None
+    if not (u1 > u0 and v1 > v0):
+        raise ShapeError(f"the parameter rectangle needs u1 > u0 and v1 > v0, got {uv!r}")
+    return u0, u1, v0, v1
+
+
+def structured(surface: Surface, shape=(33, 33), uv=None, *, fixed=None):
+    """The start grid on a parameter rectangle: a :class:`SurfaceMesh` (quads).
+
+    The boundary nodes are equally spaced in arc length on the surface along
+    each side; the interior is the Coons patch (transfinite interpolation) of
+    those boundary parameters in the (u, v) plane.  ``uv`` defaults to the
+    surface's own rectangle.  On a :class:`~gridjax.surfaces.Curve`, ``shape``
+    is the number of nodes and the grid is equally spaced in arc length.
+    """
+    from ..domains.transfinite import coons
+    if isinstance(surface, Curve):
+        n = int(shape[0] if np.ndim(shape) else shape)
+        if n < 2:
+            raise ShapeError(f"a curve grid needs at least 2 nodes, got {n}")
+        uv = surface.uv if uv is None else uv
+        (t0, t1), = uv
+        t = arc_length_nodes(_curve_speed(surface), float(t0), float(t1), n)
+        cells = np.stack([np.arange(n - 1), np.arange(1, n)], 1)
+        return CurveMesh(surface, t[:, None], cells, fixed=fixed)
+    if not isinstance(surface, Surface):
+        raise ShapeError(f"structured() needs a gridjax.surfaces.Surface, got "
+                         f"{type(surface).__name__}")
+    istar, jstar = _check_shape(shape)
+    u0, u1, v0, v1 = _rectangle(surface, uv)
+    ub = arc_length_nodes(_side_speed(surface, v0, 0), u0, u1, istar)
+    ut = arc_length_nodes(_side_speed(surface, v1, 0), u0, u1, istar)
+    vl = arc_length_nodes(_side_speed(surface, u0, 1), v0, v1, jstar)
+    vr = arc_length_nodes(_side_speed(surface, u1, 1), v0, v1, jstar)
+    bottom = np.stack([ub, np.full(istar, v0)], 1)
+    top = np.stack([ut, np.full(istar, v1)], 1)
+    left = np.stack([np.full(jstar, u0), vl], 1)
+    right = np.stack([np.full(jstar, u1), vr], 1)
+    grid = coons(bottom, right, top, left)
+    m = QuadMesh.structured(grid, fixed=fixed)
+    return SurfaceMesh(surface, m.points, m.cells, fixed=m.fixed, shape=m.shape,
+                       reorient=False)
+
+
+def on(surface: Surface, mesh, fixed=None):
+    """A :class:`SurfaceMesh` from a planar mesh of the parameter plane (its points
+    are the (u, v) of the nodes), e.g. ``on(bump(), gj.domains.structured("swan"))``."""
+    fixed = mesh.fixed if fixed is None else fixed
+    return SurfaceMesh(surface, mesh.points, mesh.cells, fixed=fixed, shape=mesh.shape)
+
+
+def octant_grid(surface: Surface | None = None, n: int = 9):
+    """A quad grid of the parameter triangle u, v >= 0, u + v <= 1 of
+    :func:`sphere_octant`: three n x n blocks (corner, two edge midpoints and the
+    centroid), so every cell is a convex quad of the (u, v) plane; the corners
+    of the octant are valence-1 nodes and the centroid a valence-3 node."""
+    from ..mesh import structured_cells
+    surface = sphere_octant() if surface is None else surface
+    n = int(n)
+    if n < 2:
+        raise ShapeError(f"octant_grid needs n >= 2, got {n}")
+    A, B, C = np.array([1.0, 0.0]), np.array([0.0, 1.0]), np.array([0.0, 0.0])
+    G = (A + B + C) / 3
+    s = np.linspace(0.0, 1.0, n)
+    pts, cells = [], []
+    for P, Q, R in ((A, B, C), (B, C, A), (C, A, B)):
+        # block with corners P, mid(PQ), G, mid(RP), counter-clockwise
+        c00, c10, c11, c01 = P, 0.5 * (P + Q), G, 0.5 * (R + P)
+        U, V = s[:, None, None], s[None, :, None]
+        grid = ((1 - U) * (1 - V) * c00 + U * (1 - V) * c10 + U * V * c11 + (1 - U) * V * c01)
+        base = sum(len(p) for p in pts)
+        pts.append(grid.transpose(1, 0, 2).reshape(-1, 2))
+        cells.append(structured_cells((n, n)) + base)
+    pts, cells = np.concatenate(pts), np.concatenate(cells)
+    # merge the nodes the blocks share (equal up to rounding)
+    key = np.round(pts * (4 * (n - 1)) * 1e6).astype(np.int64)
+    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    pts = pts[first[order]]
+    cells = rank[inv.ravel()][cells]
+    # orient counter-clockwise in (u, v) (the blocks alternate)
+    v = pts[cells] - pts[cells][:, :1]
+    area = 0.5 * (v[..., 0] * np.roll(v[..., 1], -1, 1) - np.roll(v[..., 0], -1, 1) * v[..., 1]).sum(1)
+    cells = np.where(area[:, None] < 0, cells[:, ::-1], cells)
+    return SurfaceMesh(surface, pts, cells)
+
+
+def _curve_speed(curve):
+    """|r'(t)| of a curve, vectorised over t."""
+    def speed(t):
+        T = curve.tangents(jnp.asarray(t, jnp.float64)[..., None])[..., 0]
+        return np.asarray(jnp.sqrt(jnp.sum(T * T, axis=-1)))
+    return speed
