@@ -50,6 +50,26 @@ Rules for data:
 2D meshes are written with z = 0 (except XDMF, which stores XY) and read back as
 (n, 2) points when every z is 0.
 
+Grids on surfaces (:class:`~gridjax.surfaces.SurfaceMesh`): the points written
+are the nodes in space, ``mesh.xyz`` (n, 3), and the parameters of the nodes
+are added as the float64 point data ``u`` and ``v`` (``u``, ``v`` and ``xyz``
+are reserved names for a SurfaceMesh; in OBJ, which has no point data, they are the texture
+coordinates ``vt``).  ``write(..., quality=True)`` adds, besides ``J_min`` and
+``folded`` (in the (u, v) plane, where the solvers test folds), the measures
+of :mod:`gridjax.quality` taken on the surface (``min_angle``, ``shape``, ...)
+and the cell ``area`` in space.  The surface r itself is code and is not
+stored.  :func:`read` of such a file (3D points with some z != 0 and ``u``,
+``v`` point data) gives the mesh of the parameter plane: a
+:class:`~gridjax.QuadMesh` / :class:`~gridjax.TriMesh` with the (u, v) of the
+nodes as its points (``fixed`` and the structured ``shape`` restored as for a
+planar mesh), the points in space coming back as the point data ``xyz`` (n, 3)
+(``return_data=True``) and ``u``, ``v`` removed from the data.  Pass
+``surface=`` (the same :class:`~gridjax.surfaces.Surface`) to get a
+SurfaceMesh back; :func:`read` then warns when the stored points are not r at
+the stored parameters.  A file whose points all have z = 0 reads as a planar
+mesh of its x, y (``u``, ``v`` are then ordinary point data) unless
+``surface=`` is given.
+
 Writes are atomic: the file is written into a temporary directory next to the
 target and moved onto it with :func:`os.replace`, so an interrupted or failing
 write leaves the old file (or no file) in place, never a partial one, and no
@@ -89,6 +109,8 @@ __all__ = ["write", "read", "to_meshio", "from_meshio", "standard_cell_data",
 
 
 _RESERVED = ("fixed", "i", "j")
+#: point data names also reserved for a SurfaceMesh: the parameters of the nodes
+_SURFACE_RESERVED = ("u", "v", "xyz")
 _MESH_TYPES = {"quad": QuadMesh, "triangle": TriMesh, "tetra": TetMesh, "mixed": MixedMesh}
 _DIM = {"vertex": 0, "line": 1, "line3": 1, "triangle": 2, "triangle6": 2,
         "triangle7": 2, "quad": 2, "quad8": 2, "quad9": 2, "polygon": 2,
@@ -201,6 +223,31 @@ def _check_data(data, n, what):
     return out
 
 
+def _is_surface(mesh) -> bool:
+    from .surfaces.mesh import SurfaceMesh
+    return isinstance(mesh, SurfaceMesh)
+
+
+def _surface_cell_data(mesh) -> dict:
+    """``write(..., quality=True)`` of a SurfaceMesh: the quality measures on the
+    surface (:func:`gridjax.quality.measures`) and the cell ``area`` in space."""
+    from . import quality
+    out = quality.measures(mesh)
+    out["area"] = np.asarray(quality.cell_areas(mesh), dtype=np.float64)
+    return out
+
+
+def _points_to_write(mesh):
+    """The points of the file: the nodes in space (n, 3) for a SurfaceMesh (a
+    curve lifted to R^2 padded to 3), else the mesh's points."""
+    if _is_surface(mesh):
+        xyz = np.asarray(mesh.xyz, dtype=np.float64)
+        if xyz.shape[1] < 3:
+            xyz = np.concatenate([xyz, np.zeros((xyz.shape[0], 3 - xyz.shape[1]))], axis=1)
+        return xyz
+    return np.array(mesh.points)
+
+
 def standard_cell_data(mesh: Mesh) -> dict:
     """Per-cell quality fields: ``{"J_min": ..., "folded": ...}``.
 
@@ -294,11 +341,20 @@ def _atomic(path, fmt, write_into):
 
 
 def _user_data(mesh, point_data, cell_data, quality):
-    """The user's point and cell data, checked, plus :func:`standard_cell_data`."""
+    """The user's point and cell data, checked, plus :func:`standard_cell_data`
+    (and, for a SurfaceMesh, the measures of :func:`_surface_cell_data`)."""
     pdata = _check_data(point_data, mesh.n_nodes, "point data")
     cdata = _check_data(cell_data, mesh.n_cells, "cell data")
+    if _is_surface(mesh):
+        for name in _SURFACE_RESERVED:
+            if name in pdata:
+                raise ShapeError(f"point data name {name!r} is reserved by gridjax.io for "
+                                 "the parameters of a SurfaceMesh's nodes")
     if quality:
-        for name, a in standard_cell_data(mesh).items():
+        std = standard_cell_data(mesh)
+        if _is_surface(mesh):
+            std.update(_surface_cell_data(mesh))
+        for name, a in std.items():
             if name in cdata:
                 raise ShapeError(f"cell data {name!r} is also written by quality=True; "
                                  "rename it or drop quality=True")
@@ -307,8 +363,12 @@ def _user_data(mesh, point_data, cell_data, quality):
 
 
 def _bookkeeping(mesh, pdata):
-    """The reserved point data: ``fixed`` (int8) and, structured, ``i``, ``j``."""
+    """The reserved point data: ``fixed`` (int8), structured ``i``, ``j`` and, for a
+    SurfaceMesh, the parameters ``u``, ``v`` (float64)."""
     pdata["fixed"] = mesh.fixed.astype(np.int8)
+    if _is_surface(mesh):
+        uv = np.asarray(mesh.points, dtype=np.float64)
+        pdata["u"], pdata["v"] = uv[:, 0].copy(), uv[:, 1].copy()
     if mesh.shape is not None:
         istar, jstar = mesh.shape
         i, j = np.meshgrid(np.arange(1, istar + 1), np.arange(1, jstar + 1), indexing="xy")
@@ -328,7 +388,8 @@ def _meshio_mesh(meshio, mesh, pts, pdata, cdata):
 
 
 def to_meshio(mesh: Mesh, point_data=None, cell_data=None, *, quality=False):
-    """The mesh as a ``meshio.Mesh`` in memory (points (n, d) as they are, one
+    """The mesh as a ``meshio.Mesh`` in memory (points (n, d) as they are -- a
+    SurfaceMesh: the nodes in space with point data ``u``, ``v`` --, one
     cell block per type, point data ``fixed`` / ``i`` / ``j`` as :func:`write`
     stores them, the user's data, ``quality=True``: ``J_min`` and ``folded``).
     :func:`from_meshio` gives the mesh and data back."""
@@ -339,7 +400,7 @@ def to_meshio(mesh: Mesh, point_data=None, cell_data=None, *, quality=False):
         raise UnsupportedMeshError(f"cannot convert cell type {mesh.cell_type!r}")
     pdata, cdata = _user_data(mesh, point_data, cell_data, quality)
     _bookkeeping(mesh, pdata)
-    return _meshio_mesh(meshio, mesh, np.array(mesh.points), pdata, cdata)
+    return _meshio_mesh(meshio, mesh, _points_to_write(mesh), pdata, cdata)
 
 
 def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None,
@@ -358,7 +419,10 @@ def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None
         a :class:`~gridjax.QuadMesh`, :class:`~gridjax.TriMesh`,
         :class:`~gridjax.TetMesh` or :class:`~gridjax.MixedMesh`; cells are
         written as meshio ``quad``, ``triangle`` or ``tetra`` blocks (a mixed
-        mesh: a quad block, then a triangle block).
+        mesh: a quad block, then a triangle block).  A
+        :class:`~gridjax.surfaces.SurfaceMesh` is written in space: points
+        ``mesh.xyz``, the parameters as point data ``u``, ``v`` (OBJ: texture
+        coordinates); see the module docstring for what :func:`read` gives back.
     point_data, cell_data:
         dicts of arrays with one row per node / per cell, shape (n,) or (n, k),
         integer, float or bool (stored as int8).  The names ``fixed``, ``i``
@@ -367,7 +431,9 @@ def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None
         ``None``: binary VTU/VTK (VTU zlib-compressed), ASCII Gmsh, HDF5 XDMF;
         ``True`` / ``False`` choose.  OBJ is ASCII only; XDMF is HDF5 only.
     quality:
-        also write :func:`standard_cell_data` (``J_min`` and ``folded`` per cell).
+        also write :func:`standard_cell_data` (``J_min`` and ``folded`` per cell);
+        for a SurfaceMesh also every measure of :func:`gridjax.quality.measures`
+        on the surface and the cell ``area`` in space.
 
     The file is replaced atomically (module docstring); an existing file is
     untouched if writing fails.  Raises :class:`ShapeError` for bad data,
@@ -397,7 +463,8 @@ def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None
                 f"({', '.join(list(pdata) + list(cdata))}); use .vtu, .msh or .xdmf")
         if binary:
             raise UnsupportedMeshError(f"{spath}: OBJ files are ASCII only")
-        default = type(mesh)(mesh.points, mesh.cells, reorient=False).fixed
+        plain = mesh.planar() if _is_surface(mesh) else mesh
+        default = type(plain)(plain.points, plain.cells, reorient=False).fixed
         if not np.array_equal(default, mesh.fixed):
             warnings.warn(f"{spath}: OBJ cannot store the fixed mask; read() will fix "
                           "the boundary nodes instead", stacklevel=2)
@@ -412,11 +479,13 @@ def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None
     if binary is None and fam == "gmsh":
         binary = False
 
-    pts = mesh.points
+    pts = _points_to_write(mesh)
     if pts.shape[1] == 2 and fam != "xdmf":
         pts = np.concatenate([pts, np.zeros((pts.shape[0], 1))], axis=1)
     if fam != "obj":
         _bookkeeping(mesh, pdata)
+    elif _is_surface(mesh):           # OBJ: the parameters as texture coordinates
+        pdata["obj:vt"] = np.asarray(mesh.points, dtype=np.float64)
     if fam in ("vtk", "gmsh") and mesh.dim == 2:
         for what, d in (("point data", pdata), ("cell data", cdata)):
             for name, a in d.items():
@@ -628,7 +697,7 @@ def _gmsh22_cell_data_fix(fam):
 
 
 def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=None,
-         sliding_groups=None):
+         sliding_groups=None, surface=None):
     """Read a mesh written by :func:`write` or by any tool meshio understands.
 
     Lower-dimensional cell blocks (Gmsh boundary lines and vertices, boundary
@@ -673,6 +742,15 @@ def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=
         also return the remaining point and cell data as dicts of arrays
         (``(mesh, point_data, cell_data)``), with meshio bookkeeping fields
         (``gmsh:*``, ``obj:*``) removed.
+    surface:
+        a :class:`~gridjax.surfaces.Surface`: return a
+        :class:`~gridjax.surfaces.SurfaceMesh` on it, whose parameters are the
+        file's ``u``, ``v`` point data (OBJ: texture coordinates), or the points
+        of a planar file.  Without it, a file written from a SurfaceMesh (3D
+        points, some z != 0, with ``u``, ``v``) reads as the planar mesh of the
+        parameters, its points in space in the point data ``xyz`` (module
+        docstring): the surface r is code, a file cannot hold it.  With
+        ``surface=`` the points in space are ``mesh.xyz`` (no ``xyz`` data).
 
     Raises
     ------
@@ -682,7 +760,8 @@ def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=
         for a file meshio cannot parse (corrupt, truncated, not a mesh, an
         unknown extension, a directory) or whose data have the wrong length;
     UnsupportedMeshError
-        for mixed or unsupported cells or 2D cells with non-zero z;
+        for mixed or unsupported cells or 2D cells with non-zero z and no
+        ``u``, ``v`` point data;
     EmptyMeshError
         for a file without points or cells;
     NonFiniteError, CellIndexError, ...
@@ -721,23 +800,76 @@ def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=
         raise MeshFileError(f"{path}: truncated or corrupt mesh file ({said})")
     if fam == "vtk":
         _check_vtk_counts(path, m)
-    return _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data)
+    return _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data,
+                        surface)
 
 
-def from_meshio(m, *, fixed=None, return_data=False, fixed_groups=None, sliding_groups=None):
+def from_meshio(m, *, fixed=None, return_data=False, fixed_groups=None, sliding_groups=None,
+                surface=None):
     """A gridjax mesh from a ``meshio.Mesh`` in memory, with the rules and options
     of :func:`read` (``fixed`` point data, structured order, Gmsh physical groups
-    in ``m.field_data``/``gmsh:physical``, lower-dimensional blocks ignored)."""
+    in ``m.field_data``/``gmsh:physical``, lower-dimensional blocks ignored; the
+    parameters ``u``, ``v`` of a grid on a surface and ``surface=``)."""
     meshio = _meshio()
     if not isinstance(m, meshio.Mesh):
         raise ShapeError(f"from_meshio expects a meshio.Mesh, got {type(m).__name__}")
     if fixed is not None and fixed_groups is not None:
         raise GridError("from_meshio: give fixed or fixed_groups, not both")
     return _from_meshio(m, "meshio.Mesh", None, fixed, fixed_groups, sliding_groups,
-                        return_data)
+                        return_data, surface)
 
 
-def _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data):
+def _surface_parameters(m, pts, force):
+    """The (n, 2) parameters of a file written from a SurfaceMesh -- point data
+    ``u``, ``v``, or OBJ texture coordinates ``obj:vt`` -- and the point data
+    names they came from; None when the file is planar (every z is 0) and
+    ``force`` (``surface=`` given) is off, or when there are none."""
+    n = pts.shape[0]
+    if not force and not pts[:, 2].any():
+        return None, ()
+    pd = m.point_data
+
+    def column(name):
+        a = np.asarray(pd[name])
+        return a.reshape(-1) if a.size == n and a.shape[:1] == (n,) else None
+
+    if "u" in pd and "v" in pd:
+        u, v = column("u"), column("v")
+        if u is not None and v is not None:
+            return np.stack([u, v], axis=1).astype(np.float64), ("u", "v")
+    vt = pd.get("obj:vt")
+    if vt is not None:
+        vt = np.asarray(vt)
+        if vt.ndim == 2 and vt.shape[0] == n and vt.shape[1] >= 2:
+            return vt[:, :2].astype(np.float64), ("obj:vt",)
+    return None, ()
+
+
+def _attach_surface(mesh, surface, xyz, path):
+    """The SurfaceMesh of ``read(..., surface=)``; warns when the file's points
+    (``xyz``, or None for a planar file) are not r at its parameters."""
+    from .errors import MeshWarning
+    from .surfaces.mesh import SurfaceMesh
+    from .surfaces.surface import Curve, Surface
+    if not isinstance(surface, Surface) or isinstance(surface, Curve):
+        raise ShapeError(f"{path}: surface= must be a gridjax.surfaces.Surface, got "
+                         f"{type(surface).__name__}")
+    out = SurfaceMesh(surface, mesh.points, mesh.cells, fixed=mesh.fixed, shape=mesh.shape,
+                      reorient=False)
+    if xyz is not None:
+        r = np.asarray(out.xyz, dtype=np.float64)
+        k = min(r.shape[1], xyz.shape[1])
+        err = float(np.abs(r[:, :k] - xyz[:, :k]).max())
+        scale = 1.0 + float(np.abs(xyz).max())
+        if err > 1e-8 * scale:
+            warnings.warn(f"{path}: the file's points differ from r(u, v) of surface "
+                          f"{surface.name!r} by up to {err:.3g}: is it the surface the "
+                          "grid was written from?", MeshWarning, stacklevel=4)
+    return out
+
+
+def _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data,
+                 surface=None):
     """:func:`read` after meshio: checks, cells, the fixed mask, data (``path``
     labels the messages)."""
     pts = _native(m.points)
@@ -769,17 +901,26 @@ def _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data)
         raise NonFiniteError(f"{path}: node {k} has non-finite coordinates "
                              f"{pts[k].tolist()}"
                              + (f" ({int(bad.sum())} such nodes)" if bad.sum() > 1 else ""))
+    xyz, from_params = None, ()
     if ctype == "tetra":
+        if surface is not None:
+            raise UnsupportedMeshError(f"{path}: surface= needs quad or triangle cells, "
+                                       "the file has tetrahedra")
         if pts.shape[1] != 3:
             raise ShapeError(f"{path}: tetrahedra need 3D points, got shape {pts.shape}")
     elif pts.shape[1] == 3:
+        params, from_params = _surface_parameters(m, pts, surface is not None)
         z = pts[:, 2]
-        if (z != 0).any():
+        if params is not None:                 # a grid on a surface: (u, v) are the points
+            xyz, pts = pts, params
+        elif (z != 0).any():
             k = int(np.flatnonzero(z != 0)[0])
             raise UnsupportedMeshError(
-                f"{path}: {ctype} cells with z != 0 (node {k} has z = {z[k]!r}); "
-                "surface meshes in 3D are not supported")
-        pts = pts[:, :2]
+                f"{path}: {ctype} cells with z != 0 (node {k} has z = {z[k]!r}) and no "
+                "'u', 'v' point data; gridjax reads a grid on a surface from a file "
+                "gridjax.io.write wrote from a SurfaceMesh (it stores the parameters)")
+        else:
+            pts = pts[:, :2]
     elif pts.shape[1] != 2:
         raise ShapeError(f"{path}: expected 2D or 3D points, got shape {pts.shape}")
     padded = fam in ("vtk", "gmsh") and pts.shape[1] == 2
@@ -790,7 +931,10 @@ def _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data)
             a = a[:, :2]
         return a
 
-    pd = {k: user(v) for k, v in m.point_data.items() if not k.startswith(_META_PREFIXES)}
+    pd = {k: user(v) for k, v in m.point_data.items()
+          if not k.startswith(_META_PREFIXES) and k not in from_params}
+    if xyz is not None:
+        pd["xyz"] = xyz
     cd = {}
     for name, per_block in m.cell_data.items():
         if name.startswith(_META_PREFIXES):
@@ -850,6 +994,8 @@ def _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data)
         if off.size:
             raise GridError(f"{path}: sliding_groups node {int(off[0])} is not on the "
                             "boundary (only boundary nodes can slide)")
+    if surface is not None:
+        mesh = _attach_surface(mesh, surface, pd.pop("xyz", None), path)
     if return_data:
         return mesh, pd, cd
     return mesh

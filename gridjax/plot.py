@@ -8,6 +8,12 @@ Cell edges are drawn as one :class:`~matplotlib.collections.LineCollection`
 (each edge once), so meshes of 10^5 cells and more draw in a second or so.
 Folded cells, those with a corner Jacobian J_k <= 0 (3.9, 3.10; the test of
 :func:`gridjax.cells.folded_cells`), are filled in red.
+
+Grids on surfaces (:class:`~gridjax.surfaces.SurfaceMesh`) are drawn in space
+on a 3D axes: one :class:`~mpl_toolkits.mplot3d.art3d.Poly3DCollection` of
+the cells with their nodes at r(u, v) (gid :data:`CELLS_GID`, one polygon per
+cell, optionally coloured by a quality measure on the surface), the cells
+folded in the (u, v) plane in red.
 """
 from __future__ import annotations
 
@@ -17,13 +23,16 @@ from .cells import count_folded, folded_cells
 from .errors import ShapeError
 from .mesh import Mesh
 
-__all__ = ["plot_mesh", "compare", "plot_history", "FOLDED_GID"]
+__all__ = ["plot_mesh", "compare", "plot_history", "FOLDED_GID", "CELLS_GID"]
 
 #: gid of the collection holding the folded cells (one patch per folded cell
 #: in 2D; the four faces of each folded tetrahedron in 3D)
 FOLDED_GID = "gridjax-folded"
 #: gid of the edge collection
 EDGES_GID = "gridjax-edges"
+#: gid of the collection of the cells of a SurfaceMesh drawn in space (one
+#: polygon per cell)
+CELLS_GID = "gridjax-cells"
 
 _TET_FACES = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
 
@@ -61,15 +70,144 @@ def _edges(mesh: Mesh) -> np.ndarray:
     return np.stack([key // mesh.n_nodes, key % mesh.n_nodes], axis=1)
 
 
+def _is_surface(mesh) -> bool:
+    from .surfaces.mesh import SurfaceMesh
+    return isinstance(mesh, SurfaceMesh)
+
+
+def _quality_values(mesh, measure):
+    """(values (m,), colour-bar label) of a measure name or an array of values."""
+    from . import quality
+    if isinstance(measure, str):
+        return quality.measures(mesh, [measure])[measure], _QUALITY_LABELS.get(measure, measure)
+    values = np.asarray(measure, dtype=np.float64).reshape(-1)
+    if values.shape != (mesh.n_cells,):
+        raise ShapeError(f"measure values must have shape ({mesh.n_cells},), "
+                         f"got {np.shape(measure)}")
+    return values, "value"
+
+
+def _colour_by(pc, values, measure, cmap, bad_color, vmin, vmax, log):
+    """Map ``values`` onto the faces of collection ``pc`` (non-finite: ``bad_color``;
+    ``log`` default: the measures of _QUALITY_LOG spanning more than a decade)."""
+    import matplotlib as mpl
+    cm = mpl.colormaps[cmap] if isinstance(cmap, str) else cmap
+    pc.set_cmap(cm.with_extremes(bad=bad_color))
+    pc.set_array(np.ma.masked_invalid(values))
+    finite = values[np.isfinite(values)]
+    if finite.size:
+        lo = float(finite.min()) if vmin is None else vmin
+        hi = float(finite.max()) if vmax is None else vmax
+        hi = hi if hi > lo else lo + 1e-12
+        if log is None:
+            log = measure in _QUALITY_LOG if isinstance(measure, str) else False
+            log = log and lo > 0 and hi / lo > 10
+        if log and lo > 0:
+            pc.set_norm(mpl.colors.LogNorm(lo, hi))
+        else:
+            pc.set_clim(lo, hi)
+
+
+def _new_axes(three_d, figsize=(6, 6)):
+    # through pyplot when it is available, so the figure shows in notebooks
+    try:
+        import matplotlib.pyplot as plt
+        fig = plt.figure(figsize=figsize)
+    except ImportError:  # pragma: no cover
+        fig = _new_figure(figsize)
+    return fig.add_subplot(projection="3d" if three_d else None)
+
+
+def _set_3d_limits(ax, pts):
+    lo, hi = pts.min(0), pts.max(0)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    try:
+        ax.set_box_aspect(hi - lo + (hi == lo))
+    except Exception:  # noqa: BLE001 - older matplotlib
+        pass
+
+
+def _plot_surface(mesh, ax, *, folded, color, linewidth, folded_color, title, measure,
+                  cmap, colorbar, facecolor, bad_color="red", vmin=None, vmax=None, log=None):
+    """:func:`plot_mesh` of a SurfaceMesh: its cells in space on a 3D axes."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+    if ax is None:
+        ax = _new_axes(True, (6.5, 5.5) if measure is not None else (6, 6))
+    if not hasattr(ax, "get_zlim"):
+        raise ShapeError("a SurfaceMesh is drawn in space: it needs a 3D axes "
+                         "(projection='3d')")
+    xyz = np.asarray(mesh.xyz, dtype=np.float64)
+    if xyz.shape[1] < 3:            # pragma: no cover - surfaces are in R^3
+        xyz = np.concatenate([xyz, np.zeros((xyz.shape[0], 3 - xyz.shape[1]))], axis=1)
+    if linewidth is None:
+        linewidth = 0.5 if mesh.n_cells <= 2_000 else 0.25 if mesh.n_cells <= 50_000 else 0.1
+    cells = _polygons(mesh)
+    bad = folded_cells(mesh) if folded else np.zeros(0, np.int64)
+    pc = Poly3DCollection(xyz[cells], edgecolors=color, linewidths=linewidth)
+    label = None
+    if measure is not None:
+        values, label = _quality_values(mesh, measure)
+        _colour_by(pc, values, measure, cmap, bad_color, vmin, vmax, log)
+    else:
+        from matplotlib.colors import to_rgba
+        faces = np.tile(np.asarray(to_rgba(facecolor)), (mesh.n_cells, 1))
+        faces[bad] = to_rgba(folded_color)
+        pc.set_facecolor(faces)
+    pc.set_gid(CELLS_GID)
+    ax.add_collection3d(pc)
+    if folded:
+        fc = Poly3DCollection(xyz[cells[bad]], facecolors=folded_color,
+                              edgecolors=folded_color, linewidths=2.5 * linewidth + 0.5,
+                              alpha=0.8)
+        fc.set_gid(FOLDED_GID)
+        fc.set_label(f"folded cells ({bad.size})")
+        ax.add_collection3d(fc)
+    _set_3d_limits(ax, xyz)
+    if measure is not None and colorbar:
+        ax.figure.colorbar(pc, ax=ax, label=label, shrink=0.7)
+    if title is not None:
+        ax.set_title(title)
+    elif measure is not None:
+        ax.set_title(f"{label} on the surface: {mesh.n_cells} cells")
+    return ax
+
+
+def _fill_folded_2d(ax, mesh, folded_color, linewidth):
+    """The folded cells of a 2D mesh as one PolyCollection (gid FOLDED_GID)."""
+    from matplotlib.collections import PolyCollection
+    bad = folded_cells(mesh)
+    polys = mesh.points[_polygons(mesh)[bad]]                   # (k, nodes, 2)
+    # drawn above the edges with a thick outline: folded cells are often
+    # slivers that a fill alone would not show
+    pc = PolyCollection(polys, facecolors=folded_color, edgecolors=folded_color,
+                        linewidths=2.5 * linewidth + 0.5, alpha=0.8, zorder=3)
+    pc.set_gid(FOLDED_GID)
+    pc.set_label(f"folded cells ({bad.size})")
+    ax.add_collection(pc)
+
+
 def plot_mesh(mesh: Mesh, ax=None, *, folded: bool = True, color="k", linewidth=None,
-              folded_color="red", title=None):
+              folded_color="red", title=None, measure=None, cmap="viridis",
+              colorbar=True, facecolor="0.85"):
     """Draw the cell edges of ``mesh`` and fill its folded cells.
 
     Parameters
     ----------
     mesh:
-        a QuadMesh or TriMesh (drawn in the plane) or a TetMesh (drawn on a 3D
-        axes: edges, and the faces of folded tetrahedra).
+        a QuadMesh or TriMesh (drawn in the plane), a TetMesh (drawn on a 3D
+        axes: edges, and the faces of folded tetrahedra) or a
+        :class:`~gridjax.surfaces.SurfaceMesh` (drawn in space on a 3D axes:
+        its cells as one Poly3DCollection, gid :data:`CELLS_GID`, one polygon
+        per cell with the nodes at r(u, v), faces in ``facecolor``; the cells
+        folded in the (u, v) plane filled in ``folded_color``).
+    measure:
+        colour the cells by a quality measure (a name of
+        :data:`gridjax.quality.NAMES`, taken on the surface for a SurfaceMesh,
+        or an (m,) array of values), with the colour map ``cmap`` and a colour
+        bar unless ``colorbar=False`` (non-finite values in red).  For a planar
+        mesh this is :func:`plot_quality`, with the folded cells filled on top.
     ax:
         matplotlib axes to draw on; by default a new headless figure is made
         (``ax.figure.savefig(...)`` writes it).
@@ -87,15 +225,21 @@ def plot_mesh(mesh: Mesh, ax=None, *, folded: bool = True, color="k", linewidth=
     """
     if not isinstance(mesh, Mesh):
         raise ShapeError(f"plot_mesh expects a gridjax Mesh, got {type(mesh).__name__}")
+    if _is_surface(mesh):
+        return _plot_surface(mesh, ax, folded=folded, color=color, linewidth=linewidth,
+                             folded_color=folded_color, title=title, measure=measure,
+                             cmap=cmap, colorbar=colorbar, facecolor=facecolor)
     three_d = mesh.dim == 3
+    if measure is not None:
+        if three_d:
+            raise ShapeError("measure= colours the cells of 2D meshes and surfaces; a "
+                             "TetMesh has no quality measures")
+        ax = plot_quality(mesh, measure, ax, cmap, colorbar=colorbar, title=title)
+        if folded:
+            _fill_folded_2d(ax, mesh, folded_color, 0.8 if linewidth is None else linewidth)
+        return ax
     if ax is None:
-        # through pyplot when it is available, so the figure shows in notebooks
-        try:
-            import matplotlib.pyplot as plt
-            fig = plt.figure(figsize=(6, 6))
-        except ImportError:  # pragma: no cover
-            fig = _new_figure((6, 6))
-        ax = fig.add_subplot(projection="3d" if three_d else None)
+        ax = _new_axes(three_d)
     if three_d and not hasattr(ax, "get_zlim"):
         raise ShapeError("a TetMesh needs a 3D axes (projection='3d')")
     if linewidth is None:
@@ -106,37 +250,22 @@ def plot_mesh(mesh: Mesh, ax=None, *, folded: bool = True, color="k", linewidth=
         from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
         lc = Line3DCollection(segs, colors=color, linewidths=linewidth)
     else:
-        from matplotlib.collections import LineCollection, PolyCollection
+        from matplotlib.collections import LineCollection
         lc = LineCollection(segs, colors=color, linewidths=linewidth)
     lc.set_gid(EDGES_GID)
-    if folded:
+    if folded and three_d:
         bad = folded_cells(mesh)
-        if three_d:
-            polys = pts[mesh.cells[bad][:, _TET_FACES].reshape(-1, 3)]
-            pc = Poly3DCollection(polys, facecolors=folded_color, edgecolors=folded_color,
-                                  alpha=0.5)
-        else:
-            polys = pts[_polygons(mesh)[bad]]                  # (k, nodes, 2)
-            # drawn above the edges with a thick outline: folded cells are often
-            # slivers that a fill alone would not show
-            pc = PolyCollection(polys, facecolors=folded_color, edgecolors=folded_color,
-                                linewidths=2.5 * linewidth + 0.5, alpha=0.8, zorder=3)
+        polys = pts[mesh.cells[bad][:, _TET_FACES].reshape(-1, 3)]
+        pc = Poly3DCollection(polys, facecolors=folded_color, edgecolors=folded_color,
+                              alpha=0.5)
         pc.set_gid(FOLDED_GID)
         pc.set_label(f"folded cells ({bad.size})")
-        if three_d:
-            ax.add_collection3d(pc)
-        else:
-            ax.add_collection(pc)
+        ax.add_collection3d(pc)
+    elif folded:
+        _fill_folded_2d(ax, mesh, folded_color, linewidth)
     if three_d:
         ax.add_collection3d(lc)
-        lo, hi = pts.min(0), pts.max(0)
-        ax.set_xlim(lo[0], hi[0])
-        ax.set_ylim(lo[1], hi[1])
-        ax.set_zlim(lo[2], hi[2])
-        try:
-            ax.set_box_aspect(hi - lo + (hi == lo))
-        except Exception:  # noqa: BLE001 - older matplotlib
-            pass
+        _set_3d_limits(ax, pts)
     else:
         lc.set_zorder(2)
         ax.add_collection(lc)
@@ -156,14 +285,16 @@ def compare(before: Mesh, after: Mesh, path, titles=("before", "after"), suptitl
 
     Each panel shows its mesh with the folded cells (3.10) in red, titled
     ``titles[k]`` followed by the number of cells, of folded cells and of
-    simplices (corner triangles for quads) with J <= 0.
+    simplices (corner triangles for quads) with J <= 0.  Grids on surfaces
+    (:class:`~gridjax.surfaces.SurfaceMesh`) and TetMeshes are drawn on 3D
+    axes (surfaces in space, folds counted in the (u, v) plane).
     Returns ``path``.
     """
     meshes = (before, after)
     for m in meshes:
         if not isinstance(m, Mesh):
             raise ShapeError(f"compare expects gridjax Meshes, got {type(m).__name__}")
-    three_d = before.dim == 3 or after.dim == 3
+    three_d = any(m.dim == 3 or _is_surface(m) for m in meshes)
     if figsize is None:
         figsize = (12.0, 6.0)
         if not three_d:   # fit the panels to the meshes' aspect ratio
@@ -280,7 +411,9 @@ _QUALITY_LOG = ("aspect_ratio", "conformality", "size_ratio")
 def plot_quality(mesh: Mesh, measure="shape", ax=None, cmap="viridis", *, vmin=None,
                  vmax=None, log=None, edges=True, colorbar=True, bad_color="red",
                  title=None):
-    """Fill every cell of a 2D mesh with the colour of a quality measure.
+    """Fill every cell of a 2D mesh with the colour of a quality measure (a
+    :class:`~gridjax.surfaces.SurfaceMesh`: in space, on a 3D axes, the measure
+    taken on the surface; its cell collection has the gid :data:`QUALITY_GID`).
 
     ``measure`` is a name from :data:`gridjax.quality.NAMES` (default ``"shape"``,
     the 1/e of 9.2) or an (m,) array of per-cell values.  Non-finite values (the
@@ -291,43 +424,22 @@ def plot_quality(mesh: Mesh, measure="shape", ax=None, cmap="viridis", *, vmin=N
     The cell collection has gid :data:`QUALITY_GID` (restyle it with
     ``set_cmap``, ``set_clim``, ``set_norm``, ...).  Returns the axes.
     """
-    import matplotlib as mpl
     from matplotlib.collections import PolyCollection
 
     from . import quality
     quality._check(mesh)
-    if isinstance(measure, str):
-        values = quality.measures(mesh, [measure])[measure]
-        label = _QUALITY_LABELS.get(measure, measure)
-    else:
-        values = np.asarray(measure, dtype=np.float64).reshape(-1)
-        if values.shape != (mesh.n_cells,):
-            raise ShapeError(f"measure values must have shape ({mesh.n_cells},), "
-                             f"got {np.shape(measure)}")
-        label = "value"
+    if _is_surface(mesh):
+        ax = _plot_surface(mesh, ax, folded=False, color="k" if edges else "none",
+                           linewidth=None, folded_color="red", title=title,
+                           measure=measure, cmap=cmap, colorbar=colorbar, facecolor=None,
+                           bad_color=bad_color, vmin=vmin, vmax=vmax, log=log)
+        ax.collections[-1].set_gid(QUALITY_GID)
+        return ax
+    values, label = _quality_values(mesh, measure)
     if ax is None:
-        try:
-            import matplotlib.pyplot as plt
-            fig = plt.figure(figsize=(6.5, 5.5))
-        except ImportError:  # pragma: no cover
-            fig = _new_figure((6.5, 5.5))
-        ax = fig.add_subplot()
-    cm = mpl.colormaps[cmap] if isinstance(cmap, str) else cmap
-    cm = cm.with_extremes(bad=bad_color)
-    pc = PolyCollection(mesh.points[_polygons(mesh)], cmap=cm, edgecolors="none")
-    pc.set_array(np.ma.masked_invalid(values))
-    finite = values[np.isfinite(values)]
-    if finite.size:
-        lo = float(finite.min()) if vmin is None else vmin
-        hi = float(finite.max()) if vmax is None else vmax
-        hi = hi if hi > lo else lo + 1e-12
-        if log is None:
-            log = measure in _QUALITY_LOG if isinstance(measure, str) else False
-            log = log and lo > 0 and hi / lo > 10
-        if log and lo > 0:
-            pc.set_norm(mpl.colors.LogNorm(lo, hi))
-        else:
-            pc.set_clim(lo, hi)
+        ax = _new_axes(False, (6.5, 5.5))
+    pc = PolyCollection(mesh.points[_polygons(mesh)], edgecolors="none")
+    _colour_by(pc, values, measure, cmap, bad_color, vmin, vmax, log)
     pc.set_gid(QUALITY_GID)
     ax.add_collection(pc)
     if edges:

@@ -35,6 +35,24 @@ Folded cells (a corner Jacobian J_k <= 0, 3.10) get ``shape`` 0 and
 skewness, orthogonality, size ratio) are still computed for them.
 :func:`report` summarises the finite values of each measure and counts the
 folded cells with :func:`gridjax.count_folded` / :func:`gridjax.folded_cells`.
+
+Grids on surfaces.  For a :class:`~gridjax.surfaces.SurfaceMesh` every measure
+is taken on the surface, in space: the same formulas applied to the cell with
+vertices r(u_k, v_k) in R^3 (``mesh.xyz``), i.e. to the 3D edge vectors
+E = [r(x_{k+1}) - r(x_k), r(x_{k-1}) - r(x_k)] of each corner, whose metric
+g = E^T E is the discrete form of J^T g^{ru} J (6.2; J the corner Jacobian in
+the parameter plane, g^{ru} the surface metric without the curvature term).
+In the tangent plane of the corner the angle is atan2(|E_1 x E_2|, E_1 . E_2),
+the shape measure uses e = tr(g) / (2 sqrt(det g)) with sqrt(det g) = |E_1 x
+E_2|, the centre metric of ``aspect_ratio`` / ``skewness`` is that of the
+bilinear interpolant of the four nodes in space, and ``size_ratio`` compares
+the areas in space (:func:`cell_areas`).  What counts as folded is what the
+solvers see: the corner Jacobian in the (u, v) plane (3.10, 6.2.2), whose sign
+J_k takes here (a folded corner gets an angle above 180, shape 0,
+conformality +inf); :func:`report` counts folds and min J there and adds the
+surface's name, its total area and the cell areas.  On the plane r = (u, v, 0)
+(or any plane r = o + u e1 + v e2 with orthonormal e1, e2) every measure
+equals that of the planar mesh of the parameters.
 """
 from __future__ import annotations
 
@@ -70,20 +88,54 @@ def _check(mesh) -> None:
             f"{type(mesh).__name__} ({mesh.cell_type} cells in {mesh.dim}D)")
 
 
-def _corners(mesh):
-    """Per cell and corner: the edges to the next and previous vertex, (m, k, 2) each,
-    their cross product J_k (doubled corner area) and dot product."""
-    v = mesh.points[mesh.cells]                       # (m, k, 2)
-    fwd = np.roll(v, -1, axis=1) - v                  # x_{k+1} - x_k
-    bwd = np.roll(v, 1, axis=1) - v                   # x_{k-1} - x_k
-    cross = fwd[..., 0] * bwd[..., 1] - fwd[..., 1] * bwd[..., 0]
+def _is_surface(mesh) -> bool:
+    """Whether ``mesh`` is a :class:`~gridjax.surfaces.SurfaceMesh` (measured in space)."""
+    from .surfaces.mesh import SurfaceMesh
+    return isinstance(mesh, SurfaceMesh)
+
+
+def _vertices(mesh):
+    """The cells' vertices, (m, k, d): the points of a planar mesh (d = 2), the
+    nodes in space r(u, v) of a SurfaceMesh (d = 3, ``mesh.xyz``)."""
+    pts = np.asarray(mesh.xyz, dtype=np.float64) if _is_surface(mesh) else mesh.points
+    return pts[mesh.cells]
+
+
+def _edge_products(fwd, bwd, orientation=None):
+    """Cross and dot products of corner edges (..., d): for d = 2 the signed cross
+    product fwd x bwd; for d = 3 (a cell on a surface) its length |fwd x bwd|
+    (the doubled area of the corner triangle in space, sqrt(det g) of g = E^T E
+    with E = [fwd, bwd]) with the sign of ``orientation`` (the corner Jacobian
+    in the parameter plane; 0 where it is 0)."""
     dot = (fwd * bwd).sum(-1)
+    if fwd.shape[-1] == 2:
+        return fwd[..., 0] * bwd[..., 1] - fwd[..., 1] * bwd[..., 0], dot
+    mag = np.sqrt((np.cross(fwd, bwd) ** 2).sum(-1))
+    return np.where(orientation > 0, mag, np.where(orientation < 0, -mag, 0.0)), dot
+
+
+def _corner_edges(v):
+    """Edges from each corner to the next and the previous vertex, (m, k, d) each."""
+    return np.roll(v, -1, axis=1) - v, np.roll(v, 1, axis=1) - v     # x_{k+1}-x_k, x_{k-1}-x_k
+
+
+def _corners(mesh):
+    """Per cell and corner: the edges to the next and previous vertex, (m, k, d)
+    each (d = 3 on a surface: the edges in space), their cross product J_k
+    (doubled corner area; on a surface its length, signed by the corner
+    Jacobian in the (u, v) plane) and dot product."""
+    fwd, bwd = _corner_edges(_vertices(mesh))
+    orientation = None
+    if fwd.shape[-1] != 2:
+        orientation, _ = _edge_products(*_corner_edges(mesh.points[mesh.cells]))
+    cross, dot = _edge_products(fwd, bwd, orientation)
     return fwd, bwd, cross, dot
 
 
 def _centre_metric(mesh):
-    """g11, g22, g12 of the bilinear map of a quad at its centre u = v = 1/2 (8.3)."""
-    v = mesh.points[mesh.cells]
+    """g11, g22, g12 of the bilinear map of a quad at its centre u = v = 1/2 (8.3)
+    (on a surface: of the bilinear interpolant of its four nodes in space)."""
+    v = _vertices(mesh)
     xu = 0.5 * ((v[:, 1] - v[:, 0]) + (v[:, 2] - v[:, 3]))
     xv = 0.5 * ((v[:, 3] - v[:, 0]) + (v[:, 2] - v[:, 1]))
     return (xu * xu).sum(-1), (xv * xv).sum(-1), (xu * xv).sum(-1)
@@ -292,9 +344,23 @@ def conformality(mesh: Mesh) -> np.ndarray:
 
 
 def cell_areas(mesh: Mesh) -> np.ndarray:
-    """Signed cell areas by the shoelace formula (negative for a cell turned over)."""
+    """Signed cell areas (negative for a cell turned over).
+
+    Planar meshes: the shoelace formula.  A SurfaceMesh: the area in space of
+    the polygon of its nodes r(u_k, v_k), as the mean of the corner triangles,
+    sum_k J_k / 4 for a quad (for a plane quad this is its shoelace area, as
+    J_0 + J_2 = J_1 + J_3 = twice the area) and J_0 / 2 for a triangle, with
+    J_k = |(r_{k+1} - r_k) x (r_{k-1} - r_k)| signed by the corner Jacobian in
+    the (u, v) plane.  A quad of a curved surface is not plane: this is the
+    area of its piecewise-linear interpolant averaged over the two diagonal
+    splittings (second order in the cell size; exact for plane cells, e.g. the
+    rectangles 2 R sin(du/2) dv of a cylinder grid).
+    """
     _check(mesh)
-    return mesh._signed_measure(mesh.points, mesh.cells)
+    if not _is_surface(mesh):
+        return mesh._signed_measure(mesh.points, mesh.cells)
+    _, _, cross, _ = _corners(mesh)
+    return 0.5 * cross[:, 0] if mesh.cell_type == "triangle" else 0.25 * cross.sum(axis=1)
 
 
 def size_ratio(mesh: Mesh) -> np.ndarray:
@@ -392,16 +458,25 @@ def report(mesh: Mesh) -> dict:
     ``n_nonfinite``, never serialised).  ``folded_cells`` is the number of cells
     with a corner Jacobian J_k <= 0 (:func:`gridjax.folded_cells`),
     ``folded_simplices`` the number of such corner triangles
-    (:func:`gridjax.count_folded`).
+    (:func:`gridjax.count_folded`).  For a SurfaceMesh the measures are taken
+    on the surface (module docstring), folds and ``min_jacobian`` in the (u, v)
+    plane, and the report adds ``"surface"`` (its name), ``"area"`` (the total
+    area in space) and ``"cell_area"`` (statistics of :func:`cell_areas`).
     """
     _check(mesh)
     ms = measures(mesh)
-    return {"cell_type": mesh.cell_type, "cells": int(mesh.n_cells),
-            "nodes": int(mesh.n_nodes),
-            "folded_cells": int(folded_cells(mesh).size),
-            "folded_simplices": int(count_folded(mesh)),
-            "min_jacobian": float(min_jacobian(mesh)),
-            "measures": {k: summarize(v) for k, v in ms.items()}}
+    rep = {"cell_type": mesh.cell_type, "cells": int(mesh.n_cells),
+           "nodes": int(mesh.n_nodes),
+           "folded_cells": int(folded_cells(mesh).size),
+           "folded_simplices": int(count_folded(mesh)),
+           "min_jacobian": float(min_jacobian(mesh)),
+           "measures": {k: summarize(v) for k, v in ms.items()}}
+    if _is_surface(mesh):
+        area = cell_areas(mesh)
+        rep["surface"] = str(mesh.surface.name)
+        rep["area"] = float(area.sum())
+        rep["cell_area"] = summarize(area)
+    return rep
 
 
 def format_report(rep: dict) -> str:
@@ -409,6 +484,11 @@ def format_report(rep: dict) -> str:
     head = (f"{rep['cells']} {rep['cell_type']} cells, {rep['nodes']} nodes; "
             f"folded cells {rep['folded_cells']} ({rep['folded_simplices']} simplices "
             f"with J <= 0); min J {rep['min_jacobian']:.4g}")
+    if "surface" in rep:
+        a = rep["cell_area"]
+        head += (f"\non the surface {rep['surface']!r} (measured in space; folds and J "
+                 f"in the (u, v) plane): area {rep['area']:.6g}, cell areas "
+                 f"{a['min']:.4g} .. {a['max']:.4g}")
     cols = ("min", "q05", "q50", "mean", "q95", "max")
     k = 0 if rep["cell_type"] == "quad" else 1
     w = max(len(n) for n in rep["measures"]) + 2

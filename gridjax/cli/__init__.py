@@ -1,4 +1,4 @@
-"""Command line: ``gridjax demo | domains | smooth | untangle | adapt | quality``.
+"""Command line: ``gridjax demo | domains | smooth | untangle | adapt | quality | surface``.
 
 ::
 
@@ -9,9 +9,15 @@
     gridjax [--debug] untangle IN OUT [--no-optimize] [same options as smooth]
     gridjax [--debug] adapt IN OUT --control EXPR [--c-a C] [--no-scale] [smooth's options]
     gridjax [--debug] quality IN [--png PATH] [--json PATH|-] [--map PATH] [--measure NAME]
+    gridjax [--debug] surface NAME [--shape I J] [--curvature C] [--out FILE] [--png FILE]
+                              [--solver NAME] [--tol T] [--max-iter N] [--quiet]
 
 IN and OUT are mesh files read and written by :mod:`gridjax.io` (meshio: .vtu,
-.msh, .vtk, .xdmf, ...).  The iterative commands print one progress line
+.msh, .vtk, .xdmf, ...).  ``surface`` grids a ready-made surface of
+:mod:`gridjax.surfaces` (plane, cylinder, sphere_octant, torus, saddle, bump)
+with the harmonic functional of 6.2 (``--curvature C``: the metric of 6.3),
+prints the quality measures taken on the surface and writes the grid in space
+(point data u, v and the quality measures) and a 3D before/after picture.  The iterative commands print one progress line
 (stage, iteration, energy, residual, min J, folded simplices) on stderr unless
 ``--quiet``, and a summary on stdout.
 
@@ -40,8 +46,8 @@ commands import jax and the rest of gridjax when they run.
 from ..errors import CommandLineError, ExpressionError, GridError  # noqa: F401
 from .commands import (EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_NONFINITE,  # noqa: F401
                        EXIT_NOT_CONVERGED, EXIT_OK, EXIT_UNEXPECTED, adapt_cmd, build_parser,
-                       demo, domains_cmd, load_density, main, quality_cmd, smooth_cmd,
-                       untangle_cmd)
+                       SURFACES, demo, domains_cmd, load_density, main, quality_cmd,
+                       smooth_cmd, surface_cmd, untangle_cmd)
 from .expressions import (ALIASES, CONSTANTS, FUNCTIONS, check_control,  # noqa: F401
                           parse_expression)
 from .progress import STAGES, Progress  # noqa: F401

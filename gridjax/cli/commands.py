@@ -1,7 +1,7 @@
 """The commands of :mod:`gridjax.cli` (usage and exit codes: see there).
 
 The argparse parser (:func:`build_parser`), one function per command (``demo``,
-``domains``, ``smooth``, ``untangle``, ``adapt``, ``quality``), reading and
+``domains``, ``smooth``, ``untangle``, ``adapt``, ``quality``, ``surface``), reading and
 writing mesh files, the ``--functional module:function`` loader
 :func:`load_density`, the summary and exit code of a run, and :func:`main`.
 Only the standard library is imported at module level; jax and the rest of
@@ -128,12 +128,15 @@ def info_cmd(args) -> int:
 
 
 # -- mesh files --------------------------------------------------------------
-def _read(path):
+def _read(path, return_data=False):
     from .. import io
     if not os.path.exists(path):
         raise CommandLineError(f"{path}: no such file")
     if os.path.isdir(path):
         raise CommandLineError(f"{path}: is a directory, not a mesh file")
+    if return_data:
+        mesh, point_data, _ = io.read(path, return_data=True)
+        return mesh, point_data
     return io.read(path)
 
 
@@ -371,7 +374,12 @@ def quality_cmd(args) -> int:
             _check_out_file(path, what)
     if args.json not in (None, "-"):
         _check_out_file(args.json, "--json")
-    mesh = _read(args.input)
+    mesh, point_data = _read(args.input, return_data=True)
+    if "xyz" in point_data:
+        print(f"{args.input}: a grid on a surface (points in space with parameters u, v): "
+              "measured here in the (u, v) plane; the measures on the surface are in the "
+              "file's cell data when written with quality=True (gridjax surface does)",
+              file=sys.stderr)
     if args.measure not in quality.names(mesh):
         raise CommandLineError(f"--measure {args.measure!r} is not defined for "
                                f"{mesh.cell_type} cells; choose from "
@@ -401,6 +409,80 @@ def quality_cmd(args) -> int:
     if wrote:
         print("wrote " + ", ".join(wrote), file=sys.stderr if args.json == "-" else sys.stdout)
     return EXIT_OK if rep["folded_cells"] == 0 else EXIT_NOT_CONVERGED
+
+
+# -- grids on the ready-made surfaces (chapter 6) -------------------------------
+#: ``gridjax surface NAME``: the surfaces of :mod:`gridjax.surfaces.catalogue`
+SURFACES = ("plane", "cylinder", "sphere_octant", "torus", "saddle", "bump")
+
+
+def _surface_start(name, shape, curvature):
+    """The start grid on a ready-made surface (curvature-lifted metric of 6.3
+    when ``curvature`` is given): a structured grid of the parameter rectangle,
+    or, on the sphere octant, the three blocks of ``octant_grid``."""
+    from .. import surfaces
+    surface = getattr(surfaces, name)()
+    if curvature is not None:
+        surface = surface.replace(curvature=curvature)
+    if name == "sphere_octant":
+        if shape[0] != shape[1]:
+            raise CommandLineError(f"--shape {shape[0]} {shape[1]}: the sphere octant is "
+                                   "gridded by three n x n blocks; give --shape N N")
+        return surfaces.octant_grid(surface, n=shape[0])
+    return surfaces.structured(surface, tuple(shape))
+
+
+def surface_cmd(args) -> int:
+    """Grid a ready-made surface, optimise it with the harmonic functional of 6.2
+    (6.3 with --curvature), print the quality on the surface, write OUT / PNG."""
+    import math
+
+    import gridjax as gj
+    from .. import quality
+    if min(args.shape) < 2:
+        raise CommandLineError(f"--shape needs at least 2 nodes per side, got "
+                               f"{args.shape[0]} {args.shape[1]}")
+    c = args.curvature
+    if c is not None and not (math.isfinite(c) and c >= 0):
+        raise CommandLineError(f"--curvature must be a non-negative number, got {c}")
+    if not (math.isfinite(args.tol) and args.tol > 0):
+        raise CommandLineError(f"--tol must be a positive number, got {args.tol}")
+    if args.max_iter < 1:
+        raise CommandLineError(f"--max-iter must be at least 1, got {args.max_iter}")
+    if args.solver not in gj.solvers.names():
+        raise CommandLineError(f"unknown solver {args.solver!r}; installed: "
+                               + ", ".join(gj.solvers.names()))
+    if args.out is not None:
+        _check_out(args.out)
+    if args.png is not None:
+        _check_out_file(args.png, "--png")
+    start = _surface_start(args.name, args.shape, c)
+    t0 = time.perf_counter()
+    with _progress(args) as prog:
+        res = gj.optimize(start, gj.functionals.harmonic(), solver=args.solver, tol=args.tol,
+                          max_iter=args.max_iter, progress=prog)
+    seconds = time.perf_counter() - t0
+    out = res.mesh
+    metric = "harmonic (6.2)" if c is None else f"harmonic with curvature c = {c:g} (6.3)"
+    rep = quality.report(out)
+    print(f"gridjax surface {args.name}: {out.n_cells} cells, {metric}; {res.message} after "
+          f"{res.iterations} iterations; {_shape_summary(start)} -> {_shape_summary(out)} "
+          f"(on the surface); {seconds:.1f} s")
+    print(quality.format_report(rep))
+    wrote = []
+    if args.out is not None:
+        ext = os.path.splitext(args.out)[1].lower()
+        gj.io.write(args.out, out, quality=ext != ".obj")     # OBJ holds no data
+        wrote.append(args.out)
+    if args.png is not None:
+        from .. import plot
+        plot.compare(start, out, args.png, titles=("start", "harmonic"),
+                     suptitle=f"gridjax surface {args.name}: {metric}")
+        wrote.append(args.png)
+    if wrote:
+        print("wrote " + ", ".join(wrote))
+    ok = res.converged and rep["folded_cells"] == 0
+    return EXIT_OK if ok else EXIT_NOT_CONVERGED
 
 
 # -- the parser --------------------------------------------------------------
@@ -550,6 +632,36 @@ def build_parser() -> argparse.ArgumentParser:
     qu.add_argument("--measure", default="shape", metavar="NAME",
                     help="measure for --map (default shape)")
     qu.set_defaults(func=quality_cmd)
+
+    su = sub.add_parser("surface", parents=[dbg], help="grid a ready-made surface (chapter 6)",
+                        description="Build the start grid on a ready-made surface (boundary "
+                        "nodes equally spaced in arc length; the sphere octant: three "
+                        "quad blocks), minimise the harmonic functional of 6.2 in the "
+                        "parameter plane with the surface metric (with --curvature C the "
+                        "curvature-adapted metric of 6.3), print the quality measures "
+                        "taken on the surface, and write the grid in space (--out: .vtu, "
+                        ".msh, .obj, ...; with point data u, v and the quality measures) "
+                        "and a before/after picture (--png). Exit 1 when the solver did "
+                        "not converge.")
+    su.add_argument("name", metavar="NAME", choices=SURFACES,
+                    help="surface: " + ", ".join(SURFACES))
+    su.add_argument("--shape", type=int, nargs=2, default=(17, 17), metavar=("I", "J"),
+                    help="nodes along u and v (default 17 17; sphere_octant: N N, the "
+                    "nodes per side of each of its three blocks)")
+    su.add_argument("--curvature", type=float, default=None, metavar="C",
+                    help="factor c of the curvature term c^2 n_a . n_b of 6.3 (nodes "
+                    "gather where the surface bends; default: off)")
+    su.add_argument("--out", metavar="FILE", help="write the grid (format from the "
+                    "extension)")
+    su.add_argument("--png", metavar="FILE", help="write a before/after picture in 3D")
+    su.add_argument("--solver", default="block_jacobi", metavar="NAME",
+                    help="block_jacobi (default), newton, ... (see gridjax.solvers.names())")
+    su.add_argument("--tol", type=float, default=1e-8,
+                    help="scale-free residual tolerance (default 1e-8)")
+    su.add_argument("--max-iter", type=int, default=20_000,
+                    help="solver iterations at most (default 20000)")
+    su.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    su.set_defaults(func=surface_cmd)
     return p
 
 

@@ -27,20 +27,55 @@ def _stack(*c):
     return jnp.stack(jnp.broadcast_arrays(*c), axis=-1)
 
 
+# -- the maps: module-level functions, so that every instance of a ready-made
+# surface shares one compiled program per grid shape (the numbers are params)
+def _plane(p, q):
+    return q["o"] + p[..., :1] * q["e1"] + p[..., 1:2] * q["e2"]
+
+
+def _cylinder(p, q):
+    return _stack(q["R"] * jnp.cos(p[..., 0]), q["R"] * jnp.sin(p[..., 0]), p[..., 1])
+
+
+def _octant(p, q):
+    P = _stack(p[..., 0], p[..., 1], 1.0 - p[..., 0] - p[..., 1])
+    return q["R"] * P / jnp.sqrt(jnp.sum(P * P, axis=-1, keepdims=True))
+
+
+def _torus(p, q):
+    w = q["a"] + q["b"] * jnp.cos(p[..., 1])
+    return _stack(w * jnp.cos(p[..., 0]), w * jnp.sin(p[..., 0]), q["b"] * jnp.sin(p[..., 1]))
+
+
+def _saddle(p):
+    return _stack(p[..., 0], p[..., 1], p[..., 0] ** 2 - p[..., 1] ** 2)
+
+
+def _bump(p, q):
+    z = q["A"] * jnp.exp(-(p[..., 0] ** 2 + p[..., 1] ** 2) / q["sigma"] ** 2)
+    return _stack(p[..., 0], p[..., 1], z)
+
+
+def _ellipse(p, q):
+    return _stack(q["a"] * jnp.cos(p[..., 0]), q["b"] * jnp.sin(p[..., 0]))
+
+
+def _semicircle(p):
+    return _stack(p[..., 0], jnp.sqrt(p[..., 0] * (1.0 - p[..., 0])))
+
+
 # -- surfaces -----------------------------------------------------------------
 def plane(origin=(0.0, 0.0, 0.0), e1=(1.0, 0.0, 0.0), e2=(0.0, 1.0, 0.0),
           uv=((0.0, 1.0), (0.0, 1.0))) -> Surface:
     """r(u, v) = origin + u e1 + v e2 (metric constant: the planar functional)."""
-    o, a, b = (jnp.asarray(v, jnp.float64) for v in (origin, e1, e2))
-    return Surface(lambda p: o + p[..., :1] * a + p[..., 1:2] * b, name="plane", uv=uv)
+    q = {k: jnp.asarray(v, jnp.float64) for k, v in (("o", origin), ("e1", e1), ("e2", e2))}
+    return Surface(_plane, params=q, name="plane", uv=uv)
 
 
 def cylinder(radius=1.0, angle=np.pi / 2, height=1.0) -> Surface:
     """A cylinder sector r = (R cos u, R sin u, v), u in [0, angle], v in [0, height]:
     developable (isometric to the rectangle [0, R angle] x [0, height])."""
-    def r(p, q):
-        return _stack(q["R"] * jnp.cos(p[..., 0]), q["R"] * jnp.sin(p[..., 0]), p[..., 1])
-    return Surface(r, params={"R": jnp.float64(radius)}, name="cylinder",
+    return Surface(_cylinder, params={"R": jnp.float64(radius)}, name="cylinder",
                    uv=((0.0, float(angle)), (0.0, float(height))))
 
 
@@ -49,44 +84,32 @@ def sphere_octant(radius=1.0) -> Surface:
     the triangle u, v >= 0, u + v <= 1 (p = (u, v, 1 - u - v), r = R p / |p|):
     smooth and regular up to the corners (a longitude-latitude patch would be
     singular at the pole).  Grid it with :func:`octant_grid`."""
-    def r(p, q):
-        P = _stack(p[..., 0], p[..., 1], 1.0 - p[..., 0] - p[..., 1])
-        return q["R"] * P / jnp.sqrt(jnp.sum(P * P, axis=-1, keepdims=True))
-    return Surface(r, params={"R": jnp.float64(radius)}, name="sphere octant")
+    return Surface(_octant, params={"R": jnp.float64(radius)}, name="sphere octant")
 
 
 def torus(major=2.0, minor=1.0, uv=((0.0, np.pi / 2), (0.0, np.pi))) -> Surface:
     """Torus patch r = ((a + b cos v) cos u, (a + b cos v) sin u, b sin v): positive
     Gaussian curvature outside (v < pi/2), negative inside."""
-    def r(p, q):
-        w = q["a"] + q["b"] * jnp.cos(p[..., 1])
-        return _stack(w * jnp.cos(p[..., 0]), w * jnp.sin(p[..., 0]), q["b"] * jnp.sin(p[..., 1]))
-    return Surface(r, params={"a": jnp.float64(major), "b": jnp.float64(minor)},
+    return Surface(_torus, params={"a": jnp.float64(major), "b": jnp.float64(minor)},
                    name="torus", uv=uv)
 
 
 def saddle(uv=((-1.0, 1.0), (-1.0, 1.0))) -> Surface:
     """The hyperbolic paraboloid z = u^2 - v^2 over (u, v)."""
-    return Surface(lambda p: _stack(p[..., 0], p[..., 1], p[..., 0] ** 2 - p[..., 1] ** 2),
-                   name="saddle", uv=uv)
+    return Surface(_saddle, name="saddle", uv=uv)
 
 
 def bump(height=0.5, width=0.3, uv=((-1.0, 1.0), (-1.0, 1.0))) -> Surface:
     """A Gaussian bump z = A exp(-(u^2 + v^2) / sigma^2); A = ``params["A"]`` and
     sigma = ``params["sigma"]`` are data (differentiable)."""
-    def r(p, q):
-        z = q["A"] * jnp.exp(-(p[..., 0] ** 2 + p[..., 1] ** 2) / q["sigma"] ** 2)
-        return _stack(p[..., 0], p[..., 1], z)
-    return Surface(r, params={"A": jnp.float64(height), "sigma": jnp.float64(width)},
+    return Surface(_bump, params={"A": jnp.float64(height), "sigma": jnp.float64(width)},
                    name="bump", uv=uv)
 
 
 # -- curves -------------------------------------------------------------------
 def ellipse(a=1.0, b=0.1, t=(0.0, np.pi)) -> Curve:
     """r(t) = (a cos t, b sin t); curvature a b / (a^2 sin^2 t + b^2 cos^2 t)^{3/2}."""
-    def r(p, q):
-        return _stack(q["a"] * jnp.cos(p[..., 0]), q["b"] * jnp.sin(p[..., 0]))
-    return Curve(r, params={"a": jnp.float64(a), "b": jnp.float64(b)}, name="ellipse",
+    return Curve(_ellipse, params={"a": jnp.float64(a), "b": jnp.float64(b)}, name="ellipse",
                  uv=(tuple(map(float, t)),))
 
 
@@ -99,8 +122,7 @@ def graph_curve(f, t=(-1.0, 1.0), name="graph") -> Curve:
 def semicircle() -> Curve:
     """The curve of 6.4: (x - 1/2)^2 + y^2 = 1/4, y >= 0, as r(t) = (t, sqrt(t (1 - t)))
     (the book's parametrisation by x; singular slope at the ends)."""
-    return Curve(lambda p: _stack(p[..., 0], jnp.sqrt(p[..., 0] * (1.0 - p[..., 0]))),
-                 name="semicircle", uv=((0.0, 1.0),))
+    return Curve(_semicircle, name="semicircle", uv=((0.0, 1.0),))
 
 
 # -- arc length -----------------------------------------------------------------
