@@ -339,3 +339,32 @@ def test_one_point_problem_of_64():
     assert abs(x - 0.5) < 1e-10
     with pytest.raises(gj.GridError, match="not unique"):
         S.curves.one_point_minimiser(2)
+
+
+# -- untangling, adaptation and a host solution on a surface --------------------------
+def test_untangle_on_a_surface():
+    from conftest import tangle
+    start = S.structured(S.saddle(), (13, 13))
+    bad = tangle(start, seed=4, frac=0.1, amp=1.5)
+    assert isinstance(bad, gj.SurfaceMesh) and not gj.is_unfolded(bad)
+    with pytest.raises(gj.errors.FoldedMeshError, match="untangle"):
+        gj.optimize(bad, gj.functionals.harmonic())
+    res = gj.untangle(bad)
+    assert isinstance(res.mesh, gj.SurfaceMesh) and gj.is_unfolded(res.mesh)
+    b = ~bad.movable
+    assert np.array_equal(res.mesh.points[b], bad.points[b])
+
+
+def test_adapt_to_a_front_on_the_surface():
+    """6.3 with k = 4: a control f(u, v) on the saddle clusters nodes at its front;
+    with nodal values from a 'host solver' on the surface nodes as well."""
+    start = S.structured(S.saddle(), (13, 13))
+    f = lambda p: jnp.tanh((p[:, 0] + 0.3 * p[:, 1]) / 0.1)          # noqa: E731
+    h = gj.optimize(start, gj.functionals.harmonic()).mesh
+    a = gj.adapt(start, control=f, c_a=0.3)
+    assert a.converged and gj.is_unfolded(a.mesh) and isinstance(a.mesh, gj.SurfaceMesh)
+    near = lambda m: int((np.abs(m.points[:, 0] + 0.3 * m.points[:, 1]) < 0.1).sum())  # noqa
+    assert near(a.mesh) > 1.5 * near(h)
+    host = gj.adapt(start, host=lambda m: np.tanh((m.xyz[:, 0] + 0.3 * m.xyz[:, 1]) / 0.1),
+                    c_a=0.3, max_iter=20000)
+    assert gj.is_unfolded(host.mesh) and near(host.mesh) > 1.5 * near(h)
