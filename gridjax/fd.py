@@ -229,6 +229,19 @@ _CHUNK = 512
 def _run(grid, movable, corners, values, tau, c_a, tol, scale, n_steps, *, control,
          use_values, direct, sign):
     """Up to ``n_steps`` (<= _CHUNK) steps of (5.17) in a ``lax.while_loop``."""
+    def step(g):
+        f = None if direct else _nodal_f(g, control, values if use_values else None, c_a)
+        return _update(g, f, movable, tau, direct)
+    return iterate_chunk(step, grid, corners, tol, scale, n_steps, sign)
+
+
+def iterate_chunk(step, grid, corners, tol, scale, n_steps, sign):
+    """The explicit iteration x <- x + step(x) (5.17), up to ``n_steps`` (<= _CHUNK)
+    times in a ``lax.while_loop`` (traced inside the caller's jit): stops when the
+    update divided by ``scale`` falls below ``tol`` or is not finite (the last
+    finite grid is kept).  Returns (steps, grid, stopped, residual, folded,
+    min J) with the per-step history; shared by :func:`winslow`, :func:`laplace`
+    and the surface generator (:mod:`gridjax.surfaces.fd`)."""
     def jk(g):
         if sign:
             return _grid_corner_jacobians(g, sign).ravel()
@@ -237,8 +250,7 @@ def _run(grid, movable, corners, values, tau, c_a, tol, scale, n_steps, *, contr
 
     def body(carry):
         k, g, _, res, fold, minj = carry
-        f = None if direct else _nodal_f(g, control, values if use_values else None, c_a)
-        dg = _update(g, f, movable, tau, direct)
+        dg = step(g)
         r = jnp.max(jnp.abs(dg)) / scale
         g_new = g + dg
         ok = jnp.isfinite(r) & jnp.all(jnp.isfinite(g_new))

@@ -91,7 +91,9 @@ def test_functional_is_a_pytree_of_its_numbers():
 ADAPTIVE = gj.functionals.adaptive(front, c_a=0.3)
 
 
-@pytest.mark.parametrize("solver", ["block_jacobi", "newton"])
+# block-Jacobi's forward path under jax.grad is also run by the gj.adapt tests below
+@pytest.mark.parametrize("solver", [pytest.param("block_jacobi", marks=pytest.mark.slow),
+                                    "newton"])
 def test_grad_optimize_wrt_boundary_matches_fd(solver):
     def loss(s):
         res = gj.optimize(SQUARE.with_points(bumped(s)), ADAPTIVE, solver=solver, tol=1e-12)

@@ -71,14 +71,14 @@ CURVED = {
 
 def _harmonic_grid(name, n, **kw):
     make, grid = CURVED[name]
-    res = gj.optimize(grid(make(), n), gj.functionals.harmonic(), solver="newton",
-                      tol=1e-11, **kw)
-    return res
+    kw = {"solver": "newton", "tol": 1e-11, **kw}
+    return gj.optimize(grid(make(), n), gj.functionals.harmonic(), **kw)
 
 
 @pytest.mark.parametrize("name", sorted(CURVED))
 def test_curved_surfaces_unfolded_and_converged(name):
-    res = _harmonic_grid(name, 9)
+    # block-Jacobi: a third of Newton's compile time at this size
+    res = _harmonic_grid(name, 9, solver="block_jacobi", tol=1e-10, max_iter=20000)
     assert res.converged
     assert gj.is_unfolded(res.mesh)
     assert gj.min_jacobian(res.mesh) > 0
@@ -90,7 +90,10 @@ def _refinement_order(name, sizes):
     observed order.  (Next to the fixed boundary the differences fall more
     slowly at these sizes -- saddle, 9 -> 17 -> 33 -> 65 nodes: orders 1.0, 1.6 --
     so the inner part is where O(h^2) is visible; measured in the issue's note.)"""
-    grids = [_harmonic_grid(name, n).mesh for n in sizes]
+    # block-Jacobi below 33 nodes a side (cheaper to compile there), Newton above
+    grids = [_harmonic_grid(name, n, **({} if n >= 33 else
+                                        {"solver": "block_jacobi", "max_iter": 20000,
+                                         "tol": 1e-10})).mesh for n in sizes]
     diffs = []
     for a, b, na, nb in zip(grids[:-1], grids[1:], sizes[:-1], sizes[1:]):
         if name == "octant":       # match the coarse nodes among the fine ones
@@ -109,14 +112,13 @@ def _refinement_order(name, sizes):
     return diffs, np.log2(diffs[0] / diffs[1])
 
 
-@pytest.mark.parametrize("name", ["saddle", "torus"])
-def test_surface_grids_converge_at_second_order(name):
-    diffs, order = _refinement_order(name, (9, 17, 33))
+def test_saddle_grids_converge_at_second_order():
+    diffs, order = _refinement_order("saddle", (9, 17, 33))
     assert 1.8 < order < 2.6, (diffs, order)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["bump", "octant"])
+@pytest.mark.parametrize("name", ["bump", "octant", "torus"])
 def test_surface_grids_converge_at_second_order_slow(name):
     diffs, order = _refinement_order(name, (9, 17, 33))
     assert 1.8 < order < 2.6, (diffs, order)
@@ -288,8 +290,9 @@ def _cell_arc(curve, t):
     return 0.5 * (t[1:] - t[:-1]) * (speed(q.ravel()).reshape(q.shape) @ w)
 
 
-@pytest.mark.parametrize("curve", [S.ellipse(1.0, 0.1),
-                                   S.graph_curve(lambda t: jnp.tanh(8 * t), name="tanh")])
+@pytest.mark.parametrize("curve", [
+    S.ellipse(1.0, 0.1),
+    pytest.param(S.graph_curve(lambda t: jnp.tanh(8 * t), name="tanh"), marks=pytest.mark.slow)])
 def test_curvature_adapted_curve_equidistributes(curve):
     """6.3: the Euler equation of int d xi / (s_xi |r_s|), r = (x, y, n_x, n_y), is
     s_xi sqrt(1 + K^2) = const; at 81 nodes it holds within 2 %."""
@@ -314,20 +317,21 @@ def test_curvature_factor_clusters_nodes_on_a_ridge():
     """6.3 on a surface: z = 0.6 exp(-u^2 / 0.35^2), a ridge along v.  The
     curvature term c^2 n_u . n_u stretches the metric across the crest, and the
     spacing there falls as c grows (c = 0, 0.2, 0.4: one compiled program, the
-    factor is data): 0.072, 0.045, 0.035 (measured).  It saturates where the
-    grid no longer resolves the metric's peak (33 columns: 0.036 at c = 0.6,
-    0.047 at c = 1 -- the exact-metric minimiser then moves nodes off the peak;
-    see the issue's note)."""
-    ridge = S.Surface(_ridge, uv=((-1.0, 1.0), (0.0, 1.0)))
+    factor is data).  The book's algorithm (nodal metric, 6.2.3): 0.066, 0.050,
+    0.033; the exact metric gives 0.072, 0.045, 0.035 (measured) and saturates
+    where the grid no longer resolves the metric's peak (33 columns: 0.036 at
+    c = 0.6, 0.047 at c = 1 -- its minimiser then moves nodes off the peak; see
+    the issue's note)."""
+    ridge = S.Surface(_ridge, uv=((-1.0, 1.0), (0.0, 1.0)), metric="nodal")
     crest = []
     for c in (0.0, 0.2, 0.4):
         m = S.structured(ridge.replace(curvature=c), (33, 9))
-        res = gj.optimize(m, gj.functionals.harmonic(), solver="newton", tol=1e-10)
+        res = gj.optimize(m, gj.functionals.harmonic(), tol=1e-10, max_iter=40000)
         assert res.converged and gj.is_unfolded(res.mesh)
         u = res.mesh.grid()[:, 4, 0]                                # the middle row
         np.testing.assert_allclose(u, -u[::-1], atol=1e-8)          # symmetric
         crest.append(u[17] - u[16])
-    assert crest[0] > 1.15 * crest[1] > 1.15 ** 2 * crest[2], crest
+    assert crest[0] > 1.2 * crest[1] > 1.2 ** 2 * crest[2], crest
 
 
 # -- 6.4: non-uniqueness ------------------------------------------------------------
@@ -360,7 +364,7 @@ def test_adapt_to_a_front_on_the_surface():
     with nodal values from a 'host solver' on the surface nodes as well."""
     start = S.structured(S.saddle(), (13, 13))
     f = lambda p: jnp.tanh((p[:, 0] + 0.3 * p[:, 1]) / 0.1)          # noqa: E731
-    h = gj.optimize(start, gj.functionals.harmonic()).mesh
+    h = start                              # boundary nodes equally spaced on the surface
     a = gj.adapt(start, control=f, c_a=0.3)
     assert a.converged and gj.is_unfolded(a.mesh) and isinstance(a.mesh, gj.SurfaceMesh)
     near = lambda m: int((np.abs(m.points[:, 0] + 0.3 * m.points[:, 1]) < 0.1).sum())  # noqa

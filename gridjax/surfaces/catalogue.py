@@ -14,6 +14,9 @@ blocks on the sphere octant, whose parameter domain is a triangle).
 """
 from __future__ import annotations
 
+from functools import partial
+
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -153,14 +156,21 @@ def arc_length_nodes(speed, t0, t1, n, samples=2048):
     return t
 
 
+@partial(jax.jit, static_argnames=("axis",))
+def _tangent_length(surface, p, axis):
+    """|dr/du| (axis 0) or |dr/dv| (axis 1) at parameter points p (..., 2), jitted
+    (the surface is a pytree argument: one program per surface map and shape)."""
+    T = surface.tangents(p)[..., axis]
+    return jnp.sqrt(jnp.sum(T * T, axis=-1))
+
+
 def _side_speed(surface, fixed_value, axis):
     """|dr/dt| along the side where parameter ``1 - axis`` equals ``fixed_value``."""
     def speed(t):
-        t = jnp.asarray(t, jnp.float64)
-        p = jnp.stack([t, jnp.full_like(t, fixed_value)] if axis == 0
-                      else [jnp.full_like(t, fixed_value), t], axis=-1)
-        T = surface.tangents(p)[..., axis]
-        return np.asarray(jnp.sqrt(jnp.sum(T * T, axis=-1)))
+        t = np.asarray(t, np.float64)
+        other = np.full_like(t, fixed_value)
+        p = np.stack([t, other] if axis == 0 else [other, t], axis=-1)
+        return np.asarray(_tangent_length(surface, p, axis))
     return speed
 
 
@@ -265,6 +275,5 @@ def octant_grid(surface: Surface | None = None, n: int = 9):
 def _curve_speed(curve):
     """|r'(t)| of a curve, vectorised over t."""
     def speed(t):
-        T = curve.tangents(jnp.asarray(t, jnp.float64)[..., None])[..., 0]
-        return np.asarray(jnp.sqrt(jnp.sum(T * T, axis=-1)))
+        return np.asarray(_tangent_length(curve, np.asarray(t, np.float64)[..., None], 0))
     return speed

@@ -106,10 +106,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..cells import corner_triangles, simplex_jacobians
+from ..cells import corner_triangles
 from ..errors import GridError, NonFiniteError, ShapeError
 from ..fd import (_CHUNK, FDResult, _chain, _check_mesh, _control_values, _d_eta, _d_xi,
-                  _grid_corner_jacobians, _mean_cell_size, _nodal_f, _pad, _safe_div)
+                  _mean_cell_size, _nodal_f, _pad, _safe_div, iterate_chunk)
 from ..mesh import QuadMesh, grid_to_points, points_to_grid, structured_cells
 from .surface import Surface, _curvature_on
 
@@ -259,35 +259,10 @@ def _run(surface, grid, movable, corners, values, tau, c_a, tol, scale, n_steps,
     ``surface`` is a pytree argument: new params or curvature factor (or new
     coordinates) do not recompile.
     """
-    def jk(g):
-        if sign:
-            return _grid_corner_jacobians(g, sign).ravel()
-        pts = jnp.transpose(g, (1, 0, 2)).reshape(-1, 2)
-        return simplex_jacobians(pts, corners)
-
-    def body(carry):
-        k, g, _, res, fold, minj = carry
+    def step(g):
         f = _nodal_f(g, control, values if use_values else None, c_a)
-        dg = _update(surface, g, f, movable, tau, exact=exact, control=control, c_a=c_a)
-        r = jnp.max(jnp.abs(dg)) / scale
-        g_new = g + dg
-        ok = jnp.isfinite(r) & jnp.all(jnp.isfinite(g_new))
-        g = jnp.where(ok, g_new, g)
-        j = jk(g)
-        res = res.at[k].set(r)
-        fold = fold.at[k].set(jnp.sum(j <= 0))
-        minj = minj.at[k].set(jnp.min(j))
-        stop = (r < tol) | ~ok
-        return k + 1, g, stop, res, fold, minj
-
-    def cond(carry):
-        k, _, stop, *_ = carry
-        return (k < n_steps) & ~stop
-
-    init = (jnp.asarray(0), grid, jnp.asarray(False),
-            jnp.full(_CHUNK, jnp.nan), jnp.zeros(_CHUNK, jnp.int64),
-            jnp.full(_CHUNK, jnp.nan))
-    return jax.lax.while_loop(cond, body, init)
+        return _update(surface, g, f, movable, tau, exact=exact, control=control, c_a=c_a)
+    return iterate_chunk(step, grid, corners, tol, scale, n_steps, sign)
 
 
 def _check_derivatives(derivatives, values):
