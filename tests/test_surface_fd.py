@@ -234,6 +234,14 @@ def test_bump_folds_when_strongly_curved():
     assert h["folded"][-1] == gj.count_folded(res.mesh) == 12
     assert h["min_jacobian"][-1] < 0 and not gj.is_unfolded(res.mesh)
     assert np.linalg.norm(res.mesh.grid()[8, 8]) > 0.3
+    # the barrier method (6.8) on the same surface from the same start: converged,
+    # unfolded, the centre node kept on the top (measured: 554 iterations,
+    # min J 4.5e-3)
+    b = gj.SurfaceMesh(surface(bump=10.0, width=0.35), g.transpose(1, 0, 2).reshape(-1, 2),
+                       res.mesh.cells, shape=(17, 17))
+    bar = gj.optimize(b, gj.functionals.harmonic(), tol=1e-10, max_iter=40000)
+    assert bar.converged and gj.is_unfolded(bar.mesh)
+    assert np.linalg.norm(bar.mesh.grid()[8, 8]) < 1e-3       # FD: > 0.3
 
 
 # -- the loop ---------------------------------------------------------------------

@@ -304,9 +304,14 @@ def test_curvature_adapted_curve_equidistributes(curve):
     K = np.asarray(c.curvature_of(0.5 * (t[1:] + t[:-1])))
     w = _cell_arc(c, t) * np.sqrt(1 + K ** 2)
     assert (w.max() - w.min()) / w.mean() < 0.02
-    # without the curvature term the same functional equidistributes arc length only
-    K_ratio = K.max() / K.min()
-    assert K_ratio > 10
+    assert K.max() / K.min() > 10                      # a real curvature peak
+    # the Euler equation solved directly (equal steps of the lifted arc length):
+    # the discrete minimiser agrees with it (ellipse: 2.4e-5 of the interval, measured)
+    direct = S.curvature_nodes(curve, 81, 1.0)
+    assert np.abs(direct - t).max() < 1e-3 * (t[-1] - t[0])
+    wd = _cell_arc(c, direct) * np.sqrt(1 + np.asarray(c.curvature_of(
+        0.5 * (direct[1:] + direct[:-1]))) ** 2)
+    assert (wd.max() - wd.min()) / wd.mean() < 0.01
 
 
 def _ridge(p):

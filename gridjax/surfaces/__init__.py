@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from .mesh import CurveMesh, SurfaceMesh, SurfaceQuadMesh, SurfaceTriMesh  # noqa: F401
 from .surface import Curve, Surface  # noqa: F401
-from .catalogue import (arc_length_nodes, bump, cylinder, ellipse, graph_curve,  # noqa: F401
+from .catalogue import (arc_length_nodes, bump, curvature_nodes, cylinder, ellipse, graph_curve,  # noqa: F401
                         octant_grid, on, plane, saddle, semicircle, sphere_octant,
                         structured, torus)
 from .interpolate import bicubic_spline, height_field, tabulated  # noqa: F401,E402

@@ -164,6 +164,30 @@ def _tangent_length(surface, p, axis):
     return jnp.sqrt(jnp.sum(T * T, axis=-1))
 
 
+def curvature_nodes(curve: Curve, n: int, curvature=1.0, t=None):
+    """n parameters on a curve where s_xi sqrt(1 + c^2 K^2) is constant: the Euler
+    equation of the curvature-adapted functional int d xi / (s_xi |r_s|) of 6.3,
+    r = (x, y, c n_x, c n_y), solved directly -- equal steps of the arc length of
+    the lifted curve, int |r_t| sqrt(1 + c^2 K^2) dt (:func:`arc_length_nodes`).
+    Use it to place the boundary nodes of a planar domain by curvature
+    (``gj.domains.boundary_nodes(..., spacing=(s_i, s_j))`` takes the fractions)
+    or as the start of ``gj.optimize`` on a :class:`CurveMesh` (whose discrete
+    minimiser it approximates to O(h^2)).  ``t``: the parameter interval
+    (default the curve's)."""
+    if not isinstance(curve, Curve):
+        raise ShapeError(f"curvature_nodes needs a gridjax.surfaces.Curve, got "
+                         f"{type(curve).__name__}")
+    c = float(curvature)
+    (t0, t1), = curve.uv if t is None else (t,)
+    base = curve.replace(curvature=None)
+
+    def speed(tt):
+        tt = np.asarray(tt, np.float64)
+        K = np.asarray(base.curvature_of(tt))
+        return _curve_speed(base)(tt) * np.sqrt(1.0 + c * c * K * K)
+    return arc_length_nodes(speed, float(t0), float(t1), int(n))
+
+
 def _side_speed(surface, fixed_value, axis):
     """|dr/dt| along the side where parameter ``1 - axis`` equals ``fixed_value``."""
     def speed(t):
