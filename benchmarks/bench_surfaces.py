@@ -14,7 +14,8 @@ compiling call), calls interleaved:
   tau = 0.5, never stops early): ms per iteration;
 * Newton: ``gj.optimize(solver="newton", tol=1e-300, max_iter=k)`` (k Newton
   steps, each a Krylov solve): ms per iteration;
-* iterations to reach tol = 1e-8 from the perturbed start, both solvers.
+* iterations to reach tol = 1e-8 from the perturbed start (block-Jacobi up to
+  N = 65, Newton at every size).
 
 The gated ratios are surface / planar ms per iteration (target <= 1.5).
 
@@ -83,7 +84,10 @@ def speed(rec, n, iters, calls):
         ms_n = 1e3 * statistics.median(tn[name]) / 3
         rec.add(name, size, "block-Jacobi", ms_b, "ms/iteration")
         rec.add(name, size, "Newton", ms_n, "ms/iteration")
-        for solver, kw in (("block_jacobi", {"max_iter": 200000}), ("newton", {})):
+        # block-Jacobi's iterations grow like N^2 (measured ~2000 at 33^2): counted up
+        # to 65^2, Newton's at every size
+        runs = (("block_jacobi", {"max_iter": 200000}),) if n <= 65 else ()
+        for solver, kw in runs + (("newton", {}),):
             res = gj.optimize(meshes[name], fn, solver=solver, tol=1e-8, **kw)
             rec.add(name, size, f"{solver} iterations to 1e-8", res.iterations,
                     "converged" if res.converged else "NOT converged")

@@ -56,3 +56,19 @@ def tangle(mesh, seed, frac=0.05, amp=1.5):
 def square11():
     return gj.QuadMesh.structured(unit_grid(11, 11))
 
+
+
+#: test files by their share of the default run, longest first (seconds on 2
+#: cores, measured with --durations; the rest follow in their usual order).
+#: With ``--dist loadfile`` every file goes to one worker in collection order,
+#: so handing out the longest files first (LPT) keeps the last minute from
+#: running on one worker while the other idles.
+HEAVY_FIRST = ("test_surfaces.py", "test_differentiable_core.py", "test_notebooks.py",
+               "test_boundary.py", "test_adapt.py", "test_readme.py", "test_solvers.py",
+               "test_chapter12.py", "test_implicit.py", "test_faults.py", "test_mixed.py",
+               "test_cli.py", "test_benchmarks.py", "test_surface_output.py")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: k for k, name in enumerate(HEAVY_FIRST)}
+    items.sort(key=lambda it: rank.get(it.path.name, len(rank)))

@@ -377,3 +377,31 @@ def test_adapt_to_a_front_on_the_surface():
     host = gj.adapt(start, host=lambda m: np.tanh((m.xyz[:, 0] + 0.3 * m.xyz[:, 1]) / 0.1),
                     c_a=0.3, max_iter=20000)
     assert gj.is_unfolded(host.mesh) and near(host.mesh) > 1.5 * near(h)
+
+
+def _pole(p):
+    u, v = p[..., 0], p[..., 1]
+    return jnp.stack([jnp.sin(v) * jnp.cos(u), jnp.sin(v) * jnp.sin(u), jnp.cos(v)], -1)
+
+
+@pytest.mark.slow
+def test_barrier_surface_grid_near_a_pole_is_unique():
+    """6.4 on a strongly curved patch: longitude-latitude on the sphere down to
+    colatitude 0.01, where g_11 = sin^2 v -> 1e-4.  Unlike the harmonic chord form
+    of 6.4, the barrier functional (6.8) has one minimiser here: three starts
+    (the arc-length TFI grid and two random perturbations of it) give the same
+    grid to 4e-12 and the same energy (measured at 17^2)."""
+    m = S.structured(S.Surface(_pole, uv=((0.0, np.pi / 2), (0.01, 0.8))), (17, 17))
+    rng = np.random.default_rng(0)
+    h = np.array([np.pi / 32, 0.79 / 16])
+    out = []
+    for k in range(3):
+        g = m.grid().copy()
+        if k:
+            g[1:-1, 1:-1] += 0.3 * h * rng.uniform(-1, 1, g[1:-1, 1:-1].shape)
+        res = gj.optimize(m.with_points(gj.QuadMesh.structured(g).points),
+                          gj.functionals.harmonic(), solver="newton", tol=1e-11)
+        assert res.converged and gj.is_unfolded(res.mesh)
+        out.append((res.mesh.points, float(res.energy)))
+    for p, e in out[1:]:
+        assert np.abs(p - out[0][0]).max() < 1e-9 and abs(e - out[0][1]) < 1e-9 * e
