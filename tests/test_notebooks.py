@@ -8,8 +8,10 @@ import pytest
 matplotlib.use("Agg")
 NB = pathlib.Path(__file__).resolve().parent.parent / "notebooks"
 # default grid sizes in the notebooks -> the small size the default run uses
-SMALL = {"shape=(41, 41)": "shape=(13, 13)", "shape=(33, 33)": "shape=(13, 13)",
-         "octant_grid(n=17)": "octant_grid(n=5)",
+SMALL = {"S.saddle(), shape=(33, 33)": "S.saddle(), shape=(9, 9)",
+         "S.structured(terrain, shape=(33, 33))": "S.structured(terrain, shape=(9, 9))",
+         "shape=(41, 41)": "shape=(13, 13)", "shape=(33, 33)": "shape=(13, 13)",
+         "octant_grid(n=17)": "octant_grid(n=3)",
          # surfaces.ipynb: the exact curvature term is compiled by the README's
          # example already; here it would double the notebook's time
          "replace(curvature=1.0)": "replace(curvature=None)",

@@ -214,15 +214,20 @@ def test_saddle_converges_symmetric():
     assert np.abs(grids[9, "nodal"] - grids[9, "exact"]).max() < 6e-3
 
 
-def test_bump_folds_when_strongly_curved():
-    # bump z = A exp(-(u^2+v^2)/0.35^2) on [-1, 1]^2, 17^2, uniform start.
-    g = square(17, -1.0, 1.0)
+@pytest.mark.slow
+def test_bump_folds_on_the_way_when_moderately_curved():
     # A = 2: the first steps fold the grid (12 corner triangles), the iteration
     # untangles it and converges to an unfolded grid
+    g = square(17, -1.0, 1.0)
     res = sfd.winslow(surface(bump=2.0, width=0.35), qm(g), tol=1e-10, max_iter=4000)
     f = res.history["folded"]
     assert res.converged and f[0] == 0 and f.max() == 12 and f[-1] == 0
     assert gj.count_folded(res.mesh) == 0
+
+
+def test_bump_folds_when_strongly_curved():
+    # bump z = A exp(-(u^2+v^2)/0.35^2) on [-1, 1]^2, 17^2, uniform start.
+    g = square(17, -1.0, 1.0)
     # A = 10 (tau = 0.2; with tau = 0.5 it does not converge): FD converges to
     # a FOLDED grid -- 12 corner triangles (8 cells) with J <= 0 at the foot of
     # the bump, r ~ 0.6-0.8, and the centre node pushed off the top (the

@@ -364,19 +364,30 @@ def test_untangle_on_a_surface():
     assert np.array_equal(res.mesh.points[b], bad.points[b])
 
 
+_FRONT = lambda p: jnp.tanh((p[:, 0] + 0.3 * p[:, 1]) / 0.1)          # noqa: E731
+
+
+def _near_front(m):
+    return int((np.abs(m.points[:, 0] + 0.3 * m.points[:, 1]) < 0.1).sum())
+
+
 def test_adapt_to_a_front_on_the_surface():
-    """6.3 with k = 4: a control f(u, v) on the saddle clusters nodes at its front;
-    with nodal values from a 'host solver' on the surface nodes as well."""
+    """6.3 with k = 4: a control f(u, v) on the saddle clusters nodes at its front
+    (against the start, whose boundary nodes are equally spaced on the surface)."""
     start = S.structured(S.saddle(), (13, 13))
-    f = lambda p: jnp.tanh((p[:, 0] + 0.3 * p[:, 1]) / 0.1)          # noqa: E731
-    h = start                              # boundary nodes equally spaced on the surface
-    a = gj.adapt(start, control=f, c_a=0.3)
+    a = gj.adapt(start, control=_FRONT, c_a=0.3)
     assert a.converged and gj.is_unfolded(a.mesh) and isinstance(a.mesh, gj.SurfaceMesh)
-    near = lambda m: int((np.abs(m.points[:, 0] + 0.3 * m.points[:, 1]) < 0.1).sum())  # noqa
-    assert near(a.mesh) > 1.5 * near(h)
+    assert _near_front(a.mesh) > 1.5 * _near_front(start)
+
+
+@pytest.mark.slow
+def test_adapt_to_a_host_solution_on_the_surface():
+    """The same front as nodal values from a 'host solver' evaluated on the nodes
+    in space (gj.adapt's host loop on a SurfaceMesh)."""
+    start = S.structured(S.saddle(), (13, 13))
     host = gj.adapt(start, host=lambda m: np.tanh((m.xyz[:, 0] + 0.3 * m.xyz[:, 1]) / 0.1),
                     c_a=0.3, max_iter=20000)
-    assert gj.is_unfolded(host.mesh) and near(host.mesh) > 1.5 * near(h)
+    assert gj.is_unfolded(host.mesh) and _near_front(host.mesh) > 1.5 * _near_front(start)
 
 
 def _pole(p):

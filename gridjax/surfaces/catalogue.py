@@ -182,10 +182,15 @@ def curvature_nodes(curve: Curve, n: int, curvature=1.0, t=None):
     base = curve.replace(curvature=None)
 
     def speed(tt):
-        tt = np.asarray(tt, np.float64)
-        K = np.asarray(base.curvature_of(tt))
-        return _curve_speed(base)(tt) * np.sqrt(1.0 + c * c * K * K)
+        return np.asarray(_lifted_speed(base, np.asarray(tt, np.float64), c))
     return arc_length_nodes(speed, float(t0), float(t1), int(n))
+
+
+@jax.jit
+def _lifted_speed(curve, t, c):
+    """|r_t| sqrt(1 + c^2 K^2), jitted (eager vmap of jacfwd is slow to dispatch)."""
+    K = curve.curvature_of(t)
+    return _tangent_length(curve, t[..., None], 0) * jnp.sqrt(1.0 + c * c * K * K)
 
 
 def _side_speed(surface, fixed_value, axis):
