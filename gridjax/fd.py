@@ -316,6 +316,22 @@ def _control_values(mesh, control):
 
 def _iterate(mesh, *, tau, max_iter, tol, control, c_a, direct, name):
     _check_mesh(mesh, name)
+    tau, max_iter = check_iteration(tau, max_iter)
+    shape = mesh.shape
+    grid = mesh.grid()
+    movable, sign, corners = grid_layout(mesh, f"{name}: ", "5.2.2",
+                                         "will leave the boundary curve", stacklevel=4)
+    fn, values = _control_values(mesh, control)
+    args = (jnp.asarray(movable), jnp.asarray(corners),
+            jnp.asarray(values if values is not None else np.zeros(shape)),
+            jnp.float64(tau), jnp.float64(c_a), jnp.float64(tol),
+            jnp.float64(_mean_cell_size(mesh)))
+    static = dict(control=fn, use_values=values is not None, direct=direct, sign=sign)
+    return drive_chunks(mesh, grid, lambda g, n: _run(g, *args, n, **static), max_iter, tol)
+
+
+def check_iteration(tau, max_iter):
+    """tau in (0, 1] (5.17) and max_iter >= 0, as numbers (GridError otherwise)."""
     try:
         tau = float(tau)
     except Exception as exc:  # noqa: BLE001
@@ -325,49 +341,53 @@ def _iterate(mesh, *, tau, max_iter, tol, control, c_a, direct, name):
     max_iter = int(max_iter)
     if max_iter < 0:
         raise GridError(f"max_iter must be >= 0, got {max_iter}")
+    return tau, max_iter
+
+
+def grid_layout(mesh, who, section, leaves, stacklevel):
+    """The (i*, j*) movable mask of a structured mesh (a warning when boundary nodes
+    may move: the clamped stencil of ``section`` moves them off the boundary), the
+    cell orientation (1: the structured cells, -1: reversed, 0: a general cell
+    list, whose corner triangles are gathered) and the corner triangles."""
     shape = mesh.shape
-    grid = mesh.grid()
     movable = points_to_grid(mesh.movable[:, None], shape)[..., 0]
     edge = np.zeros(shape, bool)
     edge[[0, -1], :] = True
     edge[:, [0, -1]] = True
     if (movable & edge).any():
-        warnings.warn(f"{name}: some nodes on the boundary of the structured grid are "
-                      "movable; they are updated with the clamped stencil of 5.2.2 and "
-                      "will leave the boundary curve", stacklevel=3)
-    fn, values = _control_values(mesh, control)
+        warnings.warn(f"{who}some nodes on the boundary of the structured grid are "
+                      f"movable; they are updated with the clamped stencil of {section} "
+                      f"and {leaves}", stacklevel=stacklevel)
     cells = structured_cells(shape)
     if np.array_equal(mesh.cells, cells):
         sign = 1
     elif np.array_equal(mesh.cells, cells[:, ::-1]):
         sign = -1
     else:
-        sign = 0  # general cell list: gather its corner triangles
-    corners = corner_triangles(mesh.cells).reshape(-1, 3)
-    empty = {"residual": np.zeros(0), "folded": np.zeros(0, np.int64),
-             "min_jacobian": np.zeros(0)}
+        sign = 0
+    return movable, sign, corner_triangles(mesh.cells).reshape(-1, 3)
+
+
+def drive_chunks(mesh, grid, run, max_iter, tol) -> FDResult:
+    """Call ``run(g, n)`` (a jitted chunk of :func:`iterate_chunk`) until it stops
+    or ``max_iter`` steps are done; the FDResult with the joined history."""
     if max_iter == 0:
+        empty = {"residual": np.zeros(0), "folded": np.zeros(0, np.int64),
+                 "min_jacobian": np.zeros(0)}
         return FDResult(mesh.with_points(mesh.points), 0, False, empty)
-    args = (jnp.asarray(movable), jnp.asarray(corners),
-            jnp.asarray(values if values is not None else np.zeros(shape)),
-            jnp.float64(tau), jnp.float64(c_a), jnp.float64(tol),
-            jnp.float64(_mean_cell_size(mesh)))
-    static = dict(control=fn, use_values=values is not None, direct=direct, sign=sign)
     g = jnp.asarray(grid)
     done, parts = 0, []
     while done < max_iter:
-        n = min(_CHUNK, max_iter - done)
-        k, g, stop, res, fold, minj = _run(g, *args, jnp.asarray(n), **static)
+        k, g, stop, res, fold, minj = run(g, jnp.asarray(min(_CHUNK, max_iter - done)))
         k = int(k)
         parts.append((np.asarray(res)[:k], np.asarray(fold)[:k], np.asarray(minj)[:k]))
         done += k
         if bool(stop):
             break
-    k = done
     res, fold, minj = (np.concatenate(a) for a in zip(*parts))
-    converged = bool(k > 0 and np.isfinite(res[-1]) and res[-1] < tol)
+    converged = bool(done > 0 and np.isfinite(res[-1]) and res[-1] < tol)
     history = {"residual": res, "folded": fold, "min_jacobian": minj}
-    return FDResult(mesh.with_points(grid_to_points(np.asarray(g))), k, converged, history)
+    return FDResult(mesh.with_points(grid_to_points(np.asarray(g))), done, converged, history)
 
 
 def winslow(mesh: QuadMesh, *, tau: float = 0.5, max_iter: int = 2000,

@@ -98,7 +98,6 @@ problem lost).  On 33 x 33 already A = 3 ends folded (tau = 0.5, 6000 steps).
 """
 from __future__ import annotations
 
-import warnings
 from functools import partial
 from typing import Callable
 
@@ -106,11 +105,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..cells import corner_triangles
 from ..errors import GridError, NonFiniteError, ShapeError
-from ..fd import (_CHUNK, FDResult, _chain, _check_mesh, _control_values, _d_eta, _d_xi,
-                  _mean_cell_size, _nodal_f, _pad, _safe_div, iterate_chunk)
-from ..mesh import QuadMesh, grid_to_points, points_to_grid, structured_cells
+from ..fd import (FDResult, _chain, _check_mesh, _control_values, _d_eta, _d_xi,
+                  _mean_cell_size, _nodal_f, _pad, _safe_div, check_iteration, drive_chunks,
+                  grid_layout, iterate_chunk)
+from ..mesh import QuadMesh
 from .surface import Surface, _curvature_on
 
 __all__ = ["winslow", "surface_step"]
@@ -339,56 +338,19 @@ def winslow(surface: Surface, mesh: QuadMesh, *, tau: float = 0.5, max_iter: int
     last finite grid with ``converged = False``.  Nothing prevents folding.
     """
     _check_mesh(mesh, "surfaces.winslow")
-    try:
-        tau = float(tau)
-    except Exception as exc:  # noqa: BLE001
-        raise GridError(f"tau must be a number, got {tau!r}") from exc
-    if not 0.0 < tau <= 1.0:
-        raise GridError(f"tau must lie in (0, 1] (5.17), got {tau}")
-    max_iter = int(max_iter)
-    if max_iter < 0:
-        raise GridError(f"max_iter must be >= 0, got {max_iter}")
+    tau, max_iter = check_iteration(tau, max_iter)
     shape = mesh.shape
     grid = mesh.grid()
     _check_surface(surface, grid)
     fn, values = _control_values(mesh, control)
     exact = _check_derivatives(derivatives, values)
-    movable = points_to_grid(mesh.movable[:, None], shape)[..., 0]
-    edge = np.zeros(shape, bool)
-    edge[[0, -1], :] = True
-    edge[:, [0, -1]] = True
-    if (movable & edge).any():
-        warnings.warn("surfaces.winslow: some nodes on the boundary of the structured grid "
-                      "are movable; they are updated with the clamped stencil of 6.1.2 "
-                      "and will leave the boundary of the parameter domain", stacklevel=2)
-    cells = structured_cells(shape)
-    if np.array_equal(mesh.cells, cells):
-        sign = 1
-    elif np.array_equal(mesh.cells, cells[:, ::-1]):
-        sign = -1
-    else:
-        sign = 0
-    corners = corner_triangles(mesh.cells).reshape(-1, 3)
-    empty = {"residual": np.zeros(0), "folded": np.zeros(0, np.int64),
-             "min_jacobian": np.zeros(0)}
-    if max_iter == 0:
-        return FDResult(mesh.with_points(mesh.points), 0, False, empty)
+    movable, sign, corners = grid_layout(
+        mesh, "surfaces.winslow: ", "6.1.2",
+        "will leave the boundary of the parameter domain", stacklevel=3)
     args = (jnp.asarray(movable), jnp.asarray(corners),
             jnp.asarray(values if values is not None else np.zeros(shape)),
             jnp.float64(tau), jnp.float64(c_a), jnp.float64(tol),
             jnp.float64(_mean_cell_size(mesh)))
     static = dict(control=fn, use_values=values is not None, sign=sign, exact=exact)
-    g = jnp.asarray(grid)
-    done, parts = 0, []
-    while done < max_iter:
-        n = min(_CHUNK, max_iter - done)
-        k, g, stop, res, fold, minj = _run(surface, g, *args, jnp.asarray(n), **static)
-        k = int(k)
-        parts.append((np.asarray(res)[:k], np.asarray(fold)[:k], np.asarray(minj)[:k]))
-        done += k
-        if bool(stop):
-            break
-    res, fold, minj = (np.concatenate(a) for a in zip(*parts))
-    converged = bool(done > 0 and np.isfinite(res[-1]) and res[-1] < tol)
-    history = {"residual": res, "folded": fold, "min_jacobian": minj}
-    return FDResult(mesh.with_points(grid_to_points(np.asarray(g))), done, converged, history)
+    return drive_chunks(mesh, grid, lambda g, n: _run(surface, g, *args, n, **static),
+                        max_iter, tol)
