@@ -21,8 +21,8 @@ else:
 __version__ = "0.1.0"
 
 __all__ = [
-    "GridError", "ConvergenceWarning", "Mesh", "LineMesh", "QuadMesh", "TriMesh", "TetMesh", "MixedMesh", "SurfaceMesh", "node_number", "cell_number",
-    "simplices", "corner_triangles", "corner_jacobians", "min_jacobian", "is_unfolded",
+    "GridError", "ConvergenceWarning", "Mesh", "LineMesh", "QuadMesh", "TriMesh", "TetMesh", "HexMesh", "MixedMesh", "SurfaceMesh", "node_number", "cell_number",
+    "simplices", "corner_triangles", "hexahedra", "corner_jacobians", "min_jacobian", "is_unfolded",
     "count_folded", "folded_cells", "optimize", "untangle", "OptimizeResult", "optimal_points",
     "implicit", "quality", "oned", "adapt", "AdaptResult", "fem", "boundary",
     "assemble", "cells", "domains", "errors", "fd", "functionals", "io", "plot", "solvers",
@@ -61,14 +61,14 @@ def _import_all():
     jax.config.update("jax_enable_x64", True)
     g = globals()
     from . import (assemble, boundary, cells, conformal, domains, errors, fd, fem,  # noqa: F401
-                   functionals, implicit, io, oned, orthogonalize, plot, quality, solvers,
+                   functionals, hexahedra, implicit, io, oned, orthogonalize, plot, quality, solvers,
                    surfaces)
     from .adapt import AdaptResult, adapt
     from .cells import (corner_jacobians, corner_triangles, count_folded, folded_cells,
                         is_unfolded, min_jacobian, simplices)
     from .errors import ConvergenceWarning, GridError
     from .implicit import optimal_points
-    from .mesh import (LineMesh, Mesh, MixedMesh, QuadMesh, TetMesh, TriMesh, cell_number,
+    from .mesh import (HexMesh, LineMesh, Mesh, MixedMesh, QuadMesh, TetMesh, TriMesh, cell_number,
                        node_number)
     from .solvers import OptimizeResult, optimize, untangle
     from .surfaces import SurfaceMesh

@@ -9,6 +9,11 @@ functionals see (DESIGN.md):
   (the book's (x_{k-1}-x_k)(y_{k+1}-y_k) - ... in its clockwise order);
 * triangle: itself, mapped from the equilateral reference (Introduction, 9.2);
 * tetrahedron: itself, mapped from the regular tetrahedron;
+* hexahedron: the 24 tetrahedra of (7.5), two per cube edge, weight 1/24 each
+  (7.9), mapped from the unit cube (:mod:`gridjax.hexahedra`): J_k is six
+  times a tetrahedron's volume with the book's sign for its right- or
+  left-handed path, and the local Jacobian the gradient of the affine map
+  from the cube, the identity on the unit cube;
 * segment (d = 1): itself.
 
 A simplex is stored as its vertex ids with the *corner* vertex first; the local
@@ -23,7 +28,7 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 
-from . import small
+from . import hexahedra, small
 from .mesh import Mesh
 
 #: corner triangles of a quad in local numbering: (k, k+1, k-1)
@@ -93,6 +98,8 @@ def simplices(mesh: Mesh) -> Simplices:
         nodes = corner_triangles(cells).reshape(-1, 3)
         cell = np.repeat(np.arange(m), 4)
         weight = np.full(nodes.shape[0], 0.25)
+    elif mesh.cell_type == "hexahedron":
+        return hexahedron_tetrahedra(cells)
     else:
         nodes = cells.copy()
         cell = np.arange(m)
@@ -100,6 +107,20 @@ def simplices(mesh: Mesh) -> Simplices:
     ref = np.broadcast_to(REFERENCE[mesh.cell_type], (nodes.shape[0],) +
                           REFERENCE[mesh.cell_type].shape)
     return Simplices(nodes, cell, weight, ref)
+
+
+def hexahedron_tetrahedra(cells, table="tets24") -> Simplices:
+    """The tetrahedra of hexahedral ``cells`` (m, 8): ``"tets24"`` the 24 of
+    (7.5), weight 1/24 (7.9); ``"corners"`` the 8 corner tetrahedra, weight 1/8
+    (the hexahedron energy density of 9.7).  Cell-major: cell c owns rows
+    c T ... (c + 1) T - 1."""
+    verts, ref = {"tets24": (hexahedra.TETRAHEDRA, hexahedra.TETRAHEDRA_REFERENCE),
+                  "corners": (hexahedra.CORNERS, hexahedra.CORNERS_REFERENCE)}[table]
+    cells = np.asarray(cells)
+    m, t = cells.shape[0], verts.shape[0]
+    nodes = cells[:, verts].reshape(-1, 4)
+    return Simplices(nodes, np.repeat(np.arange(m), t), np.full(m * t, 1.0 / t),
+                     np.broadcast_to(ref[None], (m, t, 3, 3)).reshape(-1, 3, 3))
 
 
 def _mixed_simplices(mesh) -> Simplices:
@@ -167,7 +188,8 @@ def _jacobians_np(mesh: Mesh):
 
 def corner_jacobians(mesh: Mesh) -> np.ndarray:
     """Per cell, the discrete Jacobians of its simplices: (m, 4) J_k for quads
-    (3.9)/(3.10), (m, 1) for triangles and tetrahedra; (m, 4) for a
+    (3.9)/(3.10), (m, 1) for triangles and tetrahedra, (m, 24) for hexahedra
+    (7.5, in the order of :data:`gridjax.hexahedra.TETRAHEDRA`); (m, 4) for a
     :class:`~gridjax.mesh.MixedMesh`, a triangle's row [J, inf, inf, inf]."""
     s, j = _jacobians_np(mesh)
     if mesh.cell_type == "mixed":       # triangles' rows padded with +inf
@@ -206,7 +228,8 @@ def folded_cells(mesh: Mesh) -> np.ndarray:
 
 
 def is_unfolded(mesh: Mesh, *, active_only: bool = False) -> bool:
-    """True iff every simplex of the decomposition has J_k > 0 (3.10)."""
+    """True iff every simplex of the decomposition has J_k > 0 (3.10; for
+    hexahedra the 24 tetrahedra of 7.5)."""
     return count_folded(mesh, active_only=active_only) == 0
 
 

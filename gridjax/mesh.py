@@ -31,6 +31,8 @@ from typing import ClassVar
 import jax
 import numpy as np
 
+from .hexahedra import FACES as _HEX_FACES
+from .hexahedra import signed_volumes
 from .errors import (CellIndexError, EmptyMeshError, MeshWarning,
                      NonFiniteError, OrientationError, ShapeError, TopologyError)
 
@@ -74,20 +76,67 @@ def points_to_grid(points, shape) -> np.ndarray:
     return points.reshape(jstar, istar, points.shape[-1]).transpose(1, 0, 2)
 
 
-def _check_shape(shape):
+def node_number3(i, j, k, shape):
+    """1-based node number of a structured 3D grid, the book's n(i, j) extended
+    with i fastest: n(i, j, k) = i + (j - 1) i* + (k - 1) i* j* (7.1.2)."""
+    istar, jstar, _ = shape
+    return i + (np.asarray(j) - 1) * istar + (np.asarray(k) - 1) * istar * jstar
+
+
+def cell_number3(i, j, k, shape):
+    """1-based cell number N(i, j, k) = i + (j - 1)(i* - 1) + (k - 1)(i* - 1)(j* - 1)."""
+    istar, jstar, _ = shape
+    return i + (np.asarray(j) - 1) * (istar - 1) + (np.asarray(k) - 1) * (istar - 1) * (jstar - 1)
+
+
+def structured_hexahedra(shape) -> np.ndarray:
+    """Hexahedral cells of an (i*, j*, k*) structured grid, 0-based, in VTK order.
+
+    Row ``N(i, j, k) - 1`` holds n(i,j,k), n(i+1,j,k), n(i+1,j+1,k), n(i,j+1,k)
+    and the same four at k + 1 (minus one): positive when (i, j, k) increase
+    along a right-handed (x, y, z).
+    """
+    shape = _check_shape(shape, 3)
+    i, j, k = np.meshgrid(*(np.arange(1, s) for s in shape), indexing="ij")
+    i, j, k = (a.ravel(order="F") for a in (i, j, k))
+    n = lambda a, b, c: node_number3(a, b, c, shape) - 1  # noqa: E731
+    return np.stack([n(i, j, k), n(i + 1, j, k), n(i + 1, j + 1, k), n(i, j + 1, k),
+                     n(i, j, k + 1), n(i + 1, j, k + 1), n(i + 1, j + 1, k + 1),
+                     n(i, j + 1, k + 1)], axis=1).astype(np.int64)
+
+
+def grid3_to_points(grid) -> np.ndarray:
+    """(i*, j*, k*, 3) array indexed [i-1, j-1, k-1] -> points in n(i, j, k) order."""
+    grid = np.asarray(grid)
+    return np.ascontiguousarray(grid.transpose(2, 1, 0, 3).reshape(-1, grid.shape[-1]))
+
+
+def points_to_grid3(points, shape) -> np.ndarray:
+    """Inverse of :func:`grid3_to_points`."""
+    istar, jstar, kstar = shape
+    points = np.asarray(points)
+    return points.reshape(kstar, jstar, istar, points.shape[-1]).transpose(2, 1, 0, 3)
+
+
+def _check_shape(shape, dim: int = 2):
+    """(i*, j*) -- or (i*, j*, k*) for ``dim=3`` -- as a tuple of ints >= 2."""
     import numbers
+    names = ("i*", "j*", "k*")[:dim]
+    form = "(" + ", ".join(names) + ")"
     try:
-        istar, jstar = shape
+        sizes = tuple(shape)
     except Exception as exc:  # noqa: BLE001
-        raise ShapeError(f"structured shape must be (i*, j*), got {shape!r}") from exc
-    for s in (istar, jstar):
+        raise ShapeError(f"structured shape must be {form}, got {shape!r}") from exc
+    if len(sizes) != dim:
+        raise ShapeError(f"structured shape must be {form}, got {shape!r}")
+    for s in sizes:
         # no silent coercion: (2.5, 5) is an error, not (2, 5)
         if isinstance(s, bool) or not isinstance(s, numbers.Integral):
-            raise ShapeError(f"structured shape must be two integers (i*, j*), got {shape!r}")
-    istar, jstar = int(istar), int(jstar)
-    if istar < 2 or jstar < 2:
-        raise ShapeError(f"structured shape needs i*, j* >= 2, got {(istar, jstar)}")
-    return istar, jstar
+            raise ShapeError(f"structured shape must be {dim} integers {form}, got {shape!r}")
+    sizes = tuple(int(s) for s in sizes)
+    if min(sizes) < 2:
+        raise ShapeError(f"structured shape needs {', '.join(names)} >= 2, got {sizes}")
+    return sizes
 
 
 def _cell_array(cells):
@@ -218,6 +267,14 @@ def check_topology(mesh_name, pts, cells, facets, fixed, signed_measure):
     # orientation: the two cells of an interior facet must list it in opposite senses
     if kf == 1:
         parity = np.tile(np.arange(nf) % 2, m)
+    elif kf == 4:
+        # a quadrilateral face (hexahedra): rotations of a 4-cycle are odd
+        # permutations, so compare the sense of the cycle instead -- after the
+        # smallest vertex, the next or the previous one is the larger
+        r = np.argmin(f, axis=1)
+        nxt = f[np.arange(len(f)), (r + 1) % 4]
+        prv = f[np.arange(len(f)), (r + 3) % 4]
+        parity = (nxt > prv).astype(np.int64)
     else:
         inversions = sum((f[:, i] > f[:, j]).astype(np.int64)
                          for i in range(kf) for j in range(i + 1, kf))
@@ -361,8 +418,8 @@ class Mesh:
                            self._signed_measure)
         shape = self.shape
         if shape is not None:
-            shape = _check_shape(shape)
-            if shape[0] * shape[1] != pts.shape[0]:
+            shape = _check_shape(shape, max(self.dim, 2))
+            if int(np.prod(shape)) != pts.shape[0]:
                 raise ShapeError(f"structured shape {shape} does not match "
                                  f"{pts.shape[0]} nodes")
         _freeze(self, pts, cells, fixed, shape)
@@ -424,6 +481,8 @@ class Mesh:
         """Points as an (i*, j*, d) array indexed [i-1, j-1] (structured only)."""
         if self.shape is None:
             raise ShapeError("mesh is not structured (no shape)")
+        if len(self.shape) == 3:
+            return points_to_grid3(self.points, self.shape)
         return points_to_grid(self.points, self.shape)
 
     def __repr__(self):
@@ -494,6 +553,60 @@ class TetMesh(Mesh):
                           "reordered to VTK orientation", stacklevel=4)
             return self._reverse(cells)
         return cells
+
+
+class HexMesh(Mesh):
+    """Hexahedral mesh in 3D; cells (m, 8) in VTK hexahedron order.
+
+    Vertices 0-3 are one face, counter-clockwise seen from the opposite face
+    4-7, vertex 4 joined to 0, 5 to 1, ... (:data:`gridjax.hexahedra.CUBE`).
+    A cell is valid when the 24 tetrahedra of (7.5) all have positive volume
+    (:func:`gridjax.is_unfolded`; :mod:`gridjax.hexahedra`).  Validation is
+    that of the 2D meshes: a face shared by three cells is a
+    :class:`~gridjax.errors.TopologyError`, a cell numbered inside out among
+    right ones an :class:`~gridjax.errors.OrientationError` naming it, a mesh
+    inside out throughout is reversed (its two 4-vertex faces swapped) with a
+    warning.  Structured meshes keep their shape (i*, j*, k*) with the numbering
+    of :func:`node_number3` / :func:`cell_number3`.
+    """
+
+    dim = 3
+    nodes_per_cell = 8
+    facets = _HEX_FACES
+    cell_type = "hexahedron"
+
+    @classmethod
+    def _signed_measure(cls, pts, cells):
+        """Volume: a quarter of the 24 tetrahedra's (four Kuhn decompositions)."""
+        return signed_volumes(pts, cells).sum(axis=1) / 24.0
+
+    @classmethod
+    def _reverse(cls, cells):
+        return cells[:, [4, 5, 6, 7, 0, 1, 2, 3]].copy()
+
+    def _orient(self, pts, cells):
+        # as for tetrahedra: a tangled mesh's volumes need not add up, so only
+        # a mesh inside out in every cell is reversed
+        if (self._signed_measure(pts, cells) < 0).all():
+            warnings.warn("HexMesh: every hexahedron is numbered inside out; "
+                          "reordered to VTK orientation", stacklevel=4)
+            return self._reverse(cells)
+        return cells
+
+    @classmethod
+    def structured(cls, grid, fixed=None) -> "HexMesh":
+        """From an (i*, j*, k*, 3) array of node coordinates indexed [i-1, j-1, k-1].
+
+        By default the boundary nodes (the six faces i = 1, i*, j = 1, j*,
+        k = 1, k*) are fixed.
+        """
+        grid = np.asarray(grid)
+        if grid.ndim != 4 or grid.shape[3] != 3:
+            raise ShapeError("structured grid must have shape (i*, j*, k*, 3), got "
+                             f"{grid.shape}")
+        shape = _check_shape(grid.shape[:3], 3)
+        return cls(grid3_to_points(grid), structured_hexahedra(shape), fixed=fixed,
+                   shape=shape)
 
 
 class LineMesh(Mesh):
