@@ -53,6 +53,17 @@ conformality +inf); :func:`report` counts folds and min J there and adds the
 surface's name, its total area and the cell areas.  On the plane r = (u, v, 0)
 (or any plane r = o + u e1 + v e2 with orthonormal e1, e2) every measure
 equals that of the planar mesh of the parameters.
+
+3D meshes.  For a :class:`~gridjax.TetMesh` (``cell_type == "tetra"``) and a
+hexahedral mesh (``cell_type == "hexahedron"``, cells (m, 8) in VTK order)
+:func:`measures`, :func:`names` and :func:`report` use the chapter 8 / 9.7
+measures of :mod:`gridjax.quality3d` (names :data:`gridjax.quality3d.TET_NAMES`
+and :data:`~gridjax.quality3d.HEX_NAMES`, ideal values in
+:data:`gridjax.quality3d.IDEAL`): radius ratio, mean ratio, solid angle,
+dihedral angles (degrees), edge ratio, aspect ratio, energies and condition
+number, and for hexahedra the curvilinear measures of 8.4 (skewness,
+orthogonality, conformality, warping).  The 2D functions above
+(:func:`angles`, :func:`shape`, ...) stay 2D only.
 """
 from __future__ import annotations
 
@@ -86,6 +97,35 @@ def _check(mesh) -> None:
         raise UnsupportedMeshError(
             f"quality measures are defined for 2D quad and triangle meshes; got a "
             f"{type(mesh).__name__} ({mesh.cell_type} cells in {mesh.dim}D)")
+
+
+_CELL_3D = ("tetra", "hexahedron")
+
+
+def _is_3d(mesh) -> bool:
+    """Whether ``mesh`` has tetrahedra or hexahedra (measured by quality3d)."""
+    return getattr(mesh, "cell_type", None) in _CELL_3D
+
+
+def _check_any(mesh) -> None:
+    """:func:`_check`, letting 3D tetrahedral and hexahedral meshes through."""
+    if isinstance(mesh, Mesh) and _is_3d(mesh):
+        return
+    _check(mesh)
+
+
+def _measures_3d(mesh, which):
+    """The quality3d measures of a tet or hex mesh, {name: (m,) float64}."""
+    from . import quality3d
+    tet = mesh.cell_type == "tetra"
+    avail = quality3d.TET_NAMES if tet else quality3d.HEX_NAMES
+    for n in which:
+        if n not in avail:
+            raise ShapeError(f"unknown quality measure {n!r} for {mesh.cell_type} cells; "
+                             f"known: {', '.join(avail)}")
+    V = np.asarray(mesh.points, dtype=np.float64)[mesh.cells]
+    fn = quality3d.tet_measures if tet else quality3d.hex_measures
+    return {n: np.asarray(v, dtype=np.float64) for n, v in fn(V, list(which)).items()}
 
 
 def _is_surface(mesh) -> bool:
@@ -405,7 +445,11 @@ def names(mesh: Mesh | None = None) -> list[str]:
     """The measure names (those defined for ``mesh``'s cell type when given)."""
     if mesh is None:
         return list(NAMES)
-    _check(mesh)
+    _check_any(mesh)
+    if _is_3d(mesh):
+        from . import quality3d
+        return list(quality3d.TET_NAMES if mesh.cell_type == "tetra"
+                    else quality3d.HEX_NAMES)
     return [n for n in NAMES if not (n == "orthogonality" and mesh.cell_type != "quad")]
 
 
@@ -413,14 +457,17 @@ def measures(mesh: Mesh, which=None) -> dict:
     """All quality measures of ``mesh``: name -> (m,) float64 array, one value per cell.
 
     ``which`` (optional) selects names from :data:`NAMES`; by default every
-    measure defined for the cell type (triangles have no ``orthogonality``).
+    measure defined for the cell type (triangles have no ``orthogonality``;
+    tetrahedra and hexahedra have the names of :mod:`gridjax.quality3d`).
     """
-    _check(mesh)
+    _check_any(mesh)
     avail = names(mesh)
     if which is None:
         which = avail
     elif isinstance(which, str):
         which = [which]
+    if _is_3d(mesh):
+        return _measures_3d(mesh, which)
     out = {}
     for n in which:
         if n not in _FUNCS:
@@ -462,8 +509,12 @@ def report(mesh: Mesh) -> dict:
     on the surface (module docstring), folds and ``min_jacobian`` in the (u, v)
     plane, and the report adds ``"surface"`` (its name), ``"area"`` (the total
     area in space) and ``"cell_area"`` (statistics of :func:`cell_areas`).
+    A tetrahedral or hexahedral mesh reports the measures of
+    :mod:`gridjax.quality3d` (the infinite energies / condition numbers of
+    inverted cells counted in ``n_nonfinite``), its folds and min J over the
+    simplex decomposition of :func:`gridjax.cells.simplices`.
     """
-    _check(mesh)
+    _check_any(mesh)
     ms = measures(mesh)
     rep = {"cell_type": mesh.cell_type, "cells": int(mesh.n_cells),
            "nodes": int(mesh.n_nodes),
@@ -490,11 +541,14 @@ def format_report(rep: dict) -> str:
                  f"in the (u, v) plane): area {rep['area']:.6g}, cell areas "
                  f"{a['min']:.4g} .. {a['max']:.4g}")
     cols = ("min", "q05", "q50", "mean", "q95", "max")
-    k = 0 if rep["cell_type"] == "quad" else 1
+    ideals = IDEAL
+    if rep["cell_type"] in _CELL_3D:
+        from .quality3d import IDEAL as ideals
+    k = 0 if rep["cell_type"] in ("quad", "hexahedron") else 1
     w = max(len(n) for n in rep["measures"]) + 2
     lines = [head, f"{'measure':<{w}}{'ideal':>8}" + "".join(f"{c:>11}" for c in cols)]
     for name, s in rep["measures"].items():
-        ideal = IDEAL.get(name, (None, None))[k]
+        ideal = ideals.get(name, (None, None))[k]
         row = f"{name:<{w}}{'' if ideal is None else f'{ideal:g}':>8}"
         row += "".join(f"{'-' if s[c] is None else f'{s[c]:.4g}':>11}" for c in cols)
         if s.get("n_nonfinite"):
