@@ -291,8 +291,8 @@ def solid_angle(V) -> np.ndarray:
         prod = (((L[:, i, j] + L[:, i, k]) ** 2 - L[:, j, k] ** 2)
                 * ((L[:, i, j] + L[:, i, n]) ** 2 - L[:, j, n] ** 2)
                 * ((L[:, i, k] + L[:, i, n]) ** 2 - L[:, k, n] ** 2))
-        s.append(12.0 * vol / np.sqrt(prod))
-    return np.min(s, axis=0) / _SIN_HALF_SOLID_REGULAR
+        s.append(12.0 * np.abs(vol) / np.sqrt(prod))
+    return np.sign(vol) * np.min(s, axis=0) / _SIN_HALF_SOLID_REGULAR
 
 
 @_quiet
@@ -472,32 +472,31 @@ def _uvw(uvw):
     return p
 
 
-def _weights(p):
-    """Trilinear weights of the 8 VTK vertices at points p (..., 3): (..., 8)."""
-    t = CUBE                                                   # (8, 3)
-    f = np.where(t == 1, p[..., None, :], 1.0 - p[..., None, :])
-    return f.prod(-1)
+def _factors(uvw):
+    """Per vertex and axis the 1D factor of the trilinear weight at points p
+    (..., 3) (xi or 1 - xi: (..., 8, 3)) and its derivative (+-1: (8, 3))."""
+    p = _uvw(uvw)
+    return np.where(CUBE == 1, p[..., None, :], 1.0 - p[..., None, :]), \
+        np.where(CUBE == 1, 1.0, -1.0)
+
+
+def _combine(w, V):
+    """sum_a w[..., a] V[m, a] (the vertices weighted): (m, ..., 3)."""
+    return np.einsum("...a,mad->m...d", w, V)
 
 
 def trilinear_map(V, uvw) -> np.ndarray:
     """r(u, v, w) of (8.1) at points ``uvw`` (..., 3): (m, ..., 3)."""
-    V = _as_cells(V, 8)
-    return np.einsum("...a,mad->m...d", _weights(_uvw(uvw)), V)
+    return _combine(_factors(uvw)[0].prod(-1), _as_cells(V, 8))
 
 
 def trilinear_jacobian(V, uvw) -> np.ndarray:
     """Jacobian matrix [g_1 g_2 g_3] = [r_u r_v r_w] of (8.1) (covariant vectors as
     columns, 8.2/8.3) at points ``uvw`` (..., 3): (m, ..., 3, 3)."""
     V = _as_cells(V, 8)
-    p = _uvw(uvw)
-    t = CUBE
-    f = np.where(t == 1, p[..., None, :], 1.0 - p[..., None, :])   # (..., 8, 3)
-    df = np.where(t == 1, 1.0, -1.0)                               # d f / d xi
-    cols = []
-    for i in range(3):
-        w = df[:, i] * np.prod(np.delete(f, i, axis=-1), axis=-1)  # (..., 8)
-        cols.append(np.einsum("...a,mad->m...d", w, V))
-    return np.stack(cols, axis=-1)
+    f, df = _factors(uvw)
+    return np.stack([_combine(df[:, i] * np.delete(f, i, axis=-1).prod(-1), V)
+                     for i in range(3)], axis=-1)
 
 
 def hex_jacobian(V, uvw) -> np.ndarray:
@@ -643,16 +642,9 @@ def hex_second_derivatives(V, uvw) -> np.ndarray:
     """r_uv, r_uw, r_vw of (8.1) at ``uvw`` (8.4.5, r_uv and r_uw corrected):
     (m, ..., 3, 3), the last axis (uv, uw, vw); r_uu = r_vv = r_ww = 0."""
     V = _as_cells(V, 8)
-    p = _uvw(uvw)
-    t = CUBE
-    f = np.where(t == 1, p[..., None, :], 1.0 - p[..., None, :])
-    df = np.where(t == 1, 1.0, -1.0)
-    out = []
-    for i, j in ((0, 1), (0, 2), (1, 2)):
-        k = 3 - i - j
-        w = df[:, i] * df[:, j] * f[..., k]
-        out.append(np.einsum("...a,mad->m...d", w, V))
-    return np.stack(out, axis=-1)
+    f, df = _factors(uvw)
+    return np.stack([_combine(df[:, i] * df[:, j] * f[..., 3 - i - j], V)
+                     for i, j in ((0, 1), (0, 2), (1, 2))], axis=-1)
 
 
 @_quiet
@@ -757,22 +749,25 @@ def hex_conformality(V, at=None) -> np.ndarray:
     return np.where(bad, np.inf, c.max(1))
 
 
+def _corners(V, fn, *args):
+    """``fn`` of the 8 corner tetrahedra of each hexahedron: (m, 8)."""
+    V = _as_cells(V, 8)
+    return fn(V[:, HEX_CORNERS].reshape(-1, 4, 3), *args).reshape(len(V), 8)
+
+
 def hex_mean_ratio(V) -> np.ndarray:
     """Mean ratio of 8.5: min over the 8 corner tetrahedra of 3 (6V)^{2/3} /
     sum l_{0i}^2 (book: (3V), corrected), the right-angled reference; ideal 1
-    (the unit cube and its similar images), signed by the corner J."""
-    A = hex_corner_matrices(V)
-    s1, _, j = _invariants(A)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return (3.0 * _signed_power(j, 2.0 / 3.0) / s1).min(1)
+    (the unit cube and its similar images), signed by the corner J.  This is
+    :func:`mean_ratio` of the corner mapped from the right-angled onto the
+    regular tetrahedron."""
+    return _corners(V, lambda T: mean_ratio(_right_to_regular(T))).min(1)
 
 
 def hex_mean_ratio_inverse(V) -> np.ndarray:
     """MR_- of 8.5: min over the corners of 3 (6V)^{4/3} / (4 sum s_i^2) (book:
     (3V), corrected), s_i the 3 faces at the corner; ideal 1; signed by J."""
-    s1, s2, j = _invariants(hex_corner_matrices(V))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return (3.0 * _signed_power(j, 4.0 / 3.0) / s2).min(1)
+    return _corners(V, lambda T: mean_ratio_inverse(_right_to_regular(T))).min(1)
 
 
 def hex_condition_number(V) -> np.ndarray:
@@ -780,34 +775,26 @@ def hex_condition_number(V) -> np.ndarray:
     Frobenius norm), max over the 8 corners; ideal 3 (the normalised CN of 8.5
     is k / 3: 1/CN^2 = MR MR_- = 9 (6V)^2 / (4 sum l_{0i}^2 sum s_i^2), book's
     (3V) corrected); +inf when some corner J <= 0."""
-    s1, s2, j = _invariants(hex_corner_matrices(V))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        k = np.where(j > 0, np.sqrt(s1 * s2) / np.abs(j), np.inf)
-    return k.max(1)
+    return _corners(V, condition_number, RIGHT).max(1)
 
 
 def hex_energy(V) -> np.ndarray:
     """Hexahedron energy density of 9.7: the mean of e^+ of the 8 corner
     tetrahedra with the right-angled target (the book: their sum; the mean is
     1 for the unit cube); +inf when some corner J <= 0."""
-    s1, _, j = _invariants(hex_corner_matrices(V))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        e = np.where(j > 0, s1 / (3.0 * np.abs(j) ** (2.0 / 3.0)), np.inf)
-    return e.mean(1)
+    return _corners(V, energy_plus, RIGHT).mean(1)
 
 
-def _corner_tets_as_regular(V):
-    """The corner tetrahedra mapped so that the unit cube's corner becomes the
-    regular tetrahedron: vertices 0, M e_1, M e_2, M e_3 with edge matrix
-    M = A C_reg, A the corner's edge matrix (= the Jacobian matrix there up
-    to column signs and order, C_right = I).  A tetrahedron shape measure of
-    it is 1 iff A is a similarity, i.e. the corner is a cube corner up to
-    rotation and scale.  (m, 8, 4, 3) -> flattened (8m, 4, 3)."""
-    A = hex_corner_matrices(V) @ _edge_matrix(REGULAR[None])[0]
-    m = A.shape[0]
-    T = np.zeros((m, 8, 4, 3))
-    T[:, :, 1:] = np.swapaxes(A, -1, -2)
-    return T.reshape(-1, 4, 3)
+def _right_to_regular(T):
+    """Tetrahedra (n, 4, 3) mapped so that the right-angled reference becomes
+    the regular one: vertices 0 and the columns of A C_reg, A the edge matrix
+    (for a hexahedron corner the Jacobian matrix up to column signs and
+    order; C_right = I).  A tetrahedron shape measure of the result is 1 iff
+    A is a similarity, i.e. T is a cube corner up to rotation and scale."""
+    A = _edge_matrix(T) @ _edge_matrix(REGULAR[None])[0]
+    out = np.zeros_like(T)
+    out[:, 1:] = np.swapaxes(A, -1, -2)
+    return out
 
 
 def _hex_dihedral(V):
@@ -816,7 +803,7 @@ def _hex_dihedral(V):
     (degrees, (m, 24))."""
     V = _as_cells(V, 8)
     tets = V[:, HEX_CORNERS].reshape(-1, 4, 3)
-    return np.degrees(dihedral_angles(tets)[:, :3]).reshape(len(V), -1)
+    return np.degrees(dihedral_angles(tets)[:, :3]).reshape(len(V), 24)
 
 
 @_quiet
@@ -839,18 +826,17 @@ def hex_measures(V, which=HEX_NAMES) -> dict:
       :func:`hex_condition_number` (ideal 3).
     """
     V = _as_cells(V, 8)
-    m = len(V)
     out = {}
     for n in which:
         if n in ("radius_ratio", "solid_angle"):
-            out[n] = _TET_FUNCS[n](_corner_tets_as_regular(V)).reshape(m, 8).min(1)
+            out[n] = _corners(V, lambda T, f=_TET_FUNCS[n]: f(_right_to_regular(T))).min(1)
         elif n == "dihedral_angle_min":
             out[n] = _hex_dihedral(V).min(1)
         elif n == "dihedral_angle_max":
             out[n] = _hex_dihedral(V).max(1)
         elif n == "edge_ratio":
-            l = _norm(V[:, HEX_EDGES[:, 1]] - V[:, HEX_EDGES[:, 0]])
-            out[n] = l.min(1) / l.max(1)
+            e = _norm(V[:, HEX_EDGES[:, 1]] - V[:, HEX_EDGES[:, 0]])
+            out[n] = e.min(1) / e.max(1)
         elif n == "warping":
             out[n] = hex_face_warping(V).max(1)
         else:
