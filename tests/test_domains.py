@@ -239,7 +239,7 @@ def test_numpy_corner_jacobians_match_cells():
 
 def test_names_and_structured():
     assert set(REQUIRED) <= set(D.names())
-    for name in D.names():
+    for name in D.names(dim=2):
         dom = D.get(name)
         assert isinstance(dom, D.Domain) and dom.name == name
         assert dom.signed_area() > 0

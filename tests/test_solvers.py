@@ -91,7 +91,7 @@ def test_barrier_property_any_size(name, n, seed, amp, accept):
 @pytest.mark.parametrize("shape", [(21, 21), (41, 41)])
 def test_untangle_every_folding_domain(shape):
     folding = []
-    for name in gj.domains.names():
+    for name in gj.domains.names(dim=2):
         m = gj.domains.structured(name, shape)
         if gj.is_unfolded(m, active_only=True):
             continue

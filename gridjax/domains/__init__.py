@@ -9,6 +9,11 @@ each a :class:`Polyline` (tabulated) or a :class:`Curve` (analytic).
 Knupp and Steinberg 1993), which may fold on the harder regions -- which is
 what the book's barrier methods are for.
 
+Three-dimensional blocks (:class:`Block`, six faces) get the trilinearly
+blended TFI (:func:`tfi3`, a :class:`~gridjax.HexMesh`); ``names(dim=3)``
+lists the named ones (cube, twisted cube, cylinder sector, sphere in a box,
+bumped cube, dented cube).
+
 Named domains (:func:`names`, :func:`get`, :func:`structured`): the unit
 square, Prokopov's folding harmonic map of the square (book 4.1, Fig. 4.1), a
 backward-facing step, the quarter annulus, and the Roache--Steinberg /
@@ -24,8 +29,12 @@ The modules of the package, lowest first:
   :func:`boundary_nodes`, :func:`tfi`, :func:`mapped`;
 * :mod:`~gridjax.domains.datafiles`: the shipped contour files, the water bodies;
 * :mod:`~gridjax.domains.contours`: :func:`from_contour`;
-* :mod:`~gridjax.domains.catalogue`: the named domains (:func:`names`,
-  :func:`get`, :func:`structured`), :func:`contour`.
+* :mod:`~gridjax.domains.transfinite3d`: six-faced 3D :class:`Block`,
+  :func:`transfinite3` (trilinearly blended TFI of boundary nodes),
+  :func:`tfi3`, :func:`mapped3`;
+* :mod:`~gridjax.domains.blocks`: the named 3D blocks;
+* :mod:`~gridjax.domains.catalogue`: the named domains, planar and 3D
+  (:func:`names`, :func:`get`, :func:`structured`), :func:`contour`.
 
 Every name is also available here, as ``gridjax.domains.<name>``.
 """
@@ -47,10 +56,13 @@ from .sides import (SIDES, Curve, Polyline, _as_side, _as_xy, _drop_repeats,  # 
 from .transfinite import (_CORNER_TOL, Domain, _as_domain,  # noqa: F401
                           _check_spacing_array, boundary_nodes, coons,
                           corner_jacobians_grid, mapped, tfi)
+from .transfinite3d import FACES3, Block, face_nodes, mapped3, tfi3, transfinite3  # noqa: F401
+from . import blocks  # noqa: F401
 
 __all__ = [
     "Domain", "Polyline", "Curve", "tfi", "coons", "boundary_nodes",
     "names", "get", "structured", "mapped", "from_contour", "contour",
     "water_body", "water_bodies", "roache_regions", "prokopov_map",
     "prokopov_jacobian", "corner_jacobians_grid", "UnknownNameError",
+    "Block", "FACES3", "transfinite3", "tfi3", "face_nodes", "mapped3", "blocks",
 ]

@@ -11,7 +11,11 @@
   contour files shipped in ``gridjax/data/regions/roache`` (MIT licence):
   ``swan``, ``swan3`` (the swan with top y = 1 - 3x + 3x^2), ``horseshoe``,
   ``tie``, ``horn``, ``chevron``, ``dome``, ``plow``, ``shell``, ``annulus``,
-  ``airfoil``.
+  ``airfoil``;
+* the 3D blocks of :mod:`gridjax.domains.blocks` (``names(dim=3)``):
+  ``cube``, ``twisted_cube``, ``cylinder_sector``, ``sphere_in_box``,
+  ``bumped_cube``, ``dented_cube``; :func:`structured` gives their
+  :func:`~gridjax.domains.tfi3` grids as :class:`~gridjax.HexMesh`.
 
 :func:`contour` gives a closed contour by name: a water body, a Roache region's
 file, or the sampled boundary of a named domain.
@@ -22,13 +26,15 @@ import functools
 
 import numpy as np
 
-from ..errors import BoundaryError, UnknownNameError
-from ..mesh import QuadMesh
+from ..errors import BoundaryError, GridError, UnknownNameError
+from ..mesh import HexMesh, QuadMesh
+from .blocks import get_block, names3
 from .contours import _signed_area, _split_sides
 from .datafiles import _read_xyz, water_bodies, water_body
 from .sides import Curve, Polyline, _segment
 from . import transfinite as _transfinite
 from .transfinite import Domain, _as_domain, tfi
+from .transfinite3d import Block, tfi3
 
 __all__ = ["names", "get", "structured", "contour", "roache_regions", "prokopov_map",
            "prokopov_jacobian"]
@@ -182,25 +188,43 @@ _REGISTRY = {
 }
 
 
-def names() -> list[str]:
-    """Names of the built-in domains, for :func:`get` and :func:`structured`."""
-    return list(_REGISTRY)
+def names(dim: int | None = None) -> list[str]:
+    """Names of the built-in domains, for :func:`get` and :func:`structured`:
+    the planar ones (``dim=2``), the 3D blocks of :mod:`~gridjax.domains.blocks`
+    (``dim=3``), or both (the default; the planar ones first)."""
+    if dim not in (None, 2, 3):
+        raise GridError(f"dim must be None, 2 or 3, got {dim!r}")
+    return (list(_REGISTRY) if dim in (None, 2) else []) + (names3() if dim in (None, 3) else [])
 
 
 @functools.lru_cache(maxsize=None)
-def get(name: str) -> Domain:
-    """The named :class:`Domain` (see :func:`names`)."""
-    if name not in _REGISTRY:
-        raise UnknownNameError(f"unknown domain {name!r}; known: {', '.join(_REGISTRY)}")
-    return _REGISTRY[name]()
+def get(name: str) -> Domain | Block:
+    """The named :class:`Domain` or 3D :class:`Block` (see :func:`names`)."""
+    if name in _REGISTRY:
+        return _REGISTRY[name]()
+    if name in names3():
+        return get_block(name)
+    raise UnknownNameError(f"unknown domain {name!r}; known: {', '.join(names())}")
 
 
-_transfinite._named_domain = get     # tfi("swan") etc. resolve names through get
+def _get2(name: str) -> Domain:
+    """A planar domain by name (for :func:`tfi`); a 3D name is refused."""
+    if name in names3():
+        raise GridError(f"{name!r} is a 3D block: use gridjax.domains.tfi3 or "
+                        "gridjax.domains.structured(name, shape=(i*, j*, k*))")
+    return get(name)
 
 
-def structured(name, shape=(41, 41), spacing=None) -> QuadMesh:
-    """The TFI grid (:func:`tfi`) of a named domain (or a :class:`Domain`)."""
-    return tfi(_as_domain(name), shape, spacing)
+_transfinite._named_domain = _get2    # tfi("swan") etc. resolve names through get
+
+
+def structured(name, shape=None, spacing=None) -> QuadMesh | HexMesh:
+    """The TFI grid of a named domain: :func:`tfi` of a planar one (or of a
+    :class:`Domain`; default shape (41, 41)), :func:`tfi3` of a 3D block (or of
+    a :class:`Block`; default shape (17, 17, 17)), boundary nodes fixed."""
+    if isinstance(name, Block) or (isinstance(name, str) and name in names3()):
+        return tfi3(name, (17, 17, 17) if shape is None else shape, spacing)
+    return tfi(_as_domain(name), (41, 41) if shape is None else shape, spacing)
 
 
 def contour(name: str) -> np.ndarray:
