@@ -255,7 +255,7 @@ def check_topology(mesh_name, pts, cells, facets, fixed, signed_measure):
     key = np.sort(f, axis=1)
     _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
     inv = inv.ravel()
-    what = {1: "node", 2: "edge", 3: "face"}.get(kf, "facet")
+    what = {1: "node", 2: "edge", 3: "face", 4: "face"}.get(kf, "facet")
     over = np.flatnonzero(cnt[inv] > 2)
     if over.size:
         r = over[0]

@@ -106,6 +106,49 @@ def energy_density(J, gbar, detJ):
     return num / (d * (detJ * sg) ** (2.0 / d))
 
 
+@entrywise
+def energy_minus(J, gbar, detJ):
+    """Energy density of the inverse map, physical -> target (9.7).
+
+    e^- = tr(g^{-1} G) / (3 det(g^{-1} G)^{1/3}) = (l1 l2 + l1 l3 + l2 l3) /
+    (3 (l1 l2 l3)^{2/3}) with l_i the eigenvalues of G^{-1} g; with J = A C^{-1}
+    and g = J^T gbar J it is tr(adj g) / (3 (det J sqrt(det gbar))^{4/3}).  In
+    general tr(adj g) / (d det(g)^{(d-1)/d}): in 2D it equals e^+ (9.3).  >= 1,
+    equal to 1 iff the simplex has the target shape; 1/e^- is a tetrahedron
+    shape measure, and the condition number of J obeys k^2 = 9 e^+ e^- (9.7).
+    """
+    J, gbar = _lists(J, gbar)
+    d = len(J)
+    num = small.tr_adj(metric_tensor(J, gbar))
+    vol = detJ * _sqrt_det(gbar)
+    if d == 2:
+        return num / (2.0 * vol)
+    return num / (d * vol ** (2.0 * (d - 1) / d))
+
+
+@entrywise
+def energy_rho(J, gbar, detJ):
+    """The energy density rho of section 10.9, the integrand of F_rho:
+
+        rho = (tr(G^{-1} g) / 3)^{3/2} / sqrt(det(G^{-1} g)),
+
+    g = J^T gbar J the metric of the map from the target cell (metric G = C^T C,
+    normalised or not: rho is homogeneous of degree 0 in G) to the control
+    surface S^{r3} (metric gbar of the graph of f).  In general (tr g / d)^{d/2}
+    / sqrt(det g) = (e^+)^{d/2}: the d/2 power makes it invariant under a
+    conformal change of the target metric, the property 10.5 asks for (in 2D it
+    is e of 9.3).  >= 1, equal to 1 iff the simplex has the target shape, and
+    +inf at det J = 0 (a barrier, like e^+).
+    """
+    J, gbar = _lists(J, gbar)
+    d = len(J)
+    tr = small.trace(metric_tensor(J, gbar)) / d
+    vol = detJ * _sqrt_det(gbar)
+    if d == 2:
+        return tr / vol
+    return tr ** (d / 2.0) / vol
+
+
 def takes_params(density) -> bool:
     """Whether ``density`` has the fourth argument ``params``."""
     try:

@@ -13,6 +13,8 @@ import numpy as np
 from ..cells import REFERENCE, Simplices  # noqa: F401
 from ..errors import ShapeError
 from .densities import energy_density as _energy_density_fn
+from .densities import energy_minus as _energy_minus_fn
+from .densities import energy_rho as _energy_rho_fn
 from .densities import harmonic as _harmonic_fn
 
 
@@ -214,17 +216,30 @@ def adaptive(control, c_a: float = 0.3, *, scale: bool = True,
                       metric=metric, control_params=control_params)
 
 
+#: the energy densities of 9.3, 9.7 and 10.9 by ``energy_density(kind=...)``
+ENERGY_KINDS = {"plus": _energy_density_fn, "minus": _energy_minus_fn, "rho": _energy_rho_fn}
+
+
 def energy_density(target=None, *, control=None, c_a: float = 0.3,
                    scale: bool = True, metric: str = "frozen",
-                   control_params=None) -> Functional:
-    """Energy density of grid deformation from target shapes (9.3), (9.5), (9.7).
+                   control_params=None, kind: str = "plus") -> Functional:
+    """Energy density of grid deformation from target shapes (9.3), (9.5), (9.7), (10.9).
 
     With square targets for quads (the default) it is one half of the harmonic
     functional (4.12) (end of 9.3); with a control function it is the two-metric
     functional of 9.5 (target metric G in the parameter plane, surface metric
-    gbar in the physical plane).
+    gbar in the physical plane).  ``kind`` picks the density in 3D (in 2D all
+    three are e of 9.3): ``"plus"`` e^+ of the map target -> cell (9.7),
+    ``"minus"`` e^- of the inverse map (9.7), ``"rho"`` the two-metric density
+    rho = (e^+)^{3/2} of 10.9 (:mod:`.densities`).  On hexahedra every kind is
+    summed over the 24 tetrahedra of (7.5) with weight 1/24 -- the barrier of
+    (7.9), the one positivity condition the solvers check -- and a hexahedral
+    ``target`` gives each tetrahedron the matching tetrahedron of its target cell.
     """
-    return Functional("energy_density", _energy_density_fn, control=control,
+    if kind not in ENERGY_KINDS:
+        raise ShapeError(f"kind must be one of {sorted(ENERGY_KINDS)}, got {kind!r}")
+    name = "energy_density" if kind == "plus" else f"energy_density_{kind}"
+    return Functional(name, ENERGY_KINDS[kind], control=control,
                       c_a=c_a, scale=scale, target=target,
                       metric=metric if control is not None else "frozen",
                       control_params=control_params)
@@ -296,6 +311,9 @@ def target_references(mesh, simp: Simplices, target):
     if mesh.cell_type == "quad":
         from ..cells import QUAD_CORNERS
         local = np.tile(QUAD_CORNERS, (mesh.n_cells, 1))
+    elif mesh.cell_type == "hexahedron":
+        from ..hexahedra import TETRAHEDRA
+        local = np.tile(TETRAHEDRA, (mesh.n_cells, 1))
     else:
         local = np.tile(np.arange(mesh.cells.shape[1]), (mesh.n_cells, 1))
     v = verts[simp.cell[:, None], local]                          # (S, d+1, d)
