@@ -32,7 +32,9 @@ What a file holds besides points and cells:
   indices of every node (numbering (3.4), n(i, j) = i + (j - 1) i*), from which
   :func:`read` restores ``mesh.shape``.  Point data is used rather than meshio's
   ``field_data`` because VTU drops field data and Gmsh reads it as physical
-  group names.
+  group names.  A structured :class:`~gridjax.HexMesh` adds ``k`` (numbering
+  n(i, j, k) = i + (j - 1) i* + (k - 1) i* j*, :func:`gridjax.mesh.node_number3`);
+  ``k`` is a reserved name for hexahedral meshes only.
 * with ``write(..., quality=True)``: the cell data of :func:`standard_cell_data`,
   ``J_min`` (float64) and ``folded`` (int8).
 
@@ -49,6 +51,16 @@ Rules for data:
 
 2D meshes are written with z = 0 (except XDMF, which stores XY) and read back as
 (n, 2) points when every z is 0.
+
+3D meshes: a :class:`~gridjax.TetMesh` is written as one meshio ``tetra``
+block, a :class:`~gridjax.HexMesh` as one ``hexahedron`` block (VTK vertex
+order, which Gmsh and XDMF share), both with the same point and cell data,
+``fixed`` mask and (hexahedra) structured ``i``, ``j``, ``k`` as a 2D mesh, in
+VTU, legacy VTK, Gmsh and XDMF (``tests/test_io3d.py``: bit for bit).  OBJ
+holds no volume cells (:class:`UnsupportedMeshError`).  :func:`read` of a file
+whose cells of the highest dimension are hexahedra gives a HexMesh (the
+boundary quads a mesher adds are ignored); a file numbered inside out in every
+cell is reordered to VTK orientation with a warning (the HexMesh check).
 
 Grids on surfaces (:class:`~gridjax.surfaces.SurfaceMesh`): the points written
 are the nodes in space, ``mesh.xyz`` (n, 3), and the parameters of the nodes
@@ -102,16 +114,23 @@ import numpy as np
 
 from .errors import (EmptyMeshError, GridError, MeshFileError, MeshFileNotFoundError,  # noqa: F401
                      NonFiniteError, ShapeError, UnsupportedMeshError)
-from .mesh import Mesh, MixedMesh, QuadMesh, TetMesh, TriMesh, boundary_edges
+from .mesh import HexMesh, Mesh, MixedMesh, QuadMesh, TetMesh, TriMesh, boundary_edges
 
 __all__ = ["write", "read", "to_meshio", "from_meshio", "standard_cell_data",
            "MeshFileError", "MeshFileNotFoundError", "UnsupportedMeshError", "FORMATS"]
 
 
 _RESERVED = ("fixed", "i", "j")
+#: also reserved for a HexMesh: the third structured index
+_RESERVED_3D = ("k",)
+#: the point data of the structured indices, in the order of ``mesh.shape``
+_STRUCTURED = ("i", "j", "k")
 #: point data names also reserved for a SurfaceMesh: the parameters of the nodes
 _SURFACE_RESERVED = ("u", "v", "xyz")
-_MESH_TYPES = {"quad": QuadMesh, "triangle": TriMesh, "tetra": TetMesh, "mixed": MixedMesh}
+_MESH_TYPES = {"quad": QuadMesh, "triangle": TriMesh, "tetra": TetMesh,
+               "hexahedron": HexMesh, "mixed": MixedMesh}
+#: the cell types of 3D meshes (volume cells: 3D points, no surface parameters)
+_VOLUME = ("tetra", "hexahedron")
 _DIM = {"vertex": 0, "line": 1, "line3": 1, "triangle": 2, "triangle6": 2,
         "triangle7": 2, "quad": 2, "quad8": 2, "quad9": 2, "polygon": 2,
         "tetra": 3, "tetra10": 3, "hexahedron": 3, "hexahedron20": 3,
@@ -203,12 +222,12 @@ def _gmsh_ascii(a):
     return np.array(a.tolist(), dtype=object)
 
 
-def _check_data(data, n, what):
+def _check_data(data, n, what, reserved=_RESERVED):
     out = {}
     for name, arr in (data or {}).items():
-        if name in _RESERVED:
+        if name in reserved:
             raise ShapeError(f"{what} name {name!r} is reserved by gridjax.io "
-                             f"(reserved: {', '.join(_RESERVED)})")
+                             f"(reserved: {', '.join(reserved)})")
         a = np.asarray(arr)
         if a.ndim == 0 or a.shape[0] != n:
             raise ShapeError(f"{what} {name!r} must have {n} rows, got shape {a.shape}")
@@ -253,7 +272,8 @@ def standard_cell_data(mesh: Mesh) -> dict:
 
     ``J_min`` (float64) is the smallest discrete Jacobian of the cell's simplex
     decomposition (the four corner J_k of a quad (3.9), the doubled area of a
-    triangle, six times the volume of a tetrahedron), i.e.
+    triangle, six times the volume of a tetrahedron, six times the volumes of
+    the 24 tetrahedra of (7.5) of a hexahedron), i.e.
     ``gj.corner_jacobians(mesh).min(axis=1)``; ``folded`` (int8) is 1 where
     ``J_min <= 0`` (the cells of :func:`gridjax.folded_cells`).
     ``write(..., quality=True)`` adds these to the cell data.
@@ -343,7 +363,8 @@ def _atomic(path, fmt, write_into):
 def _user_data(mesh, point_data, cell_data, quality):
     """The user's point and cell data, checked, plus :func:`standard_cell_data`
     (and, for a SurfaceMesh, the measures of :func:`_surface_cell_data`)."""
-    pdata = _check_data(point_data, mesh.n_nodes, "point data")
+    reserved = _RESERVED + (_RESERVED_3D if mesh.cell_type == "hexahedron" else ())
+    pdata = _check_data(point_data, mesh.n_nodes, "point data", reserved)
     cdata = _check_data(cell_data, mesh.n_cells, "cell data")
     if _is_surface(mesh):
         for name in _SURFACE_RESERVED:
@@ -363,17 +384,19 @@ def _user_data(mesh, point_data, cell_data, quality):
 
 
 def _bookkeeping(mesh, pdata):
-    """The reserved point data: ``fixed`` (int8), structured ``i``, ``j`` and, for a
-    SurfaceMesh, the parameters ``u``, ``v`` (float64)."""
+    """The reserved point data: ``fixed`` (int8), structured ``i``, ``j`` (and ``k``
+    for a structured HexMesh) and, for a SurfaceMesh, the parameters ``u``, ``v``
+    (float64)."""
     pdata["fixed"] = mesh.fixed.astype(np.int8)
     if _is_surface(mesh):
         uv = np.asarray(mesh.points, dtype=np.float64)
         pdata["u"], pdata["v"] = uv[:, 0].copy(), uv[:, 1].copy()
     if mesh.shape is not None:
-        istar, jstar = mesh.shape
-        i, j = np.meshgrid(np.arange(1, istar + 1), np.arange(1, jstar + 1), indexing="xy")
-        pdata["i"] = i.ravel().astype(np.int32)  # node n(i, j) - 1 = (i-1) + (j-1) i*
-        pdata["j"] = j.ravel().astype(np.int32)
+        # node n(i, j) - 1 = (i-1) + (j-1) i* (+ (k-1) i* j*): i fastest, so the
+        # reversed shape in C order
+        idx = np.meshgrid(*(np.arange(1, s + 1) for s in mesh.shape[::-1]), indexing="ij")
+        for name, a in zip(_STRUCTURED, idx[::-1]):
+            pdata[name] = a.ravel().astype(np.int32)
 
 
 def _meshio_mesh(meshio, mesh, pts, pdata, cdata):
@@ -417,16 +440,17 @@ def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None
         ``"gmsh22"``, ``"xdmf"``, ``"obj"``, or any other meshio writer name.
     mesh:
         a :class:`~gridjax.QuadMesh`, :class:`~gridjax.TriMesh`,
-        :class:`~gridjax.TetMesh` or :class:`~gridjax.MixedMesh`; cells are
-        written as meshio ``quad``, ``triangle`` or ``tetra`` blocks (a mixed
-        mesh: a quad block, then a triangle block).  A
+        :class:`~gridjax.TetMesh`, :class:`~gridjax.HexMesh` or
+        :class:`~gridjax.MixedMesh`; cells are written as meshio ``quad``,
+        ``triangle``, ``tetra`` or ``hexahedron`` blocks (a mixed mesh: a quad
+        block, then a triangle block).  A
         :class:`~gridjax.surfaces.SurfaceMesh` is written in space: points
         ``mesh.xyz``, the parameters as point data ``u``, ``v`` (OBJ: texture
         coordinates); see the module docstring for what :func:`read` gives back.
     point_data, cell_data:
         dicts of arrays with one row per node / per cell, shape (n,) or (n, k),
         integer, float or bool (stored as int8).  The names ``fixed``, ``i``
-        and ``j`` are reserved (see the module docstring).
+        and ``j`` (and ``k`` for a HexMesh) are reserved (see the module docstring).
     binary:
         ``None``: binary VTU/VTK (VTU zlib-compressed), ASCII Gmsh, HDF5 XDMF;
         ``True`` / ``False`` choose.  OBJ is ASCII only; XDMF is HDF5 only.
@@ -437,8 +461,8 @@ def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None
 
     The file is replaced atomically (module docstring); an existing file is
     untouched if writing fails.  Raises :class:`ShapeError` for bad data,
-    :class:`UnsupportedMeshError` for what the format cannot hold (tetrahedra
-    or data in OBJ), :class:`MeshFileError` for an unknown format, a field the
+    :class:`UnsupportedMeshError` for what the format cannot hold (tetrahedra,
+    hexahedra or data in OBJ), :class:`MeshFileError` for an unknown format, a field the
     format cannot store or any other failure of the meshio writer; errors of the
     file system (``OSError``: disk full, permissions) and ``KeyboardInterrupt``
     propagate unchanged (and leave the old file in place, too).
@@ -454,9 +478,10 @@ def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None
     pdata, cdata = _user_data(mesh, point_data, cell_data, quality)
 
     if fam == "obj":
-        if mesh.cell_type == "tetra":
+        if mesh.cell_type in _VOLUME:
+            what = "tetrahedra" if mesh.cell_type == "tetra" else "hexahedra"
             raise UnsupportedMeshError(f"{spath}: OBJ holds surface faces only, not "
-                                       "tetrahedra; use .vtu, .msh or .xdmf")
+                                       f"{what}; use .vtu, .msh or .xdmf")
         if pdata or cdata:
             raise UnsupportedMeshError(
                 f"{spath}: OBJ stores points and faces only, not point or cell data "
@@ -578,24 +603,29 @@ def _cell_blocks(m, path):
     return types[0], keep, top
 
 
-def _structured_order(pd, n, n_cells):
-    """Permutation putting the nodes in n(i, j) order, and the shape, from the
-    point data ``i``, ``j``; None when absent or inconsistent."""
-    if "i" not in pd or "j" not in pd:
+def _structured_order(pd, n, n_cells, dim=2):
+    """Permutation putting the nodes in n(i, j) order (n(i, j, k) for ``dim=3``),
+    and the shape, from the point data ``i``, ``j`` (, ``k``); None when absent
+    or inconsistent."""
+    names = _STRUCTURED[:dim]
+    if any(k not in pd for k in names):
         return None
-    i, j = (np.asarray(pd[k], dtype=np.float64).reshape(-1) for k in ("i", "j"))
-    if i.shape != (n,) or j.shape != (n,) or not (np.isfinite(i).all() and np.isfinite(j).all()):
+    raw = [np.asarray(pd[k], dtype=np.float64).reshape(-1) for k in names]
+    if any(a.shape != (n,) or not np.isfinite(a).all() for a in raw):
         return None
-    ii, jj = np.rint(i).astype(np.int64), np.rint(j).astype(np.int64)
-    if (ii != i).any() or (jj != j).any() or ii.min() < 1 or jj.min() < 1:
+    idx = [np.rint(a).astype(np.int64) for a in raw]
+    if any((b != a).any() or b.min() < 1 for a, b in zip(raw, idx)):
         return None
-    istar, jstar = int(ii.max()), int(jj.max())
-    if istar < 2 or jstar < 2 or istar * jstar != n or (istar - 1) * (jstar - 1) != n_cells:
+    shape = tuple(int(b.max()) for b in idx)
+    if (min(shape) < 2 or int(np.prod(shape)) != n
+            or int(np.prod([s - 1 for s in shape])) != n_cells):
         return None
-    new = (ii - 1) + (jj - 1) * istar          # new position of each file node
+    new = np.zeros(n, np.int64)                # new position of each file node
+    for b, stride in zip(idx, np.cumprod((1,) + shape[:-1])):
+        new += (b - 1) * int(stride)
     if not np.array_equal(np.sort(new), np.arange(n)):
         return None
-    return new, (istar, jstar)
+    return new, shape
 
 
 def _native(a):
@@ -701,9 +731,10 @@ def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=
     """Read a mesh written by :func:`write` or by any tool meshio understands.
 
     Lower-dimensional cell blocks (Gmsh boundary lines and vertices, boundary
-    triangles of a tetrahedral mesh) are ignored; the cells of the highest
-    dimension must all be ``quad``, ``triangle`` or ``tetra``, or quads and
-    triangles together, which give a :class:`~gridjax.MixedMesh` (its quads
+    triangles of a tetrahedral mesh, boundary quads of a hexahedral one) are
+    ignored; the cells of the highest dimension must all be ``quad``,
+    ``triangle``, ``tetra`` or ``hexahedron`` (a :class:`~gridjax.HexMesh`), or
+    quads and triangles together, which give a :class:`~gridjax.MixedMesh` (its quads
     first, then its triangles, each in file order; cell data follow the same
     order, so ``read(write(mixed))`` gives the mesh and its data back).  Other
     mixes raise :class:`UnsupportedMeshError`.
@@ -713,11 +744,11 @@ def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=
     fixed:
         boolean mask (n,), in the file's node order, overriding the file's
         ``fixed`` point data.  Without ``fixed``, ``fixed_groups`` or a stored
-        mask, the nodes on the boundary (edges of one cell only in 2D, faces of
-        one tetrahedron in 3D) and nodes used by no cell are fixed (the
-        :class:`~gridjax.Mesh` default).  A structured mesh whose nodes another
-        tool renumbered is put back in n(i, j) order (points, mask, point data
-        and cells together).
+        mask, the nodes on the boundary (edges of one cell only in 2D, faces --
+        triangles or quads -- of one tetrahedron or hexahedron only in 3D) and
+        nodes used by no cell are fixed (the :class:`~gridjax.Mesh` default).
+        A structured mesh whose nodes another tool renumbered is put back in
+        n(i, j) (n(i, j, k)) order (points, mask, point data and cells together).
     fixed_groups:
         Gmsh physical groups whose nodes are fixed: names (``$PhysicalNames``,
         matched with their dimension) or integer physical tags (matched among
@@ -902,12 +933,13 @@ def _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data,
                              f"{pts[k].tolist()}"
                              + (f" ({int(bad.sum())} such nodes)" if bad.sum() > 1 else ""))
     xyz, from_params = None, ()
-    if ctype == "tetra":
+    if ctype in _VOLUME:
+        what = "tetrahedra" if ctype == "tetra" else "hexahedra"
         if surface is not None:
             raise UnsupportedMeshError(f"{path}: surface= needs quad or triangle cells, "
-                                       "the file has tetrahedra")
+                                       f"the file has {what}")
         if pts.shape[1] != 3:
-            raise ShapeError(f"{path}: tetrahedra need 3D points, got shape {pts.shape}")
+            raise ShapeError(f"{path}: {what} need 3D points, got shape {pts.shape}")
     elif pts.shape[1] == 3:
         params, from_params = _surface_parameters(m, pts, surface is not None)
         z = pts[:, 2]
@@ -968,8 +1000,8 @@ def _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data,
         sl[_group_nodes(m, path, sliding_groups, top)] = True
         pd["sliding"] = sl
     shape = None
-    if ctype == "quad":
-        order = _structured_order(pd, n, cells.shape[0])
+    if ctype in ("quad", "hexahedron"):
+        order = _structured_order(pd, n, cells.shape[0], 3 if ctype == "hexahedron" else 2)
         if order is not None:
             new, shape = order
             if not np.array_equal(new, np.arange(n)):   # renumbered by another tool
@@ -982,8 +1014,8 @@ def _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data,
                     if mask.shape == (n,):
                         mask = mask[inv]
                 pd = {k: v[inv] if v.shape[:1] == (n,) else v for k, v in pd.items()}
-            pd.pop("i")
-            pd.pop("j")
+            for name in _STRUCTURED[:len(shape)]:
+                pd.pop(name)
     pd.pop("fixed", None)
     try:
         mesh = cls(pts, cells, fixed=mask, shape=shape)

@@ -146,11 +146,11 @@ def test_bad_files(tmp_path):
     meshio.write(surf, meshio.Mesh(pz, [("quad", quad.cells)]))
     with pytest.raises(gio.UnsupportedMeshError, match="z"):
         gio.read(surf)
-    hexa = tmp_path / "hex.vtu"
-    meshio.write(hexa, meshio.Mesh(np.random.default_rng(0).random((8, 3)),
-                                   [("hexahedron", np.arange(8)[None])]))
-    with pytest.raises(gio.UnsupportedMeshError, match="hexahedron"):
-        gio.read(hexa)
+    wedge = tmp_path / "wedge.vtu"      # (hexahedra are read: tests/test_io3d.py)
+    meshio.write(wedge, meshio.Mesh(np.random.default_rng(0).random((6, 3)),
+                                    [("wedge", np.arange(6)[None])]))
+    with pytest.raises(gio.UnsupportedMeshError, match="wedge"):
+        gio.read(wedge)
     junk = tmp_path / "junk.vtu"
     junk.write_text("this is not a mesh")
     with pytest.raises(gio.MeshFileError):
