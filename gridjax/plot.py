@@ -9,6 +9,12 @@ Cell edges are drawn as one :class:`~matplotlib.collections.LineCollection`
 Folded cells, those with a corner Jacobian J_k <= 0 (3.9, 3.10; the test of
 :func:`gridjax.cells.folded_cells`), are filled in red.
 
+TetMeshes and HexMeshes are drawn on a 3D axes (mpl_toolkits.mplot3d) as the
+boundary surface of the block -- or, with ``cut=``, of the cells before a
+structured grid surface or on one side of a plane -- one polygon per boundary
+face (:func:`volume_faces`, gid :data:`FACES_GID`), coloured by a per-cell
+measure when one is given, the faces of folded cells in red.
+
 Grids on surfaces (:class:`~gridjax.surfaces.SurfaceMesh`) are drawn in space
 on a 3D axes: one :class:`~mpl_toolkits.mplot3d.art3d.Poly3DCollection` of
 the cells with their nodes at r(u, v) (gid :data:`CELLS_GID`, one polygon per
@@ -23,10 +29,11 @@ from .cells import count_folded, folded_cells
 from .errors import ShapeError
 from .mesh import Mesh
 
-__all__ = ["plot_mesh", "compare", "plot_history", "FOLDED_GID", "CELLS_GID"]
+__all__ = ["plot_mesh", "compare", "plot_history", "volume_faces", "FOLDED_GID",
+           "CELLS_GID", "FACES_GID"]
 
 #: gid of the collection holding the folded cells (one patch per folded cell
-#: in 2D; the four faces of each folded tetrahedron in 3D)
+#: in 2D; the faces of each folded tetrahedron or hexahedron in 3D)
 FOLDED_GID = "gridjax-folded"
 #: gid of the edge collection
 EDGES_GID = "gridjax-edges"
@@ -34,7 +41,9 @@ EDGES_GID = "gridjax-edges"
 #: polygon per cell)
 CELLS_GID = "gridjax-cells"
 
-_TET_FACES = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+#: gid of the faces drawn of a TetMesh or HexMesh (:func:`volume_faces`: one
+#: polygon per boundary face of the cells shown)
+FACES_GID = "gridjax-faces"
 
 
 def _new_figure(figsize):
@@ -56,13 +65,10 @@ def _polygons(mesh: Mesh) -> np.ndarray:
 
 
 def _edges(mesh: Mesh) -> np.ndarray:
-    """Unique undirected edges (E, 2) of all cells."""
+    """Unique undirected edges (E, 2) of all cells of a 2D mesh."""
     c = _polygons(mesh)
     k = c.shape[1]
-    if mesh.cell_type == "tetra":
-        pairs = np.array([[0, 1], [1, 2], [2, 0], [0, 3], [1, 3], [2, 3]])
-    else:
-        pairs = np.stack([np.arange(k), (np.arange(k) + 1) % k], axis=1)
+    pairs = np.stack([np.arange(k), (np.arange(k) + 1) % k], axis=1)
     e = c[:, pairs].reshape(-1, 2)
     e = np.sort(e, axis=1)
     e = e[e[:, 0] != e[:, 1]]             # the padded edge of a mixed mesh's triangle
@@ -78,8 +84,9 @@ def _is_surface(mesh) -> bool:
 def _quality_values(mesh, measure):
     """(values (m,), colour-bar label) of a measure name or an array of values."""
     from . import quality
-    if isinstance(measure, str):
-        return quality.measures(mesh, [measure])[measure], _QUALITY_LABELS.get(measure, measure)
+    if isinstance(measure, str):     # 3D names (gridjax.quality3d) label themselves
+        label = _QUALITY_LABELS.get(measure, measure) if mesh.dim == 2 else measure
+        return quality.measures(mesh, [measure])[measure], label
     values = np.asarray(measure, dtype=np.float64).reshape(-1)
     if values.shape != (mesh.n_cells,):
         raise ShapeError(f"measure values must have shape ({mesh.n_cells},), "
@@ -129,40 +136,48 @@ def _set_3d_limits(ax, pts):
         pass
 
 
-def _plot_surface(mesh, ax, *, folded, color, linewidth, folded_color, title, measure,
-                  cmap, colorbar, facecolor, bad_color="red", vmin=None, vmax=None, log=None):
-    """:func:`plot_mesh` of a SurfaceMesh: its cells in space on a 3D axes."""
+def _plot_in_space(mesh, ax, xyz, polys, owner, folded_polys, n_bad, gid, *, folded, color,
+                   linewidth, folded_color, title, measure, cmap, colorbar, facecolor,
+                   bad_color="red", vmin=None, vmax=None, log=None, where=""):
+    """Polygons in space on a 3D axes: ``polys`` (F, k) node rows of the points
+    ``xyz``, polygon f showing cell ``owner[f]`` (its colour: the cell's value of
+    ``measure``, or ``facecolor`` / ``folded_color`` for a folded cell), and,
+    ``folded``, the ``folded_polys`` of the ``n_bad`` folded cells on top (gid
+    :data:`FOLDED_GID`).  What :func:`plot_mesh` draws of a SurfaceMesh (one
+    polygon per cell) and of a TetMesh / HexMesh (the faces of
+    :func:`volume_faces`)."""
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
     if ax is None:
         ax = _new_axes(True, (6.5, 5.5) if measure is not None else (6, 6))
     if not hasattr(ax, "get_zlim"):
-        raise ShapeError("a SurfaceMesh is drawn in space: it needs a 3D axes "
+        raise ShapeError(f"a {type(mesh).__name__} is drawn in space: it needs a 3D axes "
                          "(projection='3d')")
-    xyz = np.asarray(mesh.xyz, dtype=np.float64)
-    if xyz.shape[1] < 3:            # pragma: no cover - surfaces are in R^3
-        xyz = np.concatenate([xyz, np.zeros((xyz.shape[0], 3 - xyz.shape[1]))], axis=1)
     if linewidth is None:
-        linewidth = 0.5 if mesh.n_cells <= 2_000 else 0.25 if mesh.n_cells <= 50_000 else 0.1
-    cells = _polygons(mesh)
-    bad = folded_cells(mesh) if folded else np.zeros(0, np.int64)
-    pc = Poly3DCollection(xyz[cells], edgecolors=color, linewidths=linewidth)
+        n = len(polys)
+        linewidth = 0.5 if n <= 2_000 else 0.25 if n <= 50_000 else 0.1
     label = None
     if measure is not None:
         values, label = _quality_values(mesh, measure)
-        _colour_by(pc, values, measure, cmap, bad_color, vmin, vmax, log)
+        pc = Poly3DCollection(xyz[polys], edgecolors=color, linewidths=linewidth)
+        _colour_by(pc, values[owner], measure, cmap, bad_color, vmin, vmax, log)
     else:
         from matplotlib.colors import to_rgba
-        faces = np.tile(np.asarray(to_rgba(facecolor)), (mesh.n_cells, 1))
-        faces[bad] = to_rgba(folded_color)
-        pc.set_facecolor(faces)
-    pc.set_gid(CELLS_GID)
+        faces = np.tile(np.asarray(to_rgba(facecolor)), (len(polys), 1))
+        if folded and n_bad:
+            faces[np.isin(owner, folded_cells(mesh))] = to_rgba(folded_color)
+            if mesh.dim == 3:     # see through to the folded cells inside the block
+                faces[:, 3] = np.minimum(faces[:, 3], 0.35)
+        # the faces of a block shaded by their direction, so its sides tell apart
+        pc = Poly3DCollection(xyz[polys], facecolors=faces, edgecolors=color,
+                              linewidths=linewidth, shade=mesh.dim == 3)
+    pc.set_gid(gid)
     ax.add_collection3d(pc)
     if folded:
-        fc = Poly3DCollection(xyz[cells[bad]], facecolors=folded_color,
+        fc = Poly3DCollection(xyz[folded_polys], facecolors=folded_color,
                               edgecolors=folded_color, linewidths=2.5 * linewidth + 0.5,
                               alpha=0.8)
         fc.set_gid(FOLDED_GID)
-        fc.set_label(f"folded cells ({bad.size})")
+        fc.set_label(f"folded cells ({n_bad})")
         ax.add_collection3d(fc)
     _set_3d_limits(ax, xyz)
     if measure is not None and colorbar:
@@ -170,8 +185,90 @@ def _plot_surface(mesh, ax, *, folded, color, linewidth, folded_color, title, me
     if title is not None:
         ax.set_title(title)
     elif measure is not None:
-        ax.set_title(f"{label} on the surface: {mesh.n_cells} cells")
+        ax.set_title(f"{label}{where}: {mesh.n_cells} cells")
     return ax
+
+
+def _plot_surface(mesh, ax, **kw):
+    """:func:`plot_mesh` of a SurfaceMesh: its cells in space on a 3D axes."""
+    xyz = np.asarray(mesh.xyz, dtype=np.float64)
+    if xyz.shape[1] < 3:            # pragma: no cover - surfaces are in R^3
+        xyz = np.concatenate([xyz, np.zeros((xyz.shape[0], 3 - xyz.shape[1]))], axis=1)
+    cells = _polygons(mesh)
+    bad = folded_cells(mesh) if kw["folded"] else np.zeros(0, np.int64)
+    return _plot_in_space(mesh, ax, xyz, cells, np.arange(mesh.n_cells), cells[bad], bad.size,
+                          CELLS_GID, where=" on the surface", **kw)
+
+
+def _cut_cells(mesh, cut):
+    """The cells :func:`volume_faces` keeps for ``cut`` (module docstring of
+    :func:`plot_mesh`): all, those before a structured grid surface, or those
+    on the negative side of a plane."""
+    if cut is None:
+        return np.arange(mesh.n_cells)
+    if isinstance(cut, (tuple, list)) and len(cut) == 2 and isinstance(cut[0], str):
+        axis, index = cut
+        if axis not in ("i", "j", "k"):
+            raise ShapeError(f"cut=({axis!r}, ...): the index must be 'i', 'j' or 'k'")
+        if mesh.shape is None or len(mesh.shape) != 3:
+            raise ShapeError(f"cut=({axis!r}, {index!r}) needs a structured HexMesh "
+                             "(shape (i*, j*, k*)); cut an unstructured mesh by a plane, "
+                             "cut=(point, normal)")
+        a = "ijk".index(axis)
+        size = mesh.shape[a]
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) \
+                or not 2 <= index <= size:
+            raise ShapeError(f"cut=({axis!r}, {index!r}): the grid surface {axis} = const "
+                             f"must be an integer in 2..{size} ({axis}* = {size})")
+        # cell N(i, j, k) - 1 = (i-1) + (j-1)(i*-1) + (k-1)(i*-1)(j*-1)
+        per = [s - 1 for s in mesh.shape]
+        r = np.arange(mesh.n_cells)
+        pos = (r // int(np.prod(per[:a]))) % per[a] + 1      # the cell's 1-based index
+        return r[pos < index]
+    try:
+        point, normal = (np.asarray(v, dtype=np.float64).reshape(3) for v in cut)
+    except (TypeError, ValueError) as exc:
+        raise ShapeError(f"cut must be ('i'|'j'|'k', index) or (point, normal) with two "
+                         f"3-vectors, got {cut!r}") from exc
+    if not np.isfinite(point).all() or not np.isfinite(normal).all() or not normal.any():
+        raise ShapeError(f"cut=(point, normal) needs finite vectors and a non-zero normal, "
+                         f"got {cut!r}")
+    centre = np.asarray(mesh.points, dtype=np.float64)[mesh.cells].mean(axis=1)
+    return np.flatnonzero((centre - point) @ normal <= 0)
+
+
+def volume_faces(mesh: Mesh, cut=None):
+    """The faces :func:`plot_mesh` draws of a TetMesh or HexMesh: the boundary
+    faces (triangles, quads; outward, in ``mesh.facets`` order) of the cells
+    kept by ``cut``, and the cell each face belongs to.
+
+    ``cut=None`` keeps every cell: the boundary surface of the block.
+    ``cut=("i", i0)`` (or ``"j"``, ``"k"``; a structured HexMesh, the book's
+    1-based index, 2 <= i0 <= i*) keeps the cells between the grid surfaces
+    i = 1 and i = i0, so that the grid surface i = i0 shows.  ``cut=(point,
+    normal)`` keeps the cells whose centre c has (c - point) . normal <= 0:
+    the block clipped by the plane, the faces of the cells it crosses showing.
+    Returns ``(faces (F, k) node ids, owner (F,) cell ids)``.
+    """
+    if mesh.dim != 3:
+        raise ShapeError(f"volume_faces needs a TetMesh or HexMesh, got a "
+                         f"{type(mesh).__name__}")
+    keep = _cut_cells(mesh, cut)
+    nf, kf = mesh.facets.shape
+    f = mesh.cells[keep][:, mesh.facets].reshape(-1, kf)
+    _, inv, cnt = np.unique(np.sort(f, axis=1), axis=0, return_inverse=True,
+                            return_counts=True)
+    one = np.flatnonzero(cnt[inv.ravel()] == 1)
+    return f[one], keep[one // nf]
+
+
+def _plot_volume(mesh, ax, cut=None, **kw):
+    """:func:`plot_mesh` of a TetMesh / HexMesh: the faces of :func:`volume_faces`."""
+    faces, owner = volume_faces(mesh, cut)
+    bad = folded_cells(mesh) if kw["folded"] else np.zeros(0, np.int64)
+    folded_polys = mesh.cells[bad][:, mesh.facets].reshape(-1, mesh.facets.shape[1])
+    return _plot_in_space(mesh, ax, np.asarray(mesh.points, dtype=np.float64), faces, owner,
+                          folded_polys, bad.size, FACES_GID, **kw)
 
 
 def _fill_folded_2d(ax, mesh, folded_color, linewidth):
@@ -190,31 +287,51 @@ def _fill_folded_2d(ax, mesh, folded_color, linewidth):
 
 def plot_mesh(mesh: Mesh, ax=None, *, folded: bool = True, color="k", linewidth=None,
               folded_color="red", title=None, measure=None, cmap="viridis",
-              colorbar=True, facecolor="0.85"):
+              colorbar=True, facecolor="0.85", cut=None):
     """Draw the cell edges of ``mesh`` and fill its folded cells.
 
     Parameters
     ----------
     mesh:
-        a QuadMesh or TriMesh (drawn in the plane), a TetMesh (drawn on a 3D
-        axes: edges, and the faces of folded tetrahedra) or a
-        :class:`~gridjax.surfaces.SurfaceMesh` (drawn in space on a 3D axes:
-        its cells as one Poly3DCollection, gid :data:`CELLS_GID`, one polygon
-        per cell with the nodes at r(u, v), faces in ``facecolor``; the cells
-        folded in the (u, v) plane filled in ``folded_color``).
+        a QuadMesh or TriMesh (drawn in the plane), a TetMesh or HexMesh (drawn
+        on a 3D axes: the boundary faces of the block, or of the part ``cut``
+        keeps, as one Poly3DCollection with gid :data:`FACES_GID`, one polygon
+        per face of :func:`volume_faces`, in ``facecolor``; faces of folded
+        cells in ``folded_color``, and then all faces translucent so that the
+        folded cells inside show) or a :class:`~gridjax.surfaces.SurfaceMesh`
+        (drawn in space on a 3D axes: its cells as one Poly3DCollection, gid
+        :data:`CELLS_GID`, one polygon per cell with the nodes at r(u, v),
+        faces in ``facecolor``; the cells folded in the (u, v) plane filled in
+        ``folded_color``).  matplotlib draws 3D polygons by depth sorting
+        (painter's algorithm), which is right for the convex blocks of these
+        pictures and fast enough up to ~10^5 faces; for large or intricate 3D
+        grids, pyvista/ParaView (which read the files of :func:`gridjax.io.write`
+        as they are) render with a real depth buffer -- gridjax does not depend
+        on them.
+    cut:
+        3D meshes only: which cells to show, :func:`volume_faces` --
+        ``("i", i0)`` / ``("j", j0)`` / ``("k", k0)`` for a structured HexMesh
+        (the cells up to the grid surface of that 1-based index, which shows),
+        or ``(point, normal)`` (the cells whose centre is on the side of the
+        plane opposite ``normal``, so the faces of the cells the plane crosses
+        show).
     measure:
         colour the cells by a quality measure (a name of
         :data:`gridjax.quality.NAMES`, taken on the surface for a SurfaceMesh,
         or an (m,) array of values), with the colour map ``cmap`` and a colour
         bar unless ``colorbar=False`` (non-finite values in red).  For a planar
-        mesh this is :func:`plot_quality`, with the folded cells filled on top.
+        mesh this is :func:`plot_quality`, with the folded cells filled on top;
+        for a 3D mesh every face takes its cell's value (names need the 3D
+        measures of :mod:`gridjax.quality`; an array of per-cell values, e.g.
+        cell data read from a file, always works).
     ax:
         matplotlib axes to draw on; by default a new headless figure is made
         (``ax.figure.savefig(...)`` writes it).
     folded:
         fill the cells with a non-positive corner Jacobian (3.10) in
         ``folded_color``; the collection has gid :data:`FOLDED_GID` and one
-        polygon per folded cell (four per folded tetrahedron).
+        polygon per folded cell (in 3D, each face of a folded cell: four per
+        tetrahedron, six per hexahedron, whether ``cut`` keeps the cell or not).
     color, linewidth:
         edge colour and width (the width defaults to a value that keeps large
         meshes readable).
@@ -225,55 +342,37 @@ def plot_mesh(mesh: Mesh, ax=None, *, folded: bool = True, color="k", linewidth=
     """
     if not isinstance(mesh, Mesh):
         raise ShapeError(f"plot_mesh expects a gridjax Mesh, got {type(mesh).__name__}")
+    style = dict(folded=folded, color=color, linewidth=linewidth, folded_color=folded_color,
+                 title=title, measure=measure, cmap=cmap, colorbar=colorbar,
+                 facecolor=facecolor)
+    if cut is not None and mesh.dim != 3:
+        raise ShapeError("cut= selects the cells of a TetMesh or HexMesh; a 2D mesh is "
+                         "drawn whole")
     if _is_surface(mesh):
-        return _plot_surface(mesh, ax, folded=folded, color=color, linewidth=linewidth,
-                             folded_color=folded_color, title=title, measure=measure,
-                             cmap=cmap, colorbar=colorbar, facecolor=facecolor)
-    three_d = mesh.dim == 3
+        return _plot_surface(mesh, ax, **style)
+    if mesh.dim == 3:
+        return _plot_volume(mesh, ax, cut, **style)
     if measure is not None:
-        if three_d:
-            raise ShapeError("measure= colours the cells of 2D meshes and surfaces; a "
-                             "TetMesh has no quality measures")
         ax = plot_quality(mesh, measure, ax, cmap, colorbar=colorbar, title=title)
         if folded:
             _fill_folded_2d(ax, mesh, folded_color, 0.8 if linewidth is None else linewidth)
         return ax
     if ax is None:
-        ax = _new_axes(three_d)
-    if three_d and not hasattr(ax, "get_zlim"):
-        raise ShapeError("a TetMesh needs a 3D axes (projection='3d')")
+        ax = _new_axes(False)
     if linewidth is None:
         linewidth = 0.8 if mesh.n_cells <= 2_000 else 0.4 if mesh.n_cells <= 50_000 else 0.15
     pts = mesh.points
-    segs = pts[_edges(mesh)]                                   # (E, 2, d)
-    if three_d:
-        from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
-        lc = Line3DCollection(segs, colors=color, linewidths=linewidth)
-    else:
-        from matplotlib.collections import LineCollection
-        lc = LineCollection(segs, colors=color, linewidths=linewidth)
+    from matplotlib.collections import LineCollection
+    lc = LineCollection(pts[_edges(mesh)], colors=color, linewidths=linewidth, zorder=2)
     lc.set_gid(EDGES_GID)
-    if folded and three_d:
-        bad = folded_cells(mesh)
-        polys = pts[mesh.cells[bad][:, _TET_FACES].reshape(-1, 3)]
-        pc = Poly3DCollection(polys, facecolors=folded_color, edgecolors=folded_color,
-                              alpha=0.5)
-        pc.set_gid(FOLDED_GID)
-        pc.set_label(f"folded cells ({bad.size})")
-        ax.add_collection3d(pc)
-    elif folded:
+    if folded:
         _fill_folded_2d(ax, mesh, folded_color, linewidth)
-    if three_d:
-        ax.add_collection3d(lc)
-        _set_3d_limits(ax, pts)
-    else:
-        lc.set_zorder(2)
-        ax.add_collection(lc)
-        lo, hi = pts.min(0), pts.max(0)
-        pad = 0.02 * float(max((hi - lo).max(), 1e-300))
-        ax.set_xlim(lo[0] - pad, hi[0] + pad)
-        ax.set_ylim(lo[1] - pad, hi[1] + pad)
-        ax.set_aspect("equal")
+    ax.add_collection(lc)
+    lo, hi = pts.min(0), pts.max(0)
+    pad = 0.02 * float(max((hi - lo).max(), 1e-300))
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal")
     if title is not None:
         ax.set_title(title)
     return ax
@@ -413,7 +512,9 @@ def plot_quality(mesh: Mesh, measure="shape", ax=None, cmap="viridis", *, vmin=N
                  title=None):
     """Fill every cell of a 2D mesh with the colour of a quality measure (a
     :class:`~gridjax.surfaces.SurfaceMesh`: in space, on a 3D axes, the measure
-    taken on the surface; its cell collection has the gid :data:`QUALITY_GID`).
+    taken on the surface; a TetMesh / HexMesh: its boundary faces on a 3D axes,
+    each in the colour of its cell, as :func:`plot_mesh` with ``measure=``;
+    the collection has the gid :data:`QUALITY_GID`).
 
     ``measure`` is a name from :data:`gridjax.quality.NAMES` (default ``"shape"``,
     the 1/e of 9.2) or an (m,) array of per-cell values.  Non-finite values (the
@@ -427,12 +528,16 @@ def plot_quality(mesh: Mesh, measure="shape", ax=None, cmap="viridis", *, vmin=N
     from matplotlib.collections import PolyCollection
 
     from . import quality
-    quality._check(mesh)
-    if _is_surface(mesh):
-        ax = _plot_surface(mesh, ax, folded=False, color="k" if edges else "none",
-                           linewidth=None, folded_color="red", title=title,
-                           measure=measure, cmap=cmap, colorbar=colorbar, facecolor=None,
-                           bad_color=bad_color, vmin=vmin, vmax=vmax, log=log)
+    if isinstance(mesh, Mesh) and mesh.dim == 3:    # a measure name is checked when taken
+        draw = _plot_volume
+    else:
+        quality._check(mesh)
+        draw = _plot_surface if _is_surface(mesh) else None
+    if draw is not None:
+        ax = draw(mesh, ax, folded=False, color="k" if edges else "none",
+                  linewidth=None, folded_color="red", title=title,
+                  measure=measure, cmap=cmap, colorbar=colorbar, facecolor=None,
+                  bad_color=bad_color, vmin=vmin, vmax=vmax, log=log)
         ax.collections[-1].set_gid(QUALITY_GID)
         return ax
     values, label = _quality_values(mesh, measure)
@@ -461,15 +566,19 @@ def plot_quality_histogram(mesh: Mesh, measures=None, path=None, *, bins=40, dpi
     """Histograms of quality measures, one panel per measure.
 
     ``measures``: names from :data:`gridjax.quality.NAMES` (default: all that
-    the cell type has).  Each panel shows the finite values, a dashed line at the
-    ideal value, and the number of infinite values (folded cells) in its title.
+    the cell type has; tetrahedra and hexahedra: the names of
+    :mod:`gridjax.quality3d`, ideals from its ``IDEAL``).  Each panel shows the
+    finite values, a dashed line at the ideal value, and the number of infinite
+    values (folded cells) in its title.
     Writes a PNG when ``path`` is given.  Returns the
     :class:`~matplotlib.figure.Figure` (``fig.axes`` are the panels).
     """
     from . import quality
-    quality._check(mesh)
-    ms = quality.measures(mesh, measures)
-    k = 0 if mesh.cell_type == "quad" else 1
+    ms = quality.measures(mesh, measures)        # checks the mesh (2D, surface or 3D)
+    ideal_of = quality.IDEAL
+    if mesh.dim == 3:
+        from .quality3d import IDEAL as ideal_of
+    k = 0 if mesh.cell_type in ("quad", "hexahedron") else 1
     n = len(ms)
     ncols = ncols or min(n, 4)
     nrows = -(-n // ncols)
@@ -486,11 +595,11 @@ def plot_quality_histogram(mesh: Mesh, measures=None, path=None, *, bins=40, dpi
             else:
                 ax.hist(f, bins=bins, range=(lo, hi) if hi > lo else (lo - 0.5, lo + 0.5),
                         color="tab:blue")
-        ideals = quality.IDEAL.get(name, (None, None))
+        ideals = ideal_of.get(name, (None, None))
         ideals = set(ideals) if mesh.cell_type == "mixed" else {ideals[k]}
         for ideal in ideals - {None}:        # a mixed mesh: the quad and triangle ideals
             ax.axvline(ideal, color="k", ls="--", lw=0.8)
-        t = _QUALITY_LABELS.get(name, name)
+        t = _QUALITY_LABELS.get(name, name) if mesh.dim == 2 else name
         if (~ok).any():
             t += f"\n({int((~ok).sum())} infinite)"
         ax.set_title(t, fontsize=9)
