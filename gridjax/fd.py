@@ -42,6 +42,41 @@ grid has 612 corner triangles with J <= 0 and 151 interior nodes pushed across
 the inner arc, out of the domain.
 The arrays are (i*, j*) grids indexed [i-1, j-1] (i along xi, j along eta), as
 returned by :meth:`gridjax.mesh.Mesh.grid`.
+
+Three dimensions (7.1).  :func:`winslow` and :func:`laplace` given a structured
+:class:`~gridjax.HexMesh` iterate (7.4) on the (i*, j*, k*, 3) array of
+:meth:`~gridjax.HexMesh.grid` (i, j, m of the book along xi, eta, mu): the
+equations (7.3) for the graph r = (x, y, z, c_a f) of a control f(x, y, z),
+
+    L(x) = sum_kl g^{kl}_{xi r} x_{xi^k xi^l}
+           - (1/D) [d/dx((1 + f_y^2 + f_z^2)/D) + d/dy(-f_x f_y/D) + d/dz(-f_x f_z/D)],
+
+and likewise for y, z, with D = sqrt(1 + f_x^2 + f_y^2 + f_z^2), multiplied by
+det G^{r xi} = J^2 D^2 (the g^{kl}_{xi r} are the cofactors C^{kl} of
+G^{r xi} over that determinant, so the step tau [L] / (2 sum_k g^{kk}_{xi r})
+of (7.4) is unchanged and nothing is divided by J), discretised by the central
+differences of 7.1.2 and the chain rule for [f_x], [f_y], [f_z]; with f = 0 it
+is 3D Winslow, sum_kl C^{kl} r_kl = 0.  The printed formulas of 7.1.1-7.1.2
+have these misprints, corrected here (and checked in tests/test_domains3d.py):
+
+* [f_xi eta] = (f_{i+1,j+1,m} - f_{i+1,j-1,m} - f_{i+1,j-1,m} + f_{i-1,j-1,m}) / 4:
+  the third term is f_{i-1,j+1,m} (the printed one is not a mixed derivative:
+  it gives (2 i - 2 j + 4)/4 for f = xi eta instead of 1);
+* in [f_x], [f_y], [f_z] and in J the last cofactor has z_mu, y_mu, x_mu where
+  z_xi, y_xi, x_xi belong: J = ... + x_mu (y_xi z_eta - y_eta z_xi), the third
+  term of f_x is f_mu (y_xi z_eta - y_eta z_xi) / J, of f_y
+  -f_mu (x_xi z_eta - x_eta z_xi) / J, of f_z f_mu (x_xi y_eta - x_eta y_xi) / J;
+* det G^{r xi} = det G^{ru} J^2 (printed without the square, and with
+  z_xi (x_xi y_eta - x_eta y_xi) for z_xi (x_eta y_mu - x_mu y_eta) in J).
+
+The book's 3D algorithm "can be used ... until the increased complexity of
+domain ... produce[s] the appearance of self-intersecting cells"; measured on
+the named blocks of :mod:`gridjax.domains.blocks` from their TFI grids (tau =
+0.5, tol 1e-10): cube, twisted_cube, cylinder_sector, sphere_in_box and
+bumped_cube converge unfolded at 5^3, 9^3 and 17^3; dented_cube converges
+folded (4 of its 1536 tetrahedra at 5^3, 14 at 9^3, 42 of 98304 at 17^3; its
+TFI start has 20, 100 and 950).  "folded" in the 3D history counts the 24
+tetrahedra of (7.5) per cell with J <= 0.
 """
 from __future__ import annotations
 
@@ -54,25 +89,40 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .cells import corner_triangles, simplex_jacobians
+from .cells import corner_triangles, hexahedron_tetrahedra, simplex_jacobians
 from .errors import GridError, NonFiniteError, ShapeError
-from .mesh import Mesh, QuadMesh, grid_to_points, points_to_grid, structured_cells
+from .mesh import HexMesh, Mesh, QuadMesh, structured_cells
 
 __all__ = ["FDResult", "winslow", "laplace", "nodal_derivatives", "winslow_step"]
+
+
+def _to_points(grid):
+    """(i*, j*, d) or (i*, j*, k*, d) grid -> (n, d) points in n(i, j[, k]) order
+    (NumPy or JAX)."""
+    axes = tuple(range(grid.ndim - 2, -1, -1)) + (grid.ndim - 1,)
+    return grid.transpose(axes).reshape(-1, grid.shape[-1])
+
+
+def _to_grid(points, shape):
+    """Inverse of :func:`_to_points` (NumPy or JAX) for an (i*, j*[, k*]) shape."""
+    g = points.reshape(tuple(shape[::-1]) + (points.shape[-1],))
+    return g.transpose(tuple(range(len(shape) - 1, -1, -1)) + (len(shape),))
 
 
 @dataclass(frozen=True)
 class FDResult:
     """Outcome of :func:`winslow` and :func:`laplace`.
 
-    mesh:       the new QuadMesh (same cells, shape and fixed mask as the input)
+    mesh:       the new QuadMesh or HexMesh (same cells, shape and fixed mask as
+                the input)
     iterations: number of iterations (5.17) performed
     converged:  True when the scaled update fell below ``tol``
     history:    dict of numpy arrays, one entry per iteration:
                 ``residual`` max |x^{l+1} - x^l| over the nodes divided by the
                 mean cell size, ``folded`` number of corner triangles with
                 J_k <= 0 (3.9) after the step, ``min_jacobian`` the smallest J_k
-                (doubled corner-triangle area) after the step.
+                (doubled corner-triangle area) after the step; for a HexMesh the
+                24 tetrahedra of (7.5) per cell and their 6x volumes.
     """
 
     mesh: QuadMesh
@@ -115,32 +165,145 @@ def _chain(g, xs, xe, ys, ye):
 
 
 def nodal_derivatives(grid, values):
-    """Centred chain-rule derivatives [f_x]_ij, [f_y]_ij of nodal values (5.2.2).
+    """Centred chain-rule derivatives [f_x]_ij, [f_y]_ij of nodal values (5.2.2),
+    or [f_x], [f_y], [f_z] on a 3D grid (7.1.2).
 
-    ``grid`` is an (i*, j*, 2) array of node coordinates indexed [i-1, j-1],
-    ``values`` an (i*, j*) array of f_ij.  Indices leaving the grid are replaced
+    ``grid`` is an (i*, j*, 2) array of node coordinates indexed [i-1, j-1]
+    (or (i*, j*, k*, 3) indexed [i-1, j-1, k-1]), ``values`` an (i*, j*)
+    (or (i*, j*, k*)) array of f_ij.  Indices leaving the grid are replaced
     by the nearest boundary index, as the book prescribes.  The formulas are
     exact for a linear f on any grid where the denominator does not vanish.
-    Returns the pair (f_x, f_y) of (i*, j*) arrays.
+    Returns the pair (f_x, f_y) of (i*, j*) arrays (3D: the triple).
     """
     grid = jnp.asarray(grid, dtype=jnp.float64)
     values = jnp.asarray(values, dtype=jnp.float64)
-    if grid.ndim != 3 or grid.shape[2] != 2 or grid.shape[0] < 2 or grid.shape[1] < 2:
-        raise ShapeError(f"grid must have shape (i*, j*, 2), got {grid.shape}")
-    if values.shape != grid.shape[:2]:
-        raise ShapeError(f"values must have shape {grid.shape[:2]}, got {values.shape}")
+    d = grid.shape[-1] if grid.ndim in (3, 4) else 0
+    if grid.ndim != d + 1 or min(grid.shape[:-1]) < 2:
+        raise ShapeError(f"grid must have shape (i*, j*, 2) or (i*, j*, k*, 3), "
+                         f"got {grid.shape}")
+    if values.shape != grid.shape[:-1]:
+        raise ShapeError(f"values must have shape {grid.shape[:-1]}, got {values.shape}")
+    if d == 3:
+        return _chain3(values, *_first3(_pad3(grid)))
     p = _pad(grid)
     xs, xe = _d_xi(p), _d_eta(p)
     return _chain(values, xs[..., 0], xe[..., 0], xs[..., 1], xe[..., 1])
 
 
+# -- the 3D stencils of 7.1.2 (same boundary rule) ------------------------------
+def _pad3(a):
+    """Edge padding of the three grid axes of an (i*, j*, k*[, ...]) array."""
+    return jnp.pad(a, ((1, 1),) * 3 + ((0, 0),) * (a.ndim - 3), mode="edge")
+
+
+def _at(p, di, dj, dk):
+    """a_{i+di, j+dj, k+dk} at every node, from the edge-padded array ``p``."""
+    return p[1 + di:p.shape[0] - 1 + di, 1 + dj:p.shape[1] - 1 + dj,
+             1 + dk:p.shape[2] - 1 + dk]
+
+
+#: unit offsets along xi, eta, mu
+_E3 = ((1, 0, 0), (0, 1, 0), (0, 0, 1))
+
+
+def _first3(p):
+    """[a_xi], [a_eta], [a_mu] = (a_{+} - a_{-}) / 2 along each axis (7.1.2)."""
+    return tuple(0.5 * (_at(p, *e) - _at(p, *(-c for c in e))) for e in _E3)
+
+
+def _second3(p):
+    """The six second differences of 7.1.2: [a_xixi], [a_etaeta], [a_mumu] and
+    the mixed [a_xieta], [a_ximu], [a_etamu], e.g.
+
+        [a_xieta] = (a_{i+1,j+1} - a_{i+1,j-1} - a_{i-1,j+1} + a_{i-1,j-1}) / 4
+
+    (the book prints a_{i+1,j-1} twice and drops a_{i-1,j+1}; corrected)."""
+    c = _at(p, 0, 0, 0)
+    pure = tuple(_at(p, *e) - 2.0 * c + _at(p, *(-t for t in e)) for e in _E3)
+
+    def mixed(a, b):
+        s = lambda sa, sb: _at(p, *(sa * x + sb * y for x, y in zip(a, b)))  # noqa: E731
+        return 0.25 * (s(1, 1) - s(1, -1) - s(-1, 1) + s(-1, -1))
+
+    return pure + (mixed(*_E3[:2]), mixed(_E3[0], _E3[2]), mixed(*_E3[1:]))
+
+
+def _chain3(g, xs, xe, xm):
+    """[g_x], [g_y], [g_z] of 7.1.2 from the grid derivatives xs = [r_xi] (i*, j*,
+    k*, 3), xe = [r_eta], xm = [r_mu]: the solution of r_xi . grad g = g_xi,
+    r_eta . grad g = g_eta, r_mu . grad g = g_mu,
+
+        grad g = (g_xi r_eta x r_mu + g_eta r_mu x r_xi + g_mu r_xi x r_eta) / J,
+        J = r_xi . (r_eta x r_mu).
+
+    (The book's printed components have r_xi's z_xi / y_xi / x_xi replaced by
+    z_mu / y_mu ... in their third terms, and the same slip in its J; corrected.)
+    Where J vanishes the derivative is set to 0.  Returns three (i*, j*, k*) arrays.
+    """
+    gs, ge, gm = _first3(_pad3(g))
+    n1, n2, n3 = jnp.cross(xe, xm), jnp.cross(xm, xs), jnp.cross(xs, xe)
+    jac = (xs * n1).sum(-1)
+    grad = gs[..., None] * n1 + ge[..., None] * n2 + gm[..., None] * n3
+    return tuple(_safe_div(grad[..., a], jac) for a in range(3))
+
+
+def _update3(grid, f, movable, tau, direct=False):
+    """The increment tau [L] / (2 C^11 + 2 C^22 + 2 C^33) of (7.4) at every movable
+    node of an (i*, j*, k*, 3) grid.
+
+    (7.3) is used multiplied by det G^{r xi} = J^2 D^2 (the book's g^{kl}_{xi r}
+    are the cofactors C^{kl} of G^{r xi} over its determinant), so that nothing is
+    divided by J:
+
+        L(r)_a = sum_kl C^{kl} r_a,kl - J^2 D sum_b d/du^b (G_ur^{ab} D),
+        G_ur^{ab} D = (delta_ab D^2 - f_a f_b) / D,
+
+    which with f = 0 is the 3D Winslow operator C^{kl} r_kl.  ``direct``: the
+    direct Laplace operator r_xixi + r_etaeta + r_mumu (C = I).
+    """
+    p = _pad3(grid)
+    xss, xee, xmm, xse, xsm, xem = _second3(p)
+    if direct:
+        return jnp.where(movable[..., None], tau * (xss + xee + xmm) / 6.0, 0.0)
+    xs, xe, xm = _first3(p)
+    g = {(0, 0): (xs * xs).sum(-1), (1, 1): (xe * xe).sum(-1), (2, 2): (xm * xm).sum(-1),
+         (0, 1): (xs * xe).sum(-1), (0, 2): (xs * xm).sum(-1), (1, 2): (xe * xm).sum(-1)}
+    if f is not None:
+        fd = _first3(_pad3(f))
+        g = {(a, b): v + fd[a] * fd[b] for (a, b), v in g.items()}
+    g11, g22, g33, g12, g13, g23 = (g[k] for k in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2),
+                                                   (1, 2)))
+    c11, c22, c33 = g22 * g33 - g23 * g23, g11 * g33 - g13 * g13, g11 * g22 - g12 * g12
+    c12, c13, c23 = g13 * g23 - g12 * g33, g12 * g23 - g13 * g22, g12 * g13 - g11 * g23
+    lap = sum(c[..., None] * d for c, d in zip((c11, c22, c33, 2.0 * c12, 2.0 * c13, 2.0 * c23),
+                                               (xss, xee, xmm, xse, xsm, xem)))
+    if f is not None:
+        grad = _chain3(f, xs, xe, xm)
+        d = jnp.sqrt(1.0 + sum(t * t for t in grad))
+        div = []
+        for a in range(3):
+            terms = []
+            for b in range(3):
+                h = ((d * d if a == b else 0.0) - grad[a] * grad[b]) / d
+                terms.append(_chain3(h, xs, xe, xm)[b])
+            div.append(sum(terms))
+        jac = (xs * jnp.cross(xe, xm)).sum(-1)
+        lap = lap - (jac * jac * d)[..., None] * jnp.stack(div, axis=-1)
+    den = 2.0 * (c11 + c22 + c33)
+    step = tau * _safe_div(lap, den[..., None])
+    return jnp.where(movable[..., None], step, 0.0)
+
+
 def _update(grid, f, movable, tau, direct=False):
-    """The increment tau [L]/(2 alpha + 2 gamma) of (5.17) at every movable node.
+    """The increment tau [L]/(2 alpha + 2 gamma) of (5.17) at every movable node
+    (on an (i*, j*, k*, 3) grid: :func:`_update3`, (7.4)).
 
     ``f`` is None (Winslow, 4.2) or the (i*, j*) array of c_a f_ij (5.15).
     ``direct`` replaces L by the direct Laplace operator x_xixi + x_etaeta of 4.1
     (alpha = gamma = 1, beta = 0).
     """
+    if grid.ndim == 4:
+        return _update3(grid, f, movable, tau, direct)
     p = _pad(grid)
     xss = p[2:, 1:-1] - 2.0 * grid + p[:-2, 1:-1]
     xee = p[1:-1, 2:] - 2.0 * grid + p[1:-1, :-2]
@@ -178,26 +341,27 @@ def _update(grid, f, movable, tau, direct=False):
 
 
 def _nodal_f(grid, control, values, c_a):
-    """c_a f_ij on the current grid: a callable of (n, 2) points or fixed values."""
+    """c_a f_ij on the current grid: a callable of (n, d) points or fixed values."""
     if control is None:
         if values is None:
             return None
         return c_a * values
-    istar, jstar = grid.shape[:2]
-    pts = jnp.transpose(grid, (1, 0, 2)).reshape(-1, 2)       # n(i, j) order
-    fv = jnp.asarray(control(pts), dtype=jnp.float64)
-    if fv.shape != (istar * jstar,):
-        raise ShapeError(f"control function must map (n, 2) points to (n,) values, "
-                         f"got output shape {fv.shape} for n = {istar * jstar}")
-    return c_a * fv.reshape(jstar, istar).T
+    shape, d = grid.shape[:-1], grid.shape[-1]
+    n = int(np.prod(shape))
+    fv = jnp.asarray(control(_to_points(grid)), dtype=jnp.float64)   # n(i, j[, k]) order
+    if fv.shape != (n,):
+        raise ShapeError(f"control function must map (n, {d}) points to (n,) values, "
+                         f"got output shape {fv.shape} for n = {n}")
+    return c_a * _to_grid(fv[:, None], shape)[..., 0]
 
 
 def winslow_step(grid, movable, *, tau=0.5, control=None, values=None, c_a=1.0):
-    """One Jacobi step (5.17) on an (i*, j*, 2) array; returns the new array.
+    """One Jacobi step (5.17) on an (i*, j*, 2) array -- or (7.4) on an
+    (i*, j*, k*, 3) array; returns the new array.
 
-    ``movable`` is an (i*, j*) boolean array; ``control`` a JAX callable of
-    (n, 2) points in n(i, j) order or None; ``values`` fixed nodal f_ij as an
-    (i*, j*) array (used when ``control`` is None).
+    ``movable`` is an (i*, j*[, k*]) boolean array; ``control`` a JAX callable
+    of (n, d) points in n(i, j[, k]) order or None; ``values`` fixed nodal f as
+    an (i*, j*[, k*]) array (used when ``control`` is None).
     """
     grid = jnp.asarray(grid, dtype=jnp.float64)
     f = _nodal_f(grid, control, values, c_a)
@@ -241,12 +405,14 @@ def iterate_chunk(step, grid, corners, tol, scale, n_steps, sign):
     update divided by ``scale`` falls below ``tol`` or is not finite (the last
     finite grid is kept).  Returns (steps, grid, stopped, residual, folded,
     min J) with the per-step history; shared by :func:`winslow`, :func:`laplace`
-    and the surface generator (:mod:`gridjax.surfaces.fd`)."""
+    (2D and 3D) and the surface generator (:mod:`gridjax.surfaces.fd`).
+    ``corners`` are the simplices counted (corner triangles; the 24 tetrahedra
+    of (7.5) per hexahedron), gathered unless ``sign`` says the structured
+    quads' corner triangles can be sliced."""
     def jk(g):
         if sign:
             return _grid_corner_jacobians(g, sign).ravel()
-        pts = jnp.transpose(g, (1, 0, 2)).reshape(-1, 2)
-        return simplex_jacobians(pts, corners)
+        return simplex_jacobians(_to_points(g), corners)
 
     def body(carry):
         k, g, _, res, fold, minj = carry
@@ -273,20 +439,22 @@ def iterate_chunk(step, grid, corners, tol, scale, n_steps, sign):
 
 
 def _mean_cell_size(mesh: Mesh) -> float:
+    """(area or volume / cells)^(1/dim); the mean edge length if that is 0."""
     area = abs(float(mesh._signed_measure(mesh.points, mesh.cells).sum()))
     if area > 0:
-        return float(np.sqrt(area / mesh.n_cells))
-    e = mesh.points[mesh.cells[:, [1, 2, 3, 0]]] - mesh.points[mesh.cells]
+        return float((area / mesh.n_cells) ** (1.0 / mesh.dim))
+    e = mesh.points[mesh.cells[:, [1, 2, 3, 0]]] - mesh.points[mesh.cells[:, :4]]
     h = float(np.linalg.norm(e, axis=-1).mean())
     return h if h > 0 else 1.0
 
 
-def _check_mesh(mesh, name):
-    if not isinstance(mesh, QuadMesh):
-        raise ShapeError(f"{name} needs a structured QuadMesh, got {type(mesh).__name__}")
+def _check_mesh(mesh, name, classes=(QuadMesh,)):
+    kinds = " or ".join(c.__name__ for c in classes)
+    if not isinstance(mesh, classes):
+        raise ShapeError(f"{name} needs a structured {kinds}, got {type(mesh).__name__}")
     if mesh.shape is None:
-        raise ShapeError(f"{name} needs a structured QuadMesh (mesh.shape is None); "
-                         "build it with QuadMesh.structured(grid)")
+        raise ShapeError(f"{name} needs a structured {type(mesh).__name__} (mesh.shape is "
+                         f"None); build it with {type(mesh).__name__}.structured(grid)")
 
 
 def _control_values(mesh, control):
@@ -311,16 +479,17 @@ def _control_values(mesh, control):
     if bad.any():
         raise NonFiniteError(f"control value at node {int(np.flatnonzero(bad)[0])} "
                              f"is not finite ({int(bad.sum())} such nodes)")
-    return None, points_to_grid(v[:, None], mesh.shape)[..., 0]
+    return None, _to_grid(v[:, None], mesh.shape)[..., 0]
 
 
 def _iterate(mesh, *, tau, max_iter, tol, control, c_a, direct, name):
-    _check_mesh(mesh, name)
+    _check_mesh(mesh, name, (QuadMesh, HexMesh))
     tau, max_iter = check_iteration(tau, max_iter)
     shape = mesh.shape
     grid = mesh.grid()
-    movable, sign, corners = grid_layout(mesh, f"{name}: ", "5.2.2",
-                                         "will leave the boundary curve", stacklevel=4)
+    section, leaves = (("7.1.2", "will leave the boundary surface") if mesh.dim == 3 else
+                       ("5.2.2", "will leave the boundary curve"))
+    movable, sign, corners = grid_layout(mesh, f"{name}: ", section, leaves, stacklevel=4)
     fn, values = _control_values(mesh, control)
     args = (jnp.asarray(movable), jnp.asarray(corners),
             jnp.asarray(values if values is not None else np.zeros(shape)),
@@ -345,19 +514,24 @@ def check_iteration(tau, max_iter):
 
 
 def grid_layout(mesh, who, section, leaves, stacklevel):
-    """The (i*, j*) movable mask of a structured mesh (a warning when boundary nodes
-    may move: the clamped stencil of ``section`` moves them off the boundary), the
-    cell orientation (1: the structured cells, -1: reversed, 0: a general cell
-    list, whose corner triangles are gathered) and the corner triangles."""
+    """The (i*, j*[, k*]) movable mask of a structured mesh (a warning when boundary
+    nodes may move: the clamped stencil of ``section`` moves them off the
+    boundary), the cell orientation (1: the structured cells, -1: reversed, 0: a
+    general cell list, whose corner triangles are gathered; 0 for hexahedra) and
+    the corner triangles (hexahedra: the 24 tetrahedra of 7.5)."""
     shape = mesh.shape
-    movable = points_to_grid(mesh.movable[:, None], shape)[..., 0]
+    movable = _to_grid(mesh.movable[:, None], shape)[..., 0]
     edge = np.zeros(shape, bool)
-    edge[[0, -1], :] = True
-    edge[:, [0, -1]] = True
+    for axis in range(len(shape)):
+        idx = [slice(None)] * len(shape)
+        idx[axis] = [0, -1]
+        edge[tuple(idx)] = True
     if (movable & edge).any():
         warnings.warn(f"{who}some nodes on the boundary of the structured grid are "
                       f"movable; they are updated with the clamped stencil of {section} "
                       f"and {leaves}", stacklevel=stacklevel)
+    if len(shape) == 3:       # gathered: on XLA CPU faster than 24 sliced volumes
+        return movable, 0, hexahedron_tetrahedra(mesh.cells).nodes
     cells = structured_cells(shape)
     if np.array_equal(mesh.cells, cells):
         sign = 1
@@ -387,19 +561,21 @@ def drive_chunks(mesh, grid, run, max_iter, tol) -> FDResult:
     res, fold, minj = (np.concatenate(a) for a in zip(*parts))
     converged = bool(done > 0 and np.isfinite(res[-1]) and res[-1] < tol)
     history = {"residual": res, "folded": fold, "min_jacobian": minj}
-    return FDResult(mesh.with_points(grid_to_points(np.asarray(g))), done, converged, history)
+    return FDResult(mesh.with_points(_to_points(np.asarray(g))), done, converged, history)
 
 
 def winslow(mesh: QuadMesh, *, tau: float = 0.5, max_iter: int = 2000,
             tol: float = 1e-10, control: Callable | np.ndarray | None = None,
             c_a: float = 1.0) -> FDResult:
-    """Winslow's (4.2) / adaptive-harmonic (5.15) grid by the iteration (5.17).
+    """Winslow's (4.2) / adaptive-harmonic (5.15) grid by the iteration (5.17);
+    on a structured :class:`~gridjax.HexMesh` the 3D equations (7.3) by the
+    iteration (7.4) (see the module docstring).
 
     Parameters
     ----------
     mesh:
-        a structured :class:`~gridjax.QuadMesh` (``mesh.shape`` set); its current
-        nodes are the initial guess.  Only the movable nodes (``~mesh.fixed``)
+        a structured :class:`~gridjax.QuadMesh` or :class:`~gridjax.HexMesh`
+        (``mesh.shape`` set); its current nodes are the initial guess.  Only the movable nodes (``~mesh.fixed``)
         are updated; nodes on the grid boundary that are movable are updated
         with the book's clamped-index stencil, which does not keep them on the
         boundary curve (a warning is issued).
@@ -413,8 +589,8 @@ def winslow(mesh: QuadMesh, *, tau: float = 0.5, max_iter: int = 2000,
         slowly (about 1 - tau pi^2 / (2 (i*-1)^2) per step on a square), so a
         41 x 41 grid needs of order 10^4 steps for tol = 1e-12.
     control:
-        None (Winslow, f = 0); a JAX-traceable callable mapping (n, 2) points, in
-        the mesh's node order, to (n,) values of f, re-evaluated at the moving
+        None (Winslow, f = 0); a JAX-traceable callable mapping (n, 2) points
+        ((n, 3) for a HexMesh), in the mesh's node order, to (n,) values of f, re-evaluated at the moving
         nodes every step (step 1 of the algorithm of 5.2.2); or (n,) nodal values
         f_ij, attached to the nodes and held fixed while they move.
     c_a:
@@ -434,7 +610,9 @@ def winslow(mesh: QuadMesh, *, tau: float = 0.5, max_iter: int = 2000,
 
 def laplace(mesh: QuadMesh, *, tau: float = 0.5, max_iter: int = 2000,
             tol: float = 1e-10) -> FDResult:
-    """The direct Laplace generator x_xixi + x_etaeta = 0, y_xixi + y_etaeta = 0 (4.1).
+    """The direct Laplace generator x_xixi + x_etaeta = 0, y_xixi + y_etaeta = 0 (4.1)
+    (on a HexMesh: r_xixi + r_etaeta + r_mumu = 0, the seven-point stencil, step
+    tau [L] / 6).
 
     The same Jacobi iteration (5.17) with alpha = gamma = 1, beta = 0.  This is the
     generator of section 4.1 that folds on Prokopov's example: the map
