@@ -2,8 +2,8 @@
 
 ::
 
-    gridjax [--debug] demo [--domain NAME] [--shape I J] [--out DIR] [--max-iter N] [--tol T]
-    gridjax [--debug] domains
+    gridjax [--debug] demo [--domain NAME] [--shape I J [K]] [--out DIR] [--max-iter N] [--tol T]
+    gridjax [--debug] domains [--shape I J [K]]
     gridjax [--debug] smooth IN OUT [--functional harmonic|energy_density|module:function] [--solver NAME]
                                     [--tol T] [--max-iter N] [--boundary METHOD] [--quiet]
     gridjax [--debug] untangle IN OUT [--no-optimize] [same options as smooth]
@@ -13,7 +13,13 @@
                               [--solver NAME] [--tol T] [--max-iter N] [--quiet]
 
 IN and OUT are mesh files read and written by :mod:`gridjax.io` (meshio: .vtu,
-.msh, .vtk, .xdmf, ...).  ``surface`` grids a ready-made surface of
+.msh, .vtk, .xdmf, ...), 2D or 3D: ``smooth``, ``untangle`` and ``quality`` take
+hexahedral (and tetrahedral) files as they take quads, with the same progress
+line and summary (the summary's quality column: the mean ratio of
+:mod:`gridjax.quality3d` in 3D; ``--boundary`` other than fixed is 2D only;
+``adapt``'s ``--control`` is a function of x and y only).  ``demo --domain``
+takes the 3D blocks of :mod:`gridjax.domains` too (e.g. ``dented_cube``, whose
+TFI folds; ``--shape I J K``, default 9 9 9).  ``surface`` grids a ready-made surface of
 :mod:`gridjax.surfaces` (plane, cylinder, sphere_octant, torus, saddle, bump)
 with the harmonic functional of 6.2 (``--curvature C``: the metric of 6.3),
 prints the quality measures taken on the surface and writes the grid in space

@@ -34,12 +34,16 @@ def demo(args) -> int:
 
     import gridjax as gj
 
+    block = _is_block(args.domain)
+    shape = _domain_shape(args.domain, args.shape, block)
+    size = "x".join(map(str, shape))
     os.makedirs(args.out, exist_ok=True)
     t0 = time.perf_counter()
-    mesh = gj.domains.structured(args.domain, shape=(args.shape[0], args.shape[1]))
+    mesh = gj.domains.structured(args.domain, shape=shape)
     folded0 = gj.count_folded(mesh)
-    print(f"gridjax demo: domain {args.domain!r}, {args.shape[0]}x{args.shape[1]} nodes; "
-          f"TFI start has {folded0} folded corner triangles "
+    print(f"gridjax demo: domain {args.domain!r}, {size} nodes; "
+          f"TFI start has {folded0} folded corner "
+          f"{'tetrahedra (7.5)' if block else 'triangles'} "
           f"(min J {gj.min_jacobian(mesh):.3e})")
     prog = None if args.quiet else Progress()
     res = gj.untangle(mesh, tol=args.tol, barrier_iter=args.max_iter, progress=prog)
@@ -49,7 +53,7 @@ def demo(args) -> int:
     out = res.mesh
     st = res.history["stage"]
     summary = {
-        "domain": args.domain, "shape": list(args.shape),
+        "domain": args.domain, "shape": list(shape),
         "folded_before": int(folded0), "folded_after": int(gj.count_folded(out)),
         "iterations_untangle": int((st < 2).sum()), "iterations_barrier": int((st == 2).sum()),
         "min_jacobian_before": gj.min_jacobian(mesh), "min_jacobian_after": gj.min_jacobian(out),
@@ -62,7 +66,7 @@ def demo(args) -> int:
         plot.compare(mesh, out, png, titles=(f"TFI start: {folded0} folded",
                                              f"after untangle + barrier: "
                                              f"{summary['folded_after']} folded"),
-                     suptitle=f"gridjax demo: {args.domain} {args.shape[0]}x{args.shape[1]}")
+                     suptitle=f"gridjax demo: {args.domain} {size}")
         files.append(png)
         hist_png = os.path.join(args.out, f"{args.domain}_history.png")
         plot.plot_history(res.history, hist_png)
@@ -90,18 +94,49 @@ def demo(args) -> int:
     return 0 if summary["folded_after"] == 0 else 1
 
 
+#: the TFI start of ``gridjax demo`` on a 3D block without --shape (nodes per side)
+DEMO_SHAPE_3D = (9, 9, 9)
+
+
+def _is_block(name) -> bool:
+    """Whether the named domain is a 3D block (gridjax.domains.Block, a HexMesh)."""
+    import gridjax as gj
+    block = getattr(gj.domains, "Block", None)     # the 3D domains, where they exist
+    return block is not None and isinstance(gj.domains.get(name), block)
+
+
+def _domain_shape(name, shape, block):
+    """--shape for a planar domain (2 numbers, default 41 41) or a 3D block (3
+    numbers, default :data:`DEMO_SHAPE_3D`)."""
+    if shape is None:
+        return DEMO_SHAPE_3D if block else (41, 41)
+    want = 3 if block else 2
+    if len(shape) != want:
+        kind = "a 3D block: --shape I J K" if block else "a planar domain: --shape I J"
+        raise CommandLineError(f"--shape {' '.join(map(str, shape))}: {name!r} is {kind}")
+    return tuple(shape)
+
+
 def domains_cmd(args) -> int:
     """One line per built-in domain: name, whether its TFI start at --shape folds,
-    and the domain's description."""
+    and the domain's description (3D blocks: checked at --shape I J K, or at
+    17 17 17 when --shape gives two numbers)."""
     import gridjax as gj
     names = gj.domains.names()
     width = max(map(len, names))
+    given = None if args.shape is None else tuple(args.shape)
+    if given is not None and len(given) not in (2, 3):
+        raise CommandLineError(f"--shape takes 2 or 3 numbers, got {len(given)}")
     for name in names:
-        mesh = gj.domains.structured(name, shape=tuple(args.shape))
+        block = _is_block(name)
+        shape = (given or (41, 41))[:2]
+        if block:
+            shape = given if given is not None and len(given) == 3 else (17, 17, 17)
+        mesh = gj.domains.structured(name, shape=shape)
         folded = gj.count_folded(mesh)
-        state = f"TFI {args.shape[0]}x{args.shape[1]}: " + (
+        state = f"TFI {'x'.join(map(str, shape))}: " + (
             f"{folded} folded" if folded else "unfolded")
-        print(f"{name:<{width}}  {state:<22}  {gj.domains.get(name).description}")
+        print(f"{name:<{width}}  {state:<25}  {gj.domains.get(name).description}")
     return 0
 
 
@@ -247,10 +282,26 @@ def _boundary_kw(args):
     return {} if args.boundary == "fixed" else {"boundary": args.boundary}
 
 
+#: the measure of a run's one-line summary: the first of these the cells have
+_SUMMARY_MEASURES = (("shape", "shape 1/e"), ("mean_ratio", "mean ratio"))
+
+
 def _shape_summary(mesh):
+    """'shape 1/e min .. mean ..' (3D: the mean ratio of gridjax.quality3d), or
+    None for cells with neither."""
     from .. import quality
-    q = quality.shape(mesh)
-    return f"shape 1/e min {q.min():.3f} mean {q.mean():.3f}"
+    names = quality.names(mesh)
+    for name, label in _SUMMARY_MEASURES:
+        if name in names:
+            q = quality.measures(mesh, [name])[name]
+            return f"{label} min {q.min():.3f} mean {q.mean():.3f}"
+    return None
+
+
+def _shape_change(before, after) -> str:
+    """'; <before> -> <after>' of :func:`_shape_summary`, or '' without measures."""
+    q0 = _shape_summary(before)
+    return "" if q0 is None else f"; {q0} -> {_shape_summary(after)}"
 
 
 def _require_unfolded(mesh, path):
@@ -280,8 +331,8 @@ def _finish(args, name, before, res, extra=""):
         else ""
     print(f"gridjax {name}: {res.message} after {res.iterations} iterations{resid}{energy}; "
           f"folded cells {gj.folded_cells(before).size} -> {folded}; min J "
-          f"{gj.min_jacobian(before):.3e} -> {gj.min_jacobian(out):.3e}; "
-          f"{_shape_summary(before)} -> {_shape_summary(out)}{extra}; "
+          f"{gj.min_jacobian(before):.3e} -> {gj.min_jacobian(out):.3e}"
+          f"{_shape_change(before, out)}{extra}; "
           f"{res.seconds:.1f} s; wrote {args.output}")
     # folded simplices with no movable vertex (a boundary corner >= pi) cannot be repaired
     ok = res.converged and gj.count_folded(out, active_only=True) == 0
@@ -380,12 +431,14 @@ def quality_cmd(args) -> int:
               "measured here in the (u, v) plane; the measures on the surface are in the "
               "file's cell data when written with quality=True (gridjax surface does)",
               file=sys.stderr)
-    if args.measure not in quality.names(mesh):
-        raise CommandLineError(f"--measure {args.measure!r} is not defined for "
-                               f"{mesh.cell_type} cells; choose from "
-                               + ", ".join(quality.names(mesh)))
-    rep = quality.report(mesh)
-    rep = {"file": args.input, **rep}
+    names = quality.names(mesh) + ["J_min"]
+    measure = args.measure
+    if measure is None:      # shape; tetrahedra and hexahedra: the mean ratio
+        measure = next(n for n, _ in _SUMMARY_MEASURES + (("J_min", ""),) if n in names)
+    if measure not in names:
+        raise CommandLineError(f"--measure {measure!r} is not defined for "
+                               f"{mesh.cell_type} cells; choose from " + ", ".join(names))
+    rep = {"file": args.input, **quality.report(mesh)}
     if args.json == "-":
         print(json.dumps(rep, indent=2))
     else:
@@ -402,8 +455,14 @@ def quality_cmd(args) -> int:
             wrote.append(args.png)
         if args.map is not None:
             fig = plot._new_figure((7, 6))
-            ax = fig.add_subplot()
-            plot.plot_quality(mesh, args.measure, ax=ax)
+            ax = fig.add_subplot(projection="3d" if mesh.dim == 3 else None)
+            if measure == "J_min":
+                from ..io import standard_cell_data
+                plot.plot_quality(mesh, standard_cell_data(mesh)["J_min"], ax=ax,
+                                  title=f"J_min (smallest corner Jacobian): "
+                                  f"{mesh.n_cells} cells")
+            else:
+                plot.plot_quality(mesh, measure, ax=ax)
             fig.savefig(args.map, dpi=150)
             wrote.append(args.map)
     if wrote:
@@ -466,7 +525,7 @@ def surface_cmd(args) -> int:
     metric = "harmonic (6.2)" if c is None else f"harmonic with curvature c = {c:g} (6.3)"
     rep = quality.report(out)
     print(f"gridjax surface {args.name}: {out.n_cells} cells, {metric}; {res.message} after "
-          f"{res.iterations} iterations; {_shape_summary(start)} -> {_shape_summary(out)} "
+          f"{res.iterations} iterations{_shape_change(start, out)} "
           f"(on the surface); {seconds:.1f} s")
     print(quality.format_report(rep))
     wrote = []
@@ -559,9 +618,11 @@ def build_parser() -> argparse.ArgumentParser:
                        "summary.json.")
     d.add_argument("--domain", default="swan3",
                    help="built-in domain (see 'gridjax domains'); default swan3, the swan "
-                   "with top y = 1 - 3x + 3x^2, whose TFI grid folds")
-    d.add_argument("--shape", type=int, nargs=2, default=(41, 41), metavar=("I", "J"),
-                   help="nodes along xi and eta (default 41 41)")
+                   "with top y = 1 - 3x + 3x^2, whose TFI grid folds; a 3D block (e.g. "
+                   "dented_cube, whose TFI grid folds) gives a hexahedral grid")
+    d.add_argument("--shape", type=int, nargs="+", default=None, metavar="N",
+                   help="nodes along xi and eta, I J (default 41 41); a 3D block: I J K "
+                   f"(default {' '.join(map(str, DEMO_SHAPE_3D))})")
     d.add_argument("--out", default="gridjax-demo", help="output folder (default ./gridjax-demo)")
     d.add_argument("--max-iter", type=int, default=20_000, help="barrier iterations at most")
     d.add_argument("--tol", type=float, default=1e-8, help="scale-free residual tolerance")
@@ -571,8 +632,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="One line per built-in domain: its name, whether its "
                        "transfinite-interpolation start at --shape folds, and where it "
                        "comes from.")
-    s.add_argument("--shape", type=int, nargs=2, default=(41, 41), metavar=("I", "J"),
-                   help="nodes of the TFI start checked for folds (default 41 41)")
+    s.add_argument("--shape", type=int, nargs="+", default=None, metavar="N",
+                   help="nodes of the TFI start checked for folds, I J (default 41 41) "
+                   "or I J K (3D blocks too; they are checked at 17 17 17 otherwise)")
     s.set_defaults(func=domains_cmd)
     inf = sub.add_parser("info", parents=[dbg, quiet], help="summarise a mesh file",
                          description="Cells, nodes (fixed / movable), extent, folded cells "
@@ -621,7 +683,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "file",
                         description="Print the per-cell quality measures of IN (angles, "
                         "shape 1/e (9.2), aspect ratio, skewness, orthogonality, conformality "
-                        "(8.4), neighbour size ratio (1.1)) as min/q05/median/mean/q95/max. "
+                        "(8.4), neighbour size ratio (1.1)) as min/q05/median/mean/q95/max; "
+                        "for tetrahedra and hexahedra the measures of gridjax.quality3d "
+                        "(mean ratio, condition number, ... (8.1, 8.4, 9.7)). "
                         "Exit 1 when the mesh has folded cells.")
     qu.add_argument("input", metavar="IN", help="mesh file")
     qu.add_argument("--png", metavar="PATH", help="write histograms of the measures")
@@ -629,8 +693,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "instead of the table)")
     qu.add_argument("--map", metavar="PATH", help="write a picture of the mesh coloured by "
                     "--measure")
-    qu.add_argument("--measure", default="shape", metavar="NAME",
-                    help="measure for --map (default shape)")
+    qu.add_argument("--measure", default=None, metavar="NAME",
+                    help="measure for --map (default shape; tetrahedra and hexahedra: "
+                    "mean_ratio); J_min, the smallest corner Jacobian of each cell, works "
+                    "for every mesh")
     qu.set_defaults(func=quality_cmd)
 
     su = sub.add_parser("surface", parents=[dbg], help="grid a ready-made surface (chapter 6)",
