@@ -150,3 +150,40 @@ def test_core_benchmark_quick_runs_both_revisions(tmp_path, capsys):
     assert names == {f"new_over_old/17x17/{k}" for k in ("harmonic", "assembly")}
     assert all(r["value"] > 0 for r in data["ratios"])
     assert data["workers"]["old"][0]["gridjax_file"] != data["workers"]["new"][0]["gridjax_file"]
+
+
+def test_kuhn_split_and_judge_of_the_3d_benchmark():
+    """The 6 tetrahedra per hexahedron tile the cell positively; the judge
+    sees the TFI block unfolded and a pushed-through node folded."""
+    from benchmarks import bench_3d
+    mesh = gj.domains.structured("twisted_cube", (4, 4, 4))
+    x = mesh.points[bench_3d.kuhn_tets(mesh)]
+    vol = np.linalg.det(np.stack([x[:, 1] - x[:, 0], x[:, 2] - x[:, 0], x[:, 3] - x[:, 0]], -1))
+    assert vol.min() > 0
+    assert vol.sum() / 6 == pytest.approx(gj.HexMesh._signed_measure(mesh.points, mesh.cells).sum())
+    j = bench_3d.judge(mesh, mesh.points)
+    assert j["folded_hexes"] == 0 and j["nonpositive_kuhn_tets"] == 0 and j["boundary_moved"] == 0
+    p = mesh.points.copy()
+    k = np.flatnonzero(mesh.movable)[0]
+    p[k] += 2.0 * (p[mesh.cells[0, 6]] - p[mesh.cells[0, 0]])
+    assert bench_3d.judge(mesh, p)["folded_hexes"] > 0
+
+
+@pytest.mark.slow
+def test_3d_benchmark_quick_runs(tmp_path, capsys):
+    """bench_3d.py --quick end to end (9^3, 13^3; peers at 9^3).  Slow: compiling
+    the 3D block-Jacobi and Newton programs takes tens of seconds per shape."""
+    from benchmarks import bench_3d
+    path = tmp_path / "3d.json"
+    out = bench_3d.main(["--quick", "--repeat", "1", "--json", str(path)])
+    assert out["exit_code"] == 0
+    data = json.loads(path.read_text())
+    assert data["mode"] == "quick" and all(c["ok"] for c in data["checks"])
+    val = {(r["case"], r["size"], r["metric"]): r["value"] for r in data["records"]}
+    for n in ("9^3", "13^3"):
+        assert val[("iteration", n, "bj_ms_per_iteration")] > 0
+        assert val[("iteration", n, "newton_ms_per_iteration")] > 0
+    names = {r["name"] for r in data["ratios"]}
+    assert {"exponent/9^3..13^3/bj_iteration", "exponent/9^3..13^3/newton_iteration"} <= names
+    assert val[("peer/gj.optimize(newton)", "9^3", "folded_hexes")] == 0
+    assert "ratios:" in capsys.readouterr().out
