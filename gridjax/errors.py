@@ -103,6 +103,12 @@ class UnknownMethodError(GridError):
     """An unknown boundary method name; :mod:`gridjax.boundary`."""
 
 
+class UnsupportedBoundaryError(BoundaryError):
+    """A boundary method or spec that exists but does not run on this mesh (the
+    Appendix's "oned", "constrained" and "parametric" on a 3D mesh);
+    :mod:`gridjax.boundary`."""
+
+
 class ParameterError(GridError):
     """A scalar parameter of a 1D grid function is out of range (n, a, b, c_a, ...);
     :mod:`gridjax.oned`."""

@@ -9,6 +9,14 @@ functional (2.9) along each curve), ``"constrained"`` ((A.1)-(A.4)) and
 ``"parametric"`` ((A.5)); :mod:`gridjax.boundary.methods` describes them.
 Every step keeps the barrier unless ``Boundary(..., barrier=False)``.
 
+3D meshes (:mod:`~gridjax.boundary.surfaces3d`): :class:`Surfaces`, a list of
+:class:`Face`\\ s (node ids on a :class:`Plane` or an :class:`ImplicitSurface`
+G(x) = 0), with the method ``"project"``: the step (7.10) restricted to the
+tangent plane, then back onto the surface; nodes on two faces slide along
+their intersection, corners stay fixed.  ``boundary="project"`` on a HexMesh
+derives its planar faces.  The other methods are 2D only
+(:class:`~gridjax.errors.UnsupportedBoundaryError`).
+
 Curves: :class:`Line`, :class:`Implicit` (G(x, y) = 0), :class:`Explicit`
 (y = g(x) and/or x = g~(y)), :class:`Parametric` ((x(t), y(t))),
 :class:`Spline` (tabulated points, a clamped, natural or periodic cubic spline
@@ -21,6 +29,8 @@ The modules of the package, lowest first:
   (projection, parameter search, local charts);
 * :mod:`~gridjax.boundary.segments`: :class:`Segment`, :class:`Boundary`,
   :data:`METHODS`, segments from meshes and domains;
+* :mod:`~gridjax.boundary.surfaces3d`: the 3D surfaces, :class:`Face`,
+  :class:`Surfaces` and their step;
 * :mod:`~gridjax.boundary.measures`: :func:`snap`, :func:`distance`,
   :func:`modulus`;
 * :mod:`~gridjax.boundary.methods`: the methods inside the block-Jacobi chunk
@@ -43,10 +53,14 @@ from .projection import (_NEWTON, _SAMPLES, _Chart, _chart, _closest_t, _d1,  # 
 from .segments import (METHODS, Boundary, Segment, _curve_through,  # noqa: F401
                        _loop_segments, _restrict, _structured_sides, from_domain,
                        from_mesh, quarter_annulus, resolve, square)
+from .surfaces3d import (METHODS3, SIDES3, Face, ImplicitSurface, Plane, Surfaces,  # noqa: F401
+                         from_mesh3, resolve3)
+from ..errors import UnsupportedBoundaryError  # noqa: F401
 
 __all__ = ["Line", "Circle", "Implicit", "Explicit", "Parametric", "Spline", "Segment",
            "Boundary", "METHODS", "from_domain", "from_mesh", "square", "quarter_annulus",
-           "nearly_conformal", "resolve", "distance"]
+           "nearly_conformal", "resolve", "distance", "Plane", "ImplicitSurface", "Face",
+           "Surfaces", "METHODS3", "SIDES3", "from_mesh3"]
 # ``nearly_conformal`` runs the solvers, which sit above this package: it is defined
 # in gridjax/conformal.py and resolved by name on first use (``__getattr__`` at the
 # end; tests/test_layers.py).

@@ -49,6 +49,8 @@ from .measures import snap
 from .projection import (_chart, _d1, _d2, _explicit_mode, _explicit_put, _grad_G,
                          _implicit_proj, _locate, _project, _wrap)
 from .segments import Boundary, resolve
+from .surfaces3d import (BSpec3, Surfaces, check_edges, compile_surfaces, init_state3, plan3,
+                         resolve3, sliding_mask3, snap3)
 
 __all__ = ["BSpec", "compile_boundary", "sliding_mask", "init_state", "Plan", "plan",
            "prepare_boundary", "prepare", "boundary_problem", "keep_simplices",
@@ -94,6 +96,8 @@ def compile_boundary(bnd: Boundary, mesh):
 
 
 def sliding_mask(bnd: Boundary, n: int) -> np.ndarray:
+    if isinstance(bnd, Surfaces):
+        return sliding_mask3(bnd, n)
     m = np.zeros(n, bool)
     for s in bnd.segments:
         m[s.sliding] = True
@@ -102,7 +106,10 @@ def sliding_mask(bnd: Boundary, n: int) -> np.ndarray:
 
 def init_state(bspec: BSpec, bdata, x):
     """Per segment: curve parameters of all its nodes (parametric curves) and
-    Lagrange multipliers of its sliding nodes (NaN: estimate at first use)."""
+    Lagrange multipliers of its sliding nodes (NaN: estimate at first use);
+    nothing for 3D :class:`~gridjax.boundary.Surfaces`."""
+    if isinstance(bspec, BSpec3):
+        return init_state3(bspec, bdata, x)
     st = []
     for (K, closed), d in zip(bspec.kernels, bdata["segs"]):
         p = x[d["all"]]
@@ -131,6 +138,8 @@ class Plan(NamedTuple):
 def plan(bspec: BSpec, bdata, state, x, R, B, delta, prob, spec, t0):
     """The boundary step of one iteration: what each sliding node does for a
     step factor (the block-Jacobi tau after halvings)."""
+    if isinstance(bspec, BSpec3):
+        return Plan(*plan3(bspec, bdata, state, x, R, B, t0))
     method = bspec.method
     opts = bdata["opts"]
     gbar1 = None
@@ -322,14 +331,18 @@ def boundary_problem(boundary, mesh, functional):
     values: (work mesh, problem, spec, (bspec, bdata) or None, the resolved
     Boundary, the indices of the kept simplices or None)."""
     from .. import assemble as asm
-    from ..cells import simplex_jacobians
     if boundary is None or (isinstance(boundary, str) and boundary == "fixed"):
         return (mesh, *asm.build(mesh, functional), None, None, None)
+    if mesh.dim == 3:
+        return _surfaces_problem(boundary, mesh, functional)
+    if isinstance(boundary, Surfaces):
+        raise GridError(f"gridjax.boundary.Surfaces is for 3D meshes; this "
+                        f"{type(mesh).__name__} is {mesh.dim}D: use gridjax.boundary.Boundary")
     bnd = resolve(boundary, mesh)
     if bnd.method == "fixed":
         return (mesh, *asm.build(mesh, functional), None, None, None)
     if mesh.dim != 2:
-        raise GridError("boundary redistribution is implemented for 2D meshes")
+        raise GridError("boundary redistribution is implemented for 2D and 3D meshes")
     seen = np.zeros(mesh.n_nodes, int)
     for k, s in enumerate(bnd.segments):
         if s.nodes.max() >= mesh.n_nodes:
@@ -345,6 +358,17 @@ def boundary_problem(boundary, mesh, functional):
         raise BoundaryError(f"segment node {int(np.flatnonzero(slide & ~onb)[0])} is not "
                             "a boundary node of the mesh")
     pts = snap(bnd, mesh.points)
+    work, prob, spec, keep = _sliding_work(mesh, functional, pts, slide, onb)
+    bspec, bdata = compile_boundary(bnd, work)
+    return work, prob, spec, (bspec, bdata), bnd, keep
+
+
+def _sliding_work(mesh, functional, pts, slide, onb):
+    """(work mesh, problem, spec, kept simplices or None): the sliding nodes made
+    movable at ``pts``; simplices of boundary nodes only that are not positive
+    at the start dropped (they depend on no interior node, end of 4.5)."""
+    from .. import assemble as asm
+    from ..cells import simplex_jacobians
     work = mesh.with_points(pts).with_fixed(mesh.fixed & ~slide)
     prob, spec = asm.build(work, functional)
     J = np.asarray(simplex_jacobians(jnp.asarray(pts), prob.nodes))
@@ -353,7 +377,27 @@ def boundary_problem(boundary, mesh, functional):
     if (allb & (J <= 0)).any():
         keep = np.flatnonzero(~(allb & (J <= 0)))
         prob = keep_simplices(prob, keep)
-    bspec, bdata = compile_boundary(bnd, work)
+    return work, prob, spec, keep
+
+
+def _surfaces_problem(boundary, mesh, functional):
+    """:func:`boundary_problem` of a 3D mesh: :class:`~gridjax.boundary.Surfaces`
+    (the faces' nodes put onto their surfaces, the step of
+    :func:`gridjax.boundary.surfaces3d.plan3`)."""
+    from .. import assemble as asm
+    bnd = resolve3(boundary, mesh)
+    if bnd.method == "fixed":
+        return (mesh, *asm.build(mesh, functional), None, None, None)
+    slide = sliding_mask3(bnd, mesh.n_nodes)
+    onb = np.zeros(mesh.n_nodes, bool)
+    onb[mesh.boundary_nodes()] = True
+    if (slide & ~onb).any():
+        raise BoundaryError(f"face node {int(np.flatnonzero(slide & ~onb)[0])} is not a "
+                            "boundary node of the mesh")
+    bspec, bdata = compile_surfaces(bnd, mesh)
+    pts = snap3(bspec, bdata, mesh.points)
+    check_edges(bspec, bdata, pts)
+    work, prob, spec, keep = _sliding_work(mesh, functional, pts, slide, onb)
     return work, prob, spec, (bspec, bdata), bnd, keep
 
 
