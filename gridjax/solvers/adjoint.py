@@ -238,6 +238,9 @@ def optimize_differentiable(mesh, functional, solver, *, run, run_traced, tol, m
     # one fixed energy (Hessian symmetric) unless a frozen metric moves with x
     symmetric = ((functional.control is None or functional.metric == "consistent")
                  and not (surface is not None and surface.metric == "nodal"))
+    if sliding and getattr(mesh, "dim", 2) == 3:
+        raise GridError("gradients through gj.optimize with a sliding 3D boundary "
+                        "(gridjax.boundary.Surfaces) are not supported yet: use boundary='fixed'")
     if sliding and is_traced(surface):
         raise GridError("gradients with respect to a surface's parameters with a sliding "
                         "boundary are not supported: use boundary='fixed'")
