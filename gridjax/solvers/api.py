@@ -100,7 +100,8 @@ def run_optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
     (callable receiving a dict after each chunk), ``boundary`` (None/"fixed",
     "project", "oned", "constrained", "parametric" with curves derived from the
     mesh, or a ``gridjax.boundary.Boundary``: boundary nodes slide on their
-    curves, the book's Appendix, (A.1)-(A.5)).
+    curves, the book's Appendix, (A.1)-(A.5); on a 3D mesh "project" or a
+    ``gridjax.boundary.Surfaces``: nodes slide on planes / G(x) = 0).
     """
     from .. import functionals as F
     if not isinstance(mesh, Mesh):

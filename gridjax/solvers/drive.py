@@ -189,7 +189,8 @@ def optimize_block_jacobi(mesh, functional, *, tol=1e-8, max_iter=50_000,
 
     ``boundary``: None / "fixed" (boundary nodes fixed), a method name of
     ``gridjax.boundary.METHODS`` (curves derived from the mesh) or a
-    ``gridjax.boundary.Boundary`` (the Appendix; see gridjax.boundary).
+    ``gridjax.boundary.Boundary`` (the Appendix; see gridjax.boundary); on a 3D
+    mesh "project" (planar faces derived) or a ``gridjax.boundary.Surfaces``.
     """
     if accept not in ("energy", "barrier"):
         raise GridError(f"accept must be 'energy' or 'barrier', got {accept!r}")
