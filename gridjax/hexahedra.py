@@ -123,12 +123,3 @@ def signed_volumes(pts, cells, table=TETRAHEDRA):
     e = t[:, :, 1:] - t[:, :, :1]                     # (m, T, 3, 3) rows = edges
     return np.linalg.det(e)
 
-
-def trilinear(vertices, u):
-    """The trilinear map (8.2) of hexahedra ``vertices`` (..., 8, 3) at
-    parameters ``u`` (..., 3) in the unit cube (NumPy or JAX arrays)."""
-    w = [(1 - u[..., a], u[..., a]) for a in range(3)]
-    out = 0.0
-    for v, (i, j, k) in enumerate(CUBE):
-        out = out + (w[0][i] * w[1][j] * w[2][k])[..., None] * vertices[..., v, :]
-    return out

@@ -128,6 +128,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import hexahedra as _hexahedra
+
 __all__ = [
     "tet_volume", "radius_ratio", "mean_ratio", "mean_ratio_inverse", "solid_angle",
     "dihedral_angles", "dihedral_angle", "dihedral_angle_min", "dihedral_angle_max",
@@ -448,18 +450,14 @@ def tet_measures(V, which=TET_NAMES) -> dict:
 
 
 # -- 8.2 the trilinear map ----------------------------------------------------
-#: reference-cube coordinates of the VTK vertices
-CUBE = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],
-                 [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], dtype=np.float64)
+#: reference-cube coordinates of the VTK vertices, corner tetrahedra (vertex k
+#: first, positive on the cube) and outward faces: :mod:`gridjax.hexahedra`'s
+CUBE = _hexahedra.CUBE.astype(np.float64)
 #: HEX_IJK[i, j, k] = VTK index of the book's vertex r^{ijk}
 HEX_IJK = np.zeros((2, 2, 2), dtype=np.int64)
 HEX_IJK[tuple(CUBE.astype(int).T)] = np.arange(8)
-#: corner tetrahedra (k, a, b, c): det[x_a - x_k, x_b - x_k, x_c - x_k] = J at corner k
-HEX_CORNERS = np.array([[0, 1, 3, 4], [1, 2, 0, 5], [2, 3, 1, 6], [3, 0, 2, 7],
-                        [4, 7, 5, 0], [5, 4, 6, 1], [6, 5, 7, 2], [7, 6, 4, 3]])
-#: faces, counter-clockwise seen from outside
-HEX_FACES = np.array([[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4],
-                      [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]])
+HEX_CORNERS = _hexahedra.CORNERS
+HEX_FACES = _hexahedra.FACES
 #: the 12 edges
 HEX_EDGES = np.array([[0, 1], [1, 2], [2, 3], [3, 0], [4, 5], [5, 6], [6, 7], [7, 4],
                       [0, 4], [1, 5], [2, 6], [3, 7]])

@@ -80,9 +80,8 @@ def test_fig73_cell_degenerate_by_75_positive_by_corner_tetrahedra():
     assert not gj.is_unfolded(mesh) and gj.count_folded(mesh) == int((J <= 0).sum())
     np.testing.assert_allclose(gj.corner_jacobians(mesh)[0], J)
     # the trilinear map's Jacobian vanishes at the centre (the caption of Fig. 7.3)
-    d = [hexahedra.trilinear(v, np.array([0.5, 0.5, 0.5]) + 1e-6 * e)
-         - hexahedra.trilinear(v, np.array([0.5, 0.5, 0.5]) - 1e-6 * e) for e in np.eye(3)]
-    assert abs(np.linalg.det(np.stack(d, 1) / 2e-6)) < 1e-8
+    from gridjax.quality3d import trilinear_jacobian
+    assert abs(np.linalg.det(trilinear_jacobian(v, np.array([0.5, 0.5, 0.5]))[0])) < 1e-12
 
 
 def test_unit_cube_cell_and_a_sheared_one_are_unfolded():
@@ -298,3 +297,23 @@ def test_perturbed_cube_returns_to_uniform(cube5, solver):
     np.testing.assert_allclose(res.mesh.points, cube5.points, atol=1e-9)
     np.testing.assert_array_equal(start.points, p)                  # input untouched
     assert np.all(np.diff(res.history["energy"]) <= 1e-12)
+
+
+def test_gradient_through_the_optimised_hex_grid(cube5):
+    """jax.grad through gj.optimize (implicit function theorem at the optimum)
+    equals central differences of the optimised grid's loss."""
+    top = np.isclose(cube5.points[:, 2], 1.0)
+    bump = np.zeros_like(cube5.points)
+    xy = cube5.points[:, :2]
+    bump[top, 2] = (np.sin(np.pi * xy[:, 0]) * np.sin(np.pi * xy[:, 1]))[top]
+    weight = jnp.asarray(cube5.movable * (1.0 + cube5.points[:, 0]))
+
+    def loss(theta):
+        mesh = cube5.with_points(jnp.asarray(cube5.points) + theta * bump)
+        res = gj.optimize(mesh, gj.functionals.harmonic(), solver="newton", tol=1e-12)
+        return jnp.sum(weight * res.mesh.points[:, 2] ** 2)
+
+    g = float(jax.grad(loss)(0.1))
+    h = 1e-4
+    fd = (float(loss(0.1 + h)) - float(loss(0.1 - h))) / (2 * h)
+    assert g > 0.1 and g == pytest.approx(fd, rel=1e-6)

@@ -1,0 +1,133 @@
+"""Solvers on hexahedral grids (7.2, 9.7, 10.9): untangling every 3D block and
+random tangles, the two-metric functional of 10.9 against its continuous
+value, adaptation to a spherical front.  One small shape (6^3) is shared by
+the untangling tests; 17^3 runs are marked slow."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import gridjax as gj
+from gridjax import assemble
+from gridjax.functionals import densities
+
+SMALL = (6, 6, 6)
+
+
+def tangle(mesh, frac=0.05, cells=1.5, seed=0):
+    """Displace ``frac`` of the interior nodes by about ``cells`` cell sizes."""
+    rng = np.random.default_rng(seed)
+    p = np.array(mesh.points)
+    mov = np.flatnonzero(mesh.movable)
+    pick = rng.choice(mov, max(1, int(round(frac * mov.size))), replace=False)
+    h = 1.0 / (np.asarray(mesh.shape) - 1)
+    p[pick] += cells * h * rng.uniform(-1, 1, (pick.size, 3))
+    return mesh.with_points(p)
+
+
+def _untangled(mesh):
+    res = gj.untangle(mesh)
+    assert gj.is_unfolded(res.mesh), gj.count_folded(res.mesh)
+    np.testing.assert_array_equal(res.mesh.points[mesh.fixed], mesh.points[mesh.fixed])
+    return res
+
+
+@pytest.mark.parametrize("name", gj.domains.names(dim=3))
+def test_every_block_ends_unfolded(name):
+    mesh = gj.domains.structured(name, shape=SMALL)
+    if name == "dented_cube":
+        assert gj.count_folded(mesh) > 0          # the TFI start folds
+    _untangled(mesh)
+
+
+def test_random_tangles_of_the_cube_end_unfolded():
+    mesh = tangle(gj.domains.structured("cube", shape=SMALL), frac=0.2)
+    assert gj.count_folded(mesh) > 0
+    _untangled(mesh)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", gj.domains.names(dim=3))
+def test_every_block_and_its_tangle_ends_unfolded_at_17(name):
+    mesh = gj.domains.structured(name, shape=(17, 17, 17))
+    _untangled(mesh)
+    if name != "dented_cube":
+        t = tangle(mesh)
+        assert gj.count_folded(t) > 0
+        _untangled(t)
+
+
+# -- 10.9: the two-metric energy density on the 24 tetrahedra --------------------
+
+def _map(xi):
+    x, y, z = xi[..., 0], xi[..., 1], xi[..., 2]
+    return jnp.stack([x + 0.1 * jnp.sin(jnp.pi * x) * jnp.sin(jnp.pi * y),
+                      y + 0.1 * x * z * (1 - z),
+                      z + 0.05 * jnp.sin(2 * jnp.pi * x) * y], -1)
+
+
+def _control(p):
+    return jnp.sin(2 * p[:, 0]) + p[:, 1] * p[:, 2]
+
+
+C_A = 0.7
+RHO = gj.functionals.energy_density(kind="rho", control=_control, c_a=C_A, scale=False,
+                                    metric="consistent")
+
+
+def _continuous(nq=16):
+    """F_rho of 10.9 for the map x(xi) of the unit cube (G = I, M = d xi) by
+    Gauss-Legendre quadrature: the integrand by jacfwd of the map and of f."""
+    t, w = np.polynomial.legendre.leggauss(nq)
+    t, w = (t + 1) / 2, w / 2
+    X = jnp.asarray(np.stack(np.meshgrid(t, t, t, indexing="ij"), -1).reshape(-1, 3))
+    W = (w[:, None, None] * w[None, :, None] * w[None, None, :]).ravel()
+    J = jax.vmap(jax.jacfwd(_map))(X)
+    grad = jax.vmap(jax.grad(lambda q: _control(q[None])[0]))(_map(X))
+    gbar = jnp.eye(3) + C_A ** 2 * grad[:, :, None] * grad[:, None, :]
+    val = jax.vmap(lambda J, g: densities.energy_rho(J, g, jnp.linalg.det(J)))(J, gbar)
+    return float(jnp.sum(W * val))
+
+
+def _discrete(n):
+    t = np.linspace(0, 1, n)
+    grid = np.asarray(_map(jnp.asarray(np.stack(np.meshgrid(t, t, t, indexing="ij"), -1))))
+    mesh = gj.HexMesh.structured(grid, fixed=np.zeros(n ** 3, bool))   # every tet active
+    prob, spec = assemble.build(mesh, RHO)
+    # I^h = sum_cells h^3 sum_24 rho / 24: the weight 1/24 times the cell's volume in xi
+    energy = jax.jit(lambda x: assemble.energy(x, prob, spec))
+    return float(energy(jnp.asarray(mesh.points))) / (n - 1) ** 3
+
+
+def test_rho_is_power_of_e_plus_and_one_on_target():
+    rng = np.random.default_rng(1)
+    J = jnp.asarray(rng.standard_normal((3, 3)) + 3 * np.eye(3))
+    g = jnp.eye(3) + 0.3 * jnp.outer(jnp.arange(3.0), jnp.arange(3.0))
+    e = densities.energy_density(J, g, jnp.linalg.det(J))
+    assert float(densities.energy_rho(J, g, jnp.linalg.det(J))) == pytest.approx(
+        float(e) ** 1.5, rel=1e-13)
+    Q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+    Q = jnp.asarray(Q * np.sign(np.linalg.det(Q)) * 2.5)           # a scaled rotation
+    for f in (densities.energy_rho, densities.energy_density, densities.energy_minus):
+        assert float(f(Q, None, jnp.linalg.det(Q))) == pytest.approx(1.0, rel=1e-13)
+    # 9.7: k^2 = 9 e+ e- for the condition number k of J
+    k2 = float(jnp.sum(J * J) * jnp.sum(jnp.linalg.inv(J) ** 2))
+    ep = float(densities.energy_density(J, None, jnp.linalg.det(J)))
+    em = float(densities.energy_minus(J, None, jnp.linalg.det(J)))
+    assert k2 == pytest.approx(9 * ep * em, rel=1e-13)
+
+
+def test_rho_discrete_converges_to_continuous_at_second_order():
+    exact = _continuous()
+    assert exact == pytest.approx(_continuous(24), rel=1e-11)
+    err = [abs(_discrete(n) - exact) for n in (5, 9)]
+    order = np.log2(err[0] / err[1])
+    assert 1.8 < order < 2.2, (err, order)      # measured 1.91 (5 -> 9), 1.98, 1.99
+
+
+@pytest.mark.slow
+def test_rho_converges_at_second_order_to_33():
+    exact = _continuous()
+    err = [abs(_discrete(n) - exact) for n in (9, 17, 33)]
+    orders = np.log2(np.array(err[:-1]) / np.array(err[1:]))
+    assert (orders > 1.95).all(), orders
