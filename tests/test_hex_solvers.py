@@ -1,6 +1,7 @@
 """Solvers on hexahedral grids (7.2, 9.7, 10.9): untangling every 3D block and
 random tangles, the two-metric functional of 10.9 against its continuous
-value, adaptation to a spherical front.  One small shape (6^3) is shared by
+value, adaptation to a planar layer (a spherical front does not cluster the
+nodes at 9^3-17^3: see the issue note).  One small shape (6^3) is shared by
 the untangling tests; 17^3 runs are marked slow."""
 import jax
 import jax.numpy as jnp
@@ -131,3 +132,27 @@ def test_rho_converges_at_second_order_to_33():
     err = [abs(_discrete(n) - exact) for n in (9, 17, 33)]
     orders = np.log2(np.array(err[:-1]) / np.array(err[1:]))
     assert (orders > 1.95).all(), orders
+
+
+# -- adaptation (7.2) ------------------------------------------------------------
+
+def _layer(x):
+    """A steep planar layer across x = 1/2 (jump 1, width 0.05)."""
+    return 0.5 * jnp.tanh((x[:, 0] - 0.5) / 0.05)
+
+
+def test_planar_layer_clusters_nodes_like_the_2d_grid():
+    """The 3D adaptive functional (7.2) on a layer that depends on x only: the
+    nodes cluster at the layer (spacing there 0.57 of the uniform one, measured)
+    as on the 2D grid of the same layer (within 0.03), unfolded."""
+    n = 9
+    r3 = gj.adapt(gj.domains.structured("cube", shape=(n, n, n)), _layer, c_a=0.3,
+                  scale=False)
+    r2 = gj.adapt(gj.domains.structured("square", shape=(n, n)), _layer, c_a=0.3,
+                  scale=False)
+    assert r3.converged and gj.is_unfolded(r3.mesh)
+    x3 = r3.mesh.grid()[:, n // 2, n // 2, 0]
+    x2 = r2.mesh.grid()[:, n // 2, 0]
+    gap = x3[n // 2 + 1] - x3[n // 2 - 1]
+    assert gap / 2 < 0.6 / (n - 1)
+    np.testing.assert_allclose(x3, x2, atol=0.03)
