@@ -64,7 +64,8 @@ def square11():
 #: so handing out the longest files first (LPT) keeps the last minute from
 #: running on one worker while the other idles.
 HEAVY_FIRST = ("test_surfaces.py", "test_differentiable_core.py", "test_notebooks.py",
-               "test_boundary.py", "test_adapt.py", "test_readme.py", "test_solvers.py",
+               "test_hex.py", "test_hex_solvers.py", "test_boundary.py", "test_adapt.py",
+               "test_readme.py", "test_solvers.py", "test_io3d.py", "test_boundary3d.py",
                "test_chapter12.py", "test_implicit.py", "test_faults.py", "test_mixed.py",
                "test_cli.py", "test_benchmarks.py", "test_surface_output.py")
 
