@@ -214,9 +214,13 @@ def test_bad_input_raises_grid_errors():
         Q.report(np.zeros((3, 2)))
     tet = gj.TetMesh(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]),
                      np.array([[0, 1, 2, 3]]))
-    for f in (Q.report, Q.measures, Q.shape, Q.min_angle):
+    for f in (Q.shape, Q.min_angle):            # 2D measures; report/measures take 3D
         with pytest.raises(UnsupportedMeshError, match="2D"):
             f(tet)
+    line = gj.LineMesh.uniform(0.0, 1.0, 5)
+    for f in (Q.report, Q.measures):
+        with pytest.raises(UnsupportedMeshError, match="2D"):
+            f(line)
     with pytest.raises(GridError):
         Q.orthogonality(gj.TriMesh.from_quads(unit_square(3)))
     with pytest.raises(ShapeError, match="unknown quality measure"):
