@@ -61,7 +61,7 @@ import numpy as np  # noqa: E402
 
 from benchmarks.common import (Recorder, add_common_args, block, fit_exponent,  # noqa: E402
                                finish, interleaved, machine_info, make_chunk,
-                               peak_rss_bytes, print_machine, say)
+                               current_rss_bytes, peak_rss_bytes, print_machine, say)
 
 DEFAULT_JSON = ROOT / "benchmarks" / "results" / "bench_3d.json"
 EXPONENT_GOAL = 1.1
@@ -87,18 +87,6 @@ def bj_iters(n):
 # ---------------------------------------------------------------------------
 # memory
 # ---------------------------------------------------------------------------
-def current_rss_bytes() -> int | None:
-    """VmRSS of this process (Linux), else None."""
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:  # pragma: no cover
-        pass
-    return None
-
-
 def reset_peak_rss() -> bool:
     """Reset VmHWM to the current RSS (Linux >= 4.0); False where not possible."""
     try:

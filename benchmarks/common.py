@@ -118,15 +118,28 @@ def print_machine(info: dict, title: str = ""):
         f"affinity={info.get('cpu_affinity', '?')}, load average {info.get('loadavg_start')}")
 
 
-def peak_rss_bytes() -> int:
-    """Peak resident set size of this process (VmHWM, else ru_maxrss)."""
+def _status_bytes(field: str) -> int | None:
+    """A size field of /proc/self/status (Linux; "VmHWM", "VmRSS") in bytes, else None."""
     try:
         with open("/proc/self/status") as fh:
             for line in fh:
-                if line.startswith("VmHWM:"):
+                if line.startswith(field + ":"):
                     return int(line.split()[1]) * 1024
     except OSError:  # pragma: no cover
         pass
+    return None
+
+
+def current_rss_bytes() -> int | None:
+    """Resident set size of this process now (VmRSS, Linux), else None."""
+    return _status_bytes("VmRSS")
+
+
+def peak_rss_bytes() -> int:
+    """Peak resident set size of this process (VmHWM, else ru_maxrss)."""
+    peak = _status_bytes("VmHWM")
+    if peak is not None:
+        return peak
     import resource
     r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return int(r if sys.platform == "darwin" else r * 1024)

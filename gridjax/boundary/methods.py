@@ -352,15 +352,22 @@ def boundary_problem(boundary, mesh, functional):
     if (seen > 1).any():
         raise BoundaryError(f"node {int(np.flatnonzero(seen > 1)[0])} slides on two segments")
     slide = sliding_mask(bnd, mesh.n_nodes)
-    onb = np.zeros(mesh.n_nodes, bool)
-    onb[mesh.boundary_nodes()] = True
-    if (slide & ~onb).any():
-        raise BoundaryError(f"segment node {int(np.flatnonzero(slide & ~onb)[0])} is not "
-                            "a boundary node of the mesh")
+    onb = _boundary_mask(mesh, slide, "segment")
     pts = snap(bnd, mesh.points)
     work, prob, spec, keep = _sliding_work(mesh, functional, pts, slide, onb)
     bspec, bdata = compile_boundary(bnd, work)
     return work, prob, spec, (bspec, bdata), bnd, keep
+
+
+def _boundary_mask(mesh, slide, what):
+    """(n,) mask of the mesh's boundary nodes; a BoundaryError naming the first
+    sliding node (of a curve ``segment`` or a ``face``) that is not one of them."""
+    onb = np.zeros(mesh.n_nodes, bool)
+    onb[mesh.boundary_nodes()] = True
+    if (slide & ~onb).any():
+        raise BoundaryError(f"{what} node {int(np.flatnonzero(slide & ~onb)[0])} is not a "
+                            "boundary node of the mesh")
+    return onb
 
 
 def _sliding_work(mesh, functional, pts, slide, onb):
@@ -389,11 +396,7 @@ def _surfaces_problem(boundary, mesh, functional):
     if bnd.method == "fixed":
         return (mesh, *asm.build(mesh, functional), None, None, None)
     slide = sliding_mask3(bnd, mesh.n_nodes)
-    onb = np.zeros(mesh.n_nodes, bool)
-    onb[mesh.boundary_nodes()] = True
-    if (slide & ~onb).any():
-        raise BoundaryError(f"face node {int(np.flatnonzero(slide & ~onb)[0])} is not a "
-                            "boundary node of the mesh")
+    onb = _boundary_mask(mesh, slide, "face")
     bspec, bdata = compile_surfaces(bnd, mesh)
     pts = snap3(bspec, bdata, mesh.points)
     check_edges(bspec, bdata, pts)
