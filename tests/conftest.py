@@ -1,10 +1,16 @@
 import os
 
-import jax
-import numpy as np
-import pytest
+from gridjax._xla import prefer_fast_compile
 
-import gridjax as gj
+# before JAX creates its backend: the tests are short, compile-bound runs
+# (the workers and the CLI subprocesses inherit XLA_FLAGS)
+prefer_fast_compile()
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import gridjax as gj  # noqa: E402
 
 try:
     from hypothesis import settings as _hsettings

@@ -746,6 +746,10 @@ def main(argv=None) -> int:
     except SystemExit as exc:       # --help
         return exc.code if isinstance(exc.code, int) else EXIT_OK
     debug = bool(getattr(args, "debug", False))
+    # a CLI run is short and compile-bound: the faster-compiling XLA CPU
+    # emitters (gridjax._xla), unless the user chose, or JAX already started
+    from .._xla import prefer_fast_compile
+    prefer_fast_compile()
     import warnings
 
     from ..errors import ConvergenceWarning
