@@ -90,6 +90,7 @@ def test_without_gmsh_reports_and_exits_cleanly(monkeypatch, tmp_path, capsys):
     assert json.loads((tmp_path / "g.json").read_text())["skipped"]
 
 
+@pytest.mark.slow   # the whole --quick benchmark (a minute); test_inputs_are_as_described checks its inputs by default
 def test_quick_run_end_to_end(tmp_path):
     pytest.importorskip("gmsh")
     path = tmp_path / "gmsh.json"

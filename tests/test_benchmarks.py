@@ -126,6 +126,7 @@ def test_benchmark_script_runs_tiny(tmp_path, capsys):
     assert "ratios:" in capsys.readouterr().out
 
 
+@pytest.mark.slow   # two revisions in subprocesses; test_benchmark_script_runs_tiny runs the core benchmark by default
 def test_core_benchmark_quick_runs_both_revisions(tmp_path, capsys):
     """bench_core.py --quick measures the previous revision (git archive) and the
     working tree in subprocesses and prints the ratio line.  Machinery only: the

@@ -163,6 +163,7 @@ def adapt_loss(ca, p=None, metric="frozen"):
     return moment(res.mesh.points)
 
 
+@pytest.mark.slow   # the README's gradient block runs the same check by default
 def test_grad_adapt_wrt_c_a_matches_fd_also_under_jit():
     # the same functional code as ADAPTIVE: shares the compiled adjoint above
     g = jax.grad(adapt_loss)(0.3)

@@ -226,7 +226,7 @@ def one_cell():
     return gj.HexMesh(CELL, np.arange(8)[None], fixed=np.zeros(8, bool))
 
 
-@pytest.mark.parametrize("c", [0.0, C_LIN])
+@pytest.mark.parametrize("c", [pytest.param(0.0, marks=pytest.mark.slow), C_LIN])  # 0.9: the full case
 def test_residual_and_blocks_equal_book_725(one_cell, c):
     F = FUNCTIONALS[c]
     E, R, B = assemble.assemble(one_cell, F)

@@ -141,11 +141,12 @@ def _layer(x):
     return 0.5 * jnp.tanh((x[:, 0] - 0.5) / 0.05)
 
 
-def test_planar_layer_clusters_nodes_like_the_2d_grid():
+@pytest.mark.parametrize("n,ratio", [(7, 0.85), pytest.param(9, 0.6, marks=pytest.mark.slow)])
+def test_planar_layer_clusters_nodes_like_the_2d_grid(n, ratio):
     """The 3D adaptive functional (7.2) on a layer that depends on x only: the
-    nodes cluster at the layer (spacing there 0.57 of the uniform one, measured)
-    as on the 2D grid of the same layer (within 0.03), unfolded."""
-    n = 9
+    nodes cluster at the layer (spacing there 0.80 of the uniform one at 7^3,
+    0.57 at 9^3, measured) as on the 2D grid of the same layer (within 0.03),
+    unfolded."""
     r3 = gj.adapt(gj.domains.structured("cube", shape=(n, n, n)), _layer, c_a=0.3,
                   scale=False)
     r2 = gj.adapt(gj.domains.structured("square", shape=(n, n)), _layer, c_a=0.3,
@@ -154,5 +155,5 @@ def test_planar_layer_clusters_nodes_like_the_2d_grid():
     x3 = r3.mesh.grid()[:, n // 2, n // 2, 0]
     x2 = r2.mesh.grid()[:, n // 2, 0]
     gap = x3[n // 2 + 1] - x3[n // 2 - 1]
-    assert gap / 2 < 0.6 / (n - 1)
+    assert gap / 2 < ratio / (n - 1)
     np.testing.assert_allclose(x3, x2, atol=0.03)

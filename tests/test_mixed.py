@@ -267,6 +267,7 @@ def _png_ok(path):
     return len(data), w, h
 
 
+@pytest.mark.slow   # the example script end to end; its pieces (optimize/untangle/adapt of mixed meshes, plots) are tested by default
 def test_gallery_script_quick(tmp_path):
     out = tmp_path / "gallery"
     env = dict(os.environ, MPLBACKEND="Agg")

@@ -7,8 +7,8 @@ import sys
 
 
 def test_sharded_equals_single_device():
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
-               JAX_PLATFORMS="cpu")
+    flags = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4")
+    env = dict(os.environ, XLA_FLAGS=flags.strip(), JAX_PLATFORMS="cpu")
     script = pathlib.Path(__file__).parent / "scripts" / "sharded_run.py"
     out = subprocess.run([sys.executable, str(script)], env=env, capture_output=True,
                          text=True, timeout=900)
