@@ -57,7 +57,8 @@ def test_parametric_boundary(annulus):   # is test_differentiable_core's, by def
               {"r_in": jnp.array(0.3), "r_out": jnp.array(-1.0)}, boundary=boundary)
 
 
-def test_c_a_and_control_parameters(annulus):
+@pytest.mark.slow   # the older side entrance; d/d c_a and d/d control_params through
+def test_c_a_and_control_parameters(annulus):  # gj.adapt: the README block, test_differentiable_core
     f = lambda x, p: jnp.tanh(p[0] * (jnp.linalg.norm(x, axis=1) - p[1]))  # noqa: E731
     fn = gj.functionals.adaptive(f, c_a=0.3)
     params = {"control": jnp.array([4.0, 1.5]), "c_a": jnp.array(0.3)}

@@ -19,6 +19,7 @@ SMALL = {"S.saddle(), shape=(33, 33)": "S.saddle(), shape=(9, 9)",
 
 
 @pytest.mark.parametrize("path", sorted(NB.glob("*.ipynb")), ids=lambda p: p.name)
+@pytest.mark.filterwarnings("error::gridjax.ConvergenceWarning")   # every run converges
 def test_notebook_runs(path):
     nb = json.loads(path.read_text())
     env = {}
