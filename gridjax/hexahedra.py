@@ -93,6 +93,10 @@ def _path_tetrahedra():
 #: (24, 3, 3) their reference edge matrices in cube coordinates; (24,) +1 for
 #: the right-handed path, -1 for the left-handed one
 TETRAHEDRA, TETRAHEDRA_REFERENCE, TETRAHEDRA_HANDEDNESS = _path_tetrahedra()
+#: (24, 4) the same tetrahedra as the book's paths r_1 r_2 r_3 r_4 along three
+#: orthogonal cube edges (a left-handed one's last two vertices swapped back)
+PATHS = np.where((TETRAHEDRA_HANDEDNESS < 0)[:, None], TETRAHEDRA[:, [0, 1, 3, 2]],
+                 TETRAHEDRA)
 
 
 def _corner_tetrahedra():

@@ -69,11 +69,13 @@ def square11():
 #: With ``--dist loadfile`` every file goes to one worker in collection order,
 #: so handing out the longest files first (LPT) keeps the last minute from
 #: running on one worker while the other idles.
-HEAVY_FIRST = ("test_surfaces.py", "test_differentiable_core.py", "test_notebooks.py",
-               "test_hex.py", "test_hex_solvers.py", "test_boundary.py", "test_adapt.py",
-               "test_readme.py", "test_solvers.py", "test_io3d.py", "test_boundary3d.py",
-               "test_chapter12.py", "test_implicit.py", "test_faults.py", "test_mixed.py",
-               "test_cli.py", "test_benchmarks.py", "test_surface_output.py")
+HEAVY_FIRST = ("test_surfaces.py", "test_differentiable_core.py", "test_boundary.py",
+               "test_adapt.py", "test_solvers.py", "test_notebooks.py", "test_hex.py",
+               "test_book_formulas.py", "test_chapter12.py", "test_faults.py",
+               "test_hex_solvers.py", "test_oned.py", "test_fem.py", "test_surface_fd.py",
+               "test_readme.py", "test_solvers_gradient.py", "test_cli.py", "test_mixed.py",
+               "test_fd.py", "test_boundary3d.py", "test_benchmarks.py", "test_sharding.py",
+               "test_differentiable_adaptation.py", "test_implicit.py", "test_io3d.py")
 
 
 def pytest_collection_modifyitems(session, config, items):

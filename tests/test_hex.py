@@ -43,7 +43,7 @@ def test_24_tetrahedra_two_per_edge_left_and_right():
     # each is a path of three orthogonal cube edges; its middle edge is a cube
     # edge, and every cube edge is the middle edge of one right- and one
     # left-handed path (the book's J_right, J_left)
-    path = np.where((hexahedra.TETRAHEDRA_HANDEDNESS < 0)[:, None], T[:, [0, 1, 3, 2]], T)
+    path = hexahedra.PATHS
     steps = np.abs(np.diff(CUBE[path], axis=1)).sum(axis=2)
     assert (steps == 1).all()
     axes = np.abs(np.diff(CUBE[path], axis=1)).argmax(axis=2)
@@ -207,8 +207,7 @@ def _book_tet(r, t):
 def _book_cell(X, a, c):
     """The book's I^h of one hexahedron (7.9 with the integrand of 7.2), its
     residual and nodal blocks, summed over the 24 path tetrahedra (weight 1/24)."""
-    path = np.where((hexahedra.TETRAHEDRA_HANDEDNESS < 0)[:, None],
-                    hexahedra.TETRAHEDRA[:, [0, 1, 3, 2]], hexahedra.TETRAHEDRA)
+    path = hexahedra.PATHS
     t = np.c_[np.eye(3), c * a]
     E, R, B = 0.0, np.zeros((8, 3)), np.zeros((8, 3, 3))
     for p in path:
