@@ -188,3 +188,20 @@ def test_3d_benchmark_quick_runs(tmp_path, capsys):
     assert {"exponent/9^3..13^3/bj_iteration", "exponent/9^3..13^3/newton_iteration"} <= names
     assert val[("peer/gj.optimize(newton)", "9^3", "folded_hexes")] == 0
     assert "ratios:" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_compile_benchmark_quick_runs(tmp_path):
+    """bench_compile.py --quick: both XLA CPU emitter settings in fresh
+    subprocesses give the same converged grids, and the ratios are written."""
+    from benchmarks import bench_compile
+    path = tmp_path / "compile.json"
+    assert bench_compile.main(["--quick", "--json", str(path)]) == 0
+    data = json.loads(path.read_text())
+    assert all(c["ok"] for c in data["checks"]) and len(data["checks"]) == 5
+    ratios = {r["name"]: r["value"] for r in data["ratios"]}
+    for dim in ("2d", "3d"):
+        assert ratios[f"{dim}_compile_classic_over_fusion"] > 0
+        assert ratios[f"{dim}_warm_classic_over_fusion"] > 0
+    val = {(r["case"], r["metric"]): r["value"] for r in data["records"]}
+    assert val[("3d classic", "xla_s")] > 0 and val[("2d fusion", "compile_s")] > 0

@@ -258,3 +258,36 @@ def test_cli_domains_and_demo_shape_in_3d(capsys, tmp_path):
     rc, _, err = run_main(capsys, "demo", "--domain", "square", "--shape", "5", "5", "5",
                           "--out", tmp_path / "d")
     assert rc == 2 and "a planar domain: --shape I J" in err
+
+
+def test_control_expressions_take_z_on_3d_meshes():
+    from gridjax.cli import ExpressionError, check_control, parse_expression
+    m = perturbed()
+    f = parse_expression("tanh(10*(z - 0.5)) + x*y")
+    p = np.asarray(m.points)
+    np.testing.assert_allclose(check_control(f, p),
+                               np.tanh(10 * (p[:, 2] - 0.5)) + p[:, 0] * p[:, 1], rtol=1e-14)
+    with pytest.raises(ExpressionError, match="uses z, but the mesh is 2D"):
+        check_control(f, p[:, :2])
+    with pytest.raises(ExpressionError, match="unknown name 'w'"):
+        parse_expression("w + x")
+
+
+@pytest.mark.slow   # compiles the 3D adaptive block-Jacobi program (tens of seconds)
+def test_cli_adapt_a_hex_file_to_a_layer_in_z(tmp_path, capsys):
+    src, out = tmp_path / "cube.vtu", tmp_path / "adapted.vtu"
+    gj.io.write(src, gj.HexMesh.structured(unit_grid()))
+    rc, stdout, err = run_main(capsys, "adapt", src, out, "--control",
+                               "tanh((z - 0.5)/0.1)", "--c-a", "0.5", "--quiet")
+    assert rc == 0, err
+    res = gj.io.read(out)
+    assert isinstance(res, gj.HexMesh) and gj.is_unfolded(res)
+    z = res.grid()[1, 1, :, 2]                  # an interior column
+    gaps = np.diff(z)
+    # the nodes move towards the layer at z = 1/2: the middle gap shrinks
+    assert gaps[1] < 1 / 3 - 0.01 and gaps[0] > gaps[1]
+    # a layer in z moves the nodes in z; in x and y by 3e-4 at most (measured: the
+    # 24 tetrahedra see the frozen metric at different vertices, not exactly
+    # symmetric), two orders below the move in z
+    move = np.abs(res.grid() - unit_grid())
+    assert move[..., :2].max() < 0.02 * move[..., 2].max()

@@ -17,7 +17,7 @@ IN and OUT are mesh files read and written by :mod:`gridjax.io` (meshio: .vtu,
 hexahedral (and tetrahedral) files as they take quads, with the same progress
 line and summary (the summary's quality column: the mean ratio of
 :mod:`gridjax.quality3d` in 3D; ``--boundary`` other than fixed is 2D only;
-``adapt``'s ``--control`` is a function of x and y only).  ``demo --domain``
+``adapt``'s ``--control`` is a function of x, y and, on a 3D mesh, z).  ``demo --domain``
 takes the 3D blocks of :mod:`gridjax.domains` too (e.g. ``dented_cube``, whose
 TFI folds; ``--shape I J K``, default 9 9 9).  ``surface`` grids a ready-made surface of
 :mod:`gridjax.surfaces` (plane, cylinder, sphere_octant, torus, saddle, bump)

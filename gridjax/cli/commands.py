@@ -665,11 +665,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "control function",
                         description="Minimise the adaptive-harmonic functional (5.19) (or, "
                         "with --functional energy_density, the two-metric functional of 9.5) "
-                        "for the control function f(x, y) given by --control, and write OUT.")
+                        "for the control function f(x, y) -- f(x, y, z) on a hexahedral or "
+                        "tetrahedral mesh -- given by --control, and write OUT.")
     _iterative_options(ad, "solver", adaptive=True)
     _checkpoint_options(ad)
     ad.add_argument("--control", required=True, metavar="EXPR",
-                    help="f as an expression in x and y with jax.numpy functions, e.g. "
+                    help="f as an expression in x and y (and z in 3D) with jax.numpy "
+                    "functions, e.g. "
                     "'tanh(20*(x-0.5))' or 'where(x < 0.5, 0, 1)'; allowed: "
                     + _allowed_names())
     ad.add_argument("--c-a", type=float, default=0.3, dest="c_a", metavar="C",

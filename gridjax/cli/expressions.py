@@ -3,7 +3,8 @@
 :func:`parse_expression` compiles an expression in ``x`` and ``y`` (arithmetic,
 comparisons, numbers, ``pi``, ``e`` and calls of the jax.numpy functions in
 :data:`FUNCTIONS` and :data:`ALIASES`; nothing else) into a JAX-traceable
-control function f(x, y) (the control function of 5.3 and 9.5);
+control function f(x, y) -- f(x, y, z) on a 3D mesh -- (the control function
+of 5.3, 9.5 and 7.2);
 :func:`check_control` evaluates it once on the nodes.  Both raise
 :class:`gridjax.errors.ExpressionError` naming the problem.
 """
@@ -25,7 +26,7 @@ ALIASES = {"asin": "arcsin", "acos": "arccos", "atan": "arctan", "atan2": "arcta
            "max": "maximum", "pow": "power"}
 #: constants
 CONSTANTS = ("pi", "e")
-_VARIABLES = ("x", "y")
+_VARIABLES = ("x", "y", "z")
 _NODES = (ast.Expression, ast.BinOp, ast.UnaryOp, ast.Compare, ast.Call, ast.Name,
           ast.Load, ast.Constant,
           ast.Add, ast.Sub, ast.Mult, ast.Div, ast.FloorDiv, ast.Mod, ast.Pow,
@@ -35,15 +36,16 @@ _MAX_EXPR = 2000
 
 
 def _allowed_names() -> str:
-    return ("x, y, " + ", ".join(CONSTANTS) + " and the jax.numpy functions "
+    return ("x, y, z (3D meshes), " + ", ".join(CONSTANTS) + " and the jax.numpy functions "
             + ", ".join(sorted(set(FUNCTIONS) | set(ALIASES))))
 
 
 def parse_expression(expr: str):
-    """Compile a control expression in ``x`` and ``y`` into ``f(points) -> (n,)``.
+    """Compile a control expression in ``x``, ``y`` (and ``z`` on 3D meshes) into
+    ``f(points) -> (n,)``.
 
     The expression is parsed with :mod:`ast` and only arithmetic, comparisons
-    (``&``, ``|``, ``~`` combine them), numbers, the variables ``x``, ``y``, the
+    (``&``, ``|``, ``~`` combine them), numbers, the variables ``x``, ``y``, ``z``, the
     constants ``pi``, ``e`` and calls of the jax.numpy functions in
     :data:`FUNCTIONS` (and :data:`ALIASES`) are accepted -- no attributes,
     subscripts, keywords, strings or other names -- so that evaluating it can
@@ -106,6 +108,11 @@ def parse_expression(expr: str):
     def control(points):
         pts = jnp.asarray(points)
         env = dict(namespace, x=pts[:, 0], y=pts[:, 1])
+        if pts.shape[1] > 2:
+            env["z"] = pts[:, 2]
+        elif "z" in names_used:
+            raise ExpressionError(f"control expression {expr!r} uses z, but the mesh is "
+                                  f"{pts.shape[1]}D: z is a coordinate of 3D meshes only")
         val = jnp.asarray(eval(code, {"__builtins__": {}}, env), dtype=pts.dtype)  # noqa: S307
         if val.ndim == 0:
             val = jnp.broadcast_to(val, pts[:, 0].shape)

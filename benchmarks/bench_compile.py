@@ -1,0 +1,160 @@
+"""Compile time of a new shape, XLA's two CPU emitters side by side (issue 12, item 3).
+
+For each setting of ``--xla_cpu_use_fusion_emitters`` (XLA's default, the newer
+fusion emitters, and the classic emitters that the CLI and the tests choose,
+:mod:`gridjax._xla`) one fresh subprocess, without the persistent compilation
+cache, measures with ``jax.monitoring``:
+
+* **2D**: ``gj.untangle`` + ``gj.optimize(solver="newton")`` on a new shape (the
+  folding swan3 TFI grid, 21 x 21; ``--quick`` 13 x 13): seconds of tracing,
+  lowering and XLA compilation, the first call's wall time, and a second call
+  on the same shape (warm: the run time alone);
+* **3D**: ``gj.optimize(solver="newton")`` on a perturbed 9^3 hexahedral cube
+  (``--quick`` 5^3): the same numbers.
+
+Ratios (measured in this run): compile seconds classic / fusion for 2D and 3D
+(lower is better for the classic emitters), warm run time classic / fusion;
+and the issue's targets on the classic setting: a new 2D shape compiles in
+<= 3 s (untangle + optimize), a new 3D shape in <= 10 s.
+
+Run: ``python benchmarks/bench_compile.py [--quick] [--json PATH]``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from benchmarks.common import (Recorder, add_common_args, finish, machine_info,  # noqa: E402
+                               print_machine, say)
+
+SETTINGS = {"fusion": "--xla_cpu_use_fusion_emitters=true",
+            "classic": "--xla_cpu_use_fusion_emitters=false"}
+EVENTS = {"/jax/core/compile/jaxpr_trace_duration": "trace",
+          "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower",
+          "/jax/core/compile/backend_compile_duration": "xla"}
+
+
+def worker(quick: bool) -> dict:
+    import jax
+    import numpy as np
+
+    import gridjax as gj
+    acc = {k: 0.0 for k in EVENTS.values()}
+
+    def on(event, duration, **kw):
+        if event in EVENTS:
+            acc[EVENTS[event]] += duration
+    jax.monitoring.register_event_duration_secs_listener(on)
+
+    def measured(fn):
+        before = dict(acc)
+        t0 = time.perf_counter()
+        out = fn()
+        wall = time.perf_counter() - t0
+        return out, wall, {k: acc[k] - before[k] for k in acc}
+
+    out = {}
+    n2 = 13 if quick else 21
+    swan = gj.domains.structured("swan3", shape=(n2, n2))
+
+    def two_d():
+        u = gj.untangle(swan)
+        return u, gj.optimize(u.mesh, solver="newton", tol=1e-8)
+    (u, r), wall, c = measured(two_d)
+    _, warm, _ = measured(two_d)
+    out["2d"] = {"size": f"{n2}x{n2}", "first_s": wall, "warm_s": warm, **c,
+                 "compile_s": sum(c.values()), "unfolded": bool(gj.is_unfolded(r.mesh)),
+                 "converged": bool(r.converged), "energy": float(r.energy)}
+
+    n3 = 5 if quick else 9
+    g = np.stack(np.meshgrid(*3 * [np.linspace(0, 1, n3)], indexing="ij"), -1)
+    cube = gj.HexMesh.structured(g)
+    p = np.array(cube.points)
+    rng = np.random.default_rng(0)
+    p[cube.movable] += 0.1 / (n3 - 1) * rng.uniform(-1, 1, (int(cube.movable.sum()), 3))
+    start = cube.with_points(p)
+    solve3 = lambda: gj.optimize(start, solver="newton", tol=1e-10)  # noqa: E731
+    r3, wall, c = measured(solve3)
+    _, warm, _ = measured(solve3)
+    out["3d"] = {"size": f"{n3}^3", "first_s": wall, "warm_s": warm, **c,
+                 "compile_s": sum(c.values()), "converged": bool(r3.converged),
+                 "uniform_error": float(np.abs(np.asarray(r3.mesh.points) - cube.points).max())}
+    return out
+
+
+def run_setting(flag: str, quick: bool) -> dict:
+    env = dict(os.environ)
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)        # compile, do not load
+    others = [f for f in env.get("XLA_FLAGS", "").split()
+              if "xla_cpu_use_fusion_emitters" not in f]
+    env["XLA_FLAGS"] = " ".join(others + [flag])
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker"] + (["--quick"] if quick else [])
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True,
+                       cwd=tempfile.gettempdir(), timeout=1800)
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
+    if p.returncode or not lines:
+        raise RuntimeError(f"worker ({flag}) failed:\n{p.stdout[-2000:]}{p.stderr[-3000:]}")
+    return json.loads(lines[-1])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    add_common_args(ap)
+    a = ap.parse_args(argv)
+    if a.worker:
+        print(json.dumps(worker(a.quick)))
+        return 0
+    machine = machine_info()
+    print_machine(machine, "bench_compile: compile time of a new shape, two XLA CPU emitters")
+    rec = Recorder("bench_compile", "quick" if a.quick else "full")
+    res = {name: run_setting(flag, a.quick) for name, flag in SETTINGS.items()}
+    for name, r in res.items():
+        for dim in ("2d", "3d"):
+            m = r[dim]
+            for k in ("trace", "lower", "xla", "compile_s", "first_s", "warm_s"):
+                rec.add(f"{dim} {name}", m["size"], k if k.endswith("_s") else f"{k}_s",
+                        m[k], "s")
+    for dim in ("2d", "3d"):
+        f, c = res["fusion"][dim], res["classic"][dim]
+        # the same grid from both settings: the emitters change no result
+        rec.check(f"{dim} both settings converged", f["size"], 0.0, 0.0,
+                  f["converged"] and c["converged"])
+    rec.check("2d unfolded", res["classic"]["2d"]["size"], 0.0, 0.0,
+              res["classic"]["2d"]["unfolded"] and res["fusion"]["2d"]["unfolded"])
+    e = abs(res["classic"]["2d"]["energy"] - res["fusion"]["2d"]["energy"])
+    rec.check("2d same energy", res["classic"]["2d"]["size"], e,
+              1e-9 * abs(res["fusion"]["2d"]["energy"]), e <= 1e-9 * abs(res["fusion"]["2d"]["energy"]))
+    rec.check("3d back to uniform", res["classic"]["3d"]["size"],
+              res["classic"]["3d"]["uniform_error"], 1e-8,
+              res["classic"]["3d"]["uniform_error"] <= 1e-8)
+    rec.print_records()
+    for dim in ("2d", "3d"):
+        f, c = res["fusion"][dim], res["classic"][dim]
+        rec.ratio(f"{dim}_compile_classic_over_fusion", c["compile_s"] / f["compile_s"],
+                  better="lower")
+        rec.ratio(f"{dim}_warm_classic_over_fusion", c["warm_s"] / f["warm_s"], better="lower")
+    # the issue's targets, on the setting the CLI uses (full sizes only)
+    rec.ratio("2d_compile_s_classic", res["classic"]["2d"]["compile_s"], better="lower",
+              target=None if a.quick else 3.0)
+    rec.ratio("3d_compile_s_classic", res["classic"]["3d"]["compile_s"], better="lower",
+              target=None if a.quick else 10.0)
+    say("")
+    _, code = finish(rec, a, machine, argv)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
