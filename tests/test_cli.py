@@ -211,7 +211,8 @@ def run_main(capsys, *args):
 @pytest.mark.parametrize("args,expect", [
     (["adapt", "{src}", "{out}", "--control", "tanh(20*(x-0.5)"], "never closed"),
     (["adapt", "{src}", "{out}", "--control", "foo(x)"], "unknown function 'foo'"),
-    (["adapt", "{src}", "{out}", "--control", "x + z"], "unknown name 'z'"),
+    (["adapt", "{src}", "{out}", "--control", "x + w"], "unknown name 'w'"),
+    (["adapt", "{src}", "{out}", "--control", "x + z"], "uses z, but the mesh is 2D"),
     (["adapt", "{src}", "{out}", "--control", "x.__class__"], "Attribute is not allowed"),
     (["adapt", "{src}", "{out}", "--control", "__import__('os').system('true')"],
      "unknown function"),
