@@ -24,9 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -35,11 +33,11 @@ ROOT = HERE.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from benchmarks.common import (Recorder, add_common_args, finish, machine_info,  # noqa: E402
-                               print_machine, say)
+from benchmarks.common import (Recorder, add_common_args, finish, json_worker,  # noqa: E402
+                               machine_info, print_machine, say)
+from gridjax._xla import FAST_COMPILE_FLAG  # noqa: E402
 
-SETTINGS = {"fusion": "--xla_cpu_use_fusion_emitters=true",
-            "classic": "--xla_cpu_use_fusion_emitters=false"}
+SETTINGS = {"fusion": "--xla_cpu_use_fusion_emitters=true", "classic": FAST_COMPILE_FLAG}
 EVENTS = {"/jax/core/compile/jaxpr_trace_duration": "trace",
           "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower",
           "/jax/core/compile/backend_compile_duration": "xla"}
@@ -101,12 +99,7 @@ def run_setting(flag: str, quick: bool) -> dict:
     env["XLA_FLAGS"] = " ".join(others + [flag])
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker"] + (["--quick"] if quick else [])
-    p = subprocess.run(cmd, env=env, capture_output=True, text=True,
-                       cwd=tempfile.gettempdir(), timeout=1800)
-    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
-    if p.returncode or not lines:
-        raise RuntimeError(f"worker ({flag}) failed:\n{p.stdout[-2000:]}{p.stderr[-3000:]}")
-    return json.loads(lines[-1])
+    return json_worker(cmd, env, 1800, f"worker ({flag})")
 
 
 def main(argv=None) -> int:

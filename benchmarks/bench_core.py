@@ -64,8 +64,8 @@ if str(ROOT) not in sys.path:
     sys.path.append(str(ROOT))
 
 from benchmarks.common import (Recorder, add_common_args, block, finish,  # noqa: E402
-                               interleaved, machine_info, make_chunk, perturbed_square,
-                               print_machine, say, size_label)
+                               interleaved, json_worker, machine_info, make_chunk,
+                               perturbed_square, print_machine, say, size_label)
 
 DEFAULT_JSON = ROOT / "benchmarks" / "results" / "core.json"
 DEFAULT_BASELINE = "be978f5"
@@ -163,13 +163,7 @@ def run_worker(path: Path, cfg: dict, timeout: float) -> dict:
            "--size", str(cfg["n"]), "--iters", str(cfg["iters"]),
            "--repeat", str(cfg["repeat"]), "--calls", str(cfg["calls"]),
            "--only", ",".join(cfg["only"])]
-    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout,
-                       cwd=tempfile.gettempdir())
-    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
-    if p.returncode or not lines:
-        raise RuntimeError(f"worker with PYTHONPATH={path} failed (exit {p.returncode}):\n"
-                           + p.stdout[-2000:] + p.stderr[-3000:])
-    return json.loads(lines[-1])
+    return json_worker(cmd, env, timeout, f"worker with PYTHONPATH={path}")
 
 
 def order(rounds: int):

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -89,13 +88,9 @@ def worker(n: int) -> dict:
 
 def run(path: Path, n: int) -> dict:
     env = dict(os.environ, PYTHONPATH=str(path))
-    p = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--worker", str(n)],
-                       env=env, capture_output=True, text=True, cwd=tempfile.gettempdir(),
-                       timeout=3600)
-    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
-    if p.returncode or not lines:
-        raise RuntimeError(f"worker ({path}) failed:\n{p.stdout[-2000:]}{p.stderr[-3000:]}")
-    return json.loads(lines[-1])
+    from benchmarks.common import json_worker
+    return json_worker([sys.executable, str(Path(__file__).resolve()), "--worker", str(n)],
+                       env, 3600, f"worker ({path})")
 
 
 def main(argv=None):

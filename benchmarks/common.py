@@ -454,6 +454,21 @@ def make_chunk(prob, spec, chunk=None):
     return run
 
 
+def json_worker(cmd, env, timeout, what="worker") -> dict:
+    """Run a benchmark's ``--worker`` subprocess (``cmd``, ``env``) in the temp
+    folder and return the JSON object of its last stdout line starting with
+    "{"; RuntimeError with the tail of its output if it fails."""
+    import subprocess
+    import tempfile
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout,
+                       cwd=tempfile.gettempdir())
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
+    if p.returncode or not lines:
+        raise RuntimeError(f"{what} failed (exit {p.returncode}):\n"
+                           + p.stdout[-2000:] + p.stderr[-3000:])
+    return json.loads(lines[-1])
+
+
 def block(out):
     import jax
     return jax.block_until_ready(out)
