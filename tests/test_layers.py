@@ -42,6 +42,7 @@ LAYER_NAMES = {
     6: "solvers",
     7: "recipes and drivers",
     8: "io, plotting, CLI, the top package",
+    9: "applications of the book (physics on the public API; nothing imports them)",
 }
 LAYERS = {
     "gridjax.errors": 0,
@@ -103,8 +104,10 @@ LAYERS = {
     "gridjax.fem.sparse": 7,
     "gridjax.fem.measures": 7,
     "gridjax.fem.reference": 7,
+    "gridjax.fem.locate": 7,
     "gridjax.orthogonalize": 7,
     "gridjax.conformal": 7,
+    "gridjax.moving": 7,
     "gridjax.io": 8,
     "gridjax.plot": 8,
     "gridjax.cli": 8,
@@ -114,6 +117,9 @@ LAYERS = {
     "gridjax.cli.__main__": 8,
     "gridjax.__main__": 8,
     "gridjax": 8,
+    "gridjax.apps": 9,
+    "gridjax.apps.bathymetry": 9,
+    "gridjax.apps.lake": 9,
 }
 
 
