@@ -137,3 +137,13 @@ class CommandLineError(GridError):
 class ExpressionError(CommandLineError):
     """A ``--control`` expression does not parse, uses a name that is not allowed,
     or does not evaluate to finite nodal values; :mod:`gridjax.cli`."""
+
+
+class BathymetryError(GridError):
+    """A depth raster that cannot be used (not square, a depth not finite or not
+    > 0) or bad synthetic-depth parameters; :mod:`gridjax.apps.bathymetry`."""
+
+
+class LakeError(GridError):
+    """Bad input to the lake model of chapter 13 (time step, wind, latitude,
+    depth at a node); :mod:`gridjax.apps.lake`."""

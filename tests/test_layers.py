@@ -104,7 +104,7 @@ LAYERS = {
     "gridjax.fem.sparse": 7,
     "gridjax.fem.measures": 7,
     "gridjax.fem.reference": 7,
-    "gridjax.fem.locate": 7,
+    "gridjax.fem.pointwise": 7,
     "gridjax.orthogonalize": 7,
     "gridjax.conformal": 7,
     "gridjax.moving": 7,

@@ -18,7 +18,10 @@ bilinear isoparametric elements.  The package holds one idea a module:
 * :mod:`gridjax.fem.measures` -- chapter 12: :func:`chapter12_errors` (E0-E3),
   :func:`integral_errors` and the test problem (12.1)/(12.2), :func:`problem_12`;
 * :mod:`gridjax.fem.reference` -- the reference cell of 11.1: bilinear shape
-  functions, :data:`QUADRATURES`, :data:`B_LOCAL`, Jacobian and physical gradients.
+  functions, :data:`QUADRATURES`, :data:`B_LOCAL`, Jacobian and physical gradients;
+* :mod:`gridjax.fem.pointwise` -- point location on a quad grid (the bilinear map
+  inverted), :func:`evaluate` and :func:`gradient_at` of a nodal field anywhere:
+  comparing solutions on different grids.
 
 Every name is available as ``gridjax.fem.<name>``.
 """
@@ -26,10 +29,12 @@ from ..errors import (FEMParameterError, FoldedMeshError, GridError,  # noqa: F4
                       NonConvexCellError, NonFiniteError, ShapeError)
 from .assembly import (SCHEMES, FEMSystem, _assembly_inputs, _prepare,  # noqa: F401
                        assemble, assemble_system, solve)
+from .pointwise import Location, evaluate, gradient_at, locate
 from .measures import Problem12, chapter12_errors, integral_errors, problem_12
 from .reference import B_LOCAL, QUADRATURES, _shape  # noqa: F401
 from .sparse import sparse_solve
 
 __all__ = ["assemble_system", "assemble", "solve", "sparse_solve", "FEMSystem",
            "chapter12_errors", "integral_errors", "problem_12", "Problem12",
-           "NonConvexCellError", "FEMParameterError", "SCHEMES", "QUADRATURES", "B_LOCAL"]
+           "NonConvexCellError", "FEMParameterError", "SCHEMES", "QUADRATURES", "B_LOCAL",
+           "locate", "evaluate", "gradient_at", "Location"]
