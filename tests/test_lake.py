@@ -284,3 +284,24 @@ def test_every_water_body_reaches_a_steady_state(name):
     assert gj.is_unfolded(uniform) and gj.is_unfolded(adapted)
     assert first.converged and final.converged
     assert np.median(L.shore_angles(adapted)) < np.median(L.shore_angles(uniform))
+
+
+@pytest.mark.slow
+def test_lake_example_quick(tmp_path):
+    """examples/lake_circulation.py --quick: the picture and the summary."""
+    import json
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
+    try:
+        import lake_circulation
+    finally:
+        sys.path.pop(0)
+    rows = lake_circulation.main(["--quick", "--out", str(tmp_path)])
+    assert (tmp_path / "genevelake.png").stat().st_size > 10_000
+    saved = json.loads((tmp_path / "summary.json").read_text())
+    assert saved == json.loads(json.dumps(rows))
+    s = saved[0]
+    assert s["unfolded"] and s["adapted"]["converged"] and s["uniform"]["converged"]
+    assert s["adapted"]["shore_angle_deg"]["median"] < s["uniform"]["shore_angle_deg"]["median"]
