@@ -114,9 +114,10 @@ import numpy as np
 
 from .errors import (EmptyMeshError, GridError, MeshFileError, MeshFileNotFoundError,  # noqa: F401
                      NonFiniteError, ShapeError, UnsupportedMeshError)
+from .io_groups import PhysicalGroups  # noqa: F401
 from .mesh import HexMesh, Mesh, MixedMesh, QuadMesh, TetMesh, TriMesh, boundary_edges
 
-__all__ = ["write", "read", "to_meshio", "from_meshio", "standard_cell_data",
+__all__ = ["write", "read", "to_meshio", "from_meshio", "standard_cell_data", "PhysicalGroups",
            "MeshFileError", "MeshFileNotFoundError", "UnsupportedMeshError", "FORMATS"]
 
 
@@ -136,7 +137,10 @@ _DIM = {"vertex": 0, "line": 1, "line3": 1, "triangle": 2, "triangle6": 2,
         "tetra": 3, "tetra10": 3, "hexahedron": 3, "hexahedron20": 3,
         "hexahedron27": 3, "wedge": 3, "pyramid": 3}
 #: meshio bookkeeping fields, not returned as user data
-_META_PREFIXES = ("gmsh:", "obj:")
+_META_PREFIXES = ("gmsh:", "obj:", "gridjax:")
+#: point data of a Gmsh 4.1 file with physical groups: each node's index in the
+#: mesh (that format lists nodes entity by entity; :func:`read` restores the order)
+_NODE_ORDER = "gridjax:node"
 
 #: file extension -> gridjax format (writer name)
 _EXT = {".vtu": "vtu", ".vtk": "vtk", ".msh": "gmsh", ".xdmf": "xdmf", ".xmf": "xdmf",
@@ -399,23 +403,64 @@ def _bookkeeping(mesh, pdata):
             pdata[name] = a.ravel().astype(np.int32)
 
 
-def _meshio_mesh(meshio, mesh, pts, pdata, cdata):
-    if mesh.cell_type == "mixed":
-        # one meshio block per cell type, quads first (MixedMesh's own order)
-        blocks = mesh.blocks()
-        cuts = np.cumsum([len(c) for _, c in blocks])[:-1]
-        return meshio.Mesh(pts, blocks, point_data=pdata,
-                           cell_data={k: np.split(v, cuts) for k, v in cdata.items()})
-    return meshio.Mesh(pts, [(mesh.cell_type, mesh.cells)], point_data=pdata,
-                       cell_data={k: [v] for k, v in cdata.items()})
+def _meshio_mesh(meshio, mesh, pts, pdata, cdata, groups=None, gmsh41=False,
+                 node_ids=None):
+    # one meshio block per cell type, quads first (MixedMesh's own order)
+    blocks = mesh.blocks() if mesh.cell_type == "mixed" else [(mesh.cell_type, mesh.cells)]
+    cuts = np.cumsum([len(c) for _, c in blocks])[:-1]
+    cell_data = {k: np.split(v, cuts) for k, v in cdata.items()}
+    if groups is None:
+        return meshio.Mesh(pts, blocks, point_data=pdata, cell_data=cell_data)
+    from .io_groups import blocks_for_writing, check_groups
+    check_groups(groups, mesh)
+    top = 3 if mesh.cell_type in _VOLUME else 2
+    cells, phys, geo, dim_tags, cell_sets = blocks_for_writing(groups, blocks,
+                                                               mesh.n_nodes, top)
+    extra = cells[len(blocks):]
+    for k, v in list(cell_data.items()):
+        if k.startswith("gmsh:"):
+            continue
+        # the boundary elements carry no user data: zeros of the field's shape
+        cell_data[k] = v + [np.zeros((len(c),) + v[0].shape[1:], v[0].dtype)
+                            for _, c in extra]
+    cell_data["gmsh:physical"] = phys
+    cell_data["gmsh:geometrical"] = geo
+    if gmsh41:
+        # meshio writes the nodes entity by entity but reads node data in tag
+        # order: put the nodes in entity order first (file order = tag order) and
+        # store each node's index, from which read() restores the mesh's order
+        order = np.lexsort((np.arange(mesh.n_nodes), dim_tags[:, 1], dim_tags[:, 0]))
+        pos = np.empty_like(order)
+        pos[order] = np.arange(order.size)
+        pts = np.asarray(pts)[order]
+        pdata = {k: np.asarray(v)[order] for k, v in pdata.items()}
+        pdata["gmsh:dim_tags"] = dim_tags[order]
+        ids = order.astype(np.float64)
+        pdata[_NODE_ORDER] = ids if node_ids is None else node_ids(ids)
+        cells = [(t, pos[np.asarray(c)]) for t, c in cells]
+        have = {tuple(r) for r in np.unique(dim_tags, axis=0)}
+        for (t, c), g in zip(extra, geo[len(blocks):]):
+            if (_DIM[t], int(g[0])) not in have:
+                raise MeshFileError(
+                    f"cannot write the physical groups in Gmsh 4.1: the {t} entity "
+                    f"{int(g[0])} has no node of its own (all its nodes lie on "
+                    "lower-dimensional groups); write Gmsh 2.2 (file_format='gmsh22')")
+    return meshio.Mesh(pts, cells, point_data=pdata, cell_data=cell_data,
+                       field_data={k: np.array(v) for k, v in groups.names.items()},
+                       cell_sets=cell_sets)
 
 
-def to_meshio(mesh: Mesh, point_data=None, cell_data=None, *, quality=False):
+def to_meshio(mesh: Mesh, point_data=None, cell_data=None, *, quality=False,
+              groups=None):
     """The mesh as a ``meshio.Mesh`` in memory (points (n, d) as they are -- a
     SurfaceMesh: the nodes in space with point data ``u``, ``v`` --, one
     cell block per type, point data ``fixed`` / ``i`` / ``j`` as :func:`write`
-    stores them, the user's data, ``quality=True``: ``J_min`` and ``folded``).
-    :func:`from_meshio` gives the mesh and data back."""
+    stores them, the user's data, ``quality=True``: ``J_min`` and ``folded``;
+    ``groups``: the :class:`~gridjax.io_groups.PhysicalGroups` of
+    ``read(..., return_groups=True)`` as boundary blocks, ``gmsh:physical``
+    tags, ``field_data`` names and ``cell_sets``, which scikit-fem and other
+    meshio users read as named boundaries).  :func:`from_meshio` gives the mesh
+    and data back."""
     meshio = _meshio()
     if not isinstance(mesh, Mesh):
         raise ShapeError(f"to_meshio expects a gridjax Mesh, got {type(mesh).__name__}")
@@ -423,11 +468,11 @@ def to_meshio(mesh: Mesh, point_data=None, cell_data=None, *, quality=False):
         raise UnsupportedMeshError(f"cannot convert cell type {mesh.cell_type!r}")
     pdata, cdata = _user_data(mesh, point_data, cell_data, quality)
     _bookkeeping(mesh, pdata)
-    return _meshio_mesh(meshio, mesh, _points_to_write(mesh), pdata, cdata)
+    return _meshio_mesh(meshio, mesh, _points_to_write(mesh), pdata, cdata, groups)
 
 
 def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None,
-          binary=None, quality=False) -> None:
+          binary=None, quality=False, groups=None) -> None:
     """Write ``mesh`` (and optional data) to ``path`` with meshio, atomically.
 
     Parameters
@@ -458,6 +503,12 @@ def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None
         also write :func:`standard_cell_data` (``J_min`` and ``folded`` per cell);
         for a SurfaceMesh also every measure of :func:`gridjax.quality.measures`
         on the surface and the cell ``area`` in space.
+
+    groups:
+        the :class:`~gridjax.io_groups.PhysicalGroups` of
+        ``read(..., return_groups=True)``: the boundary elements and physical
+        groups (with names) of the file the mesh came from are written with it
+        (Gmsh 2.2 and 4.1; VTU keeps the elements and tags, not the names).
 
     The file is replaced atomically (module docstring); an existing file is
     untouched if writing fails.  Raises :class:`ShapeError` for bad data,
@@ -532,7 +583,8 @@ def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None
             for name, a in list(d.items()):
                 d[name] = _gmsh_ascii(a) if not binary else a.astype(np.float64)
         zeros = np.zeros(mesh.n_cells, dtype=np.int64)
-        cdata.setdefault("gmsh:physical", zeros)
+        if groups is None:
+            cdata.setdefault("gmsh:physical", zeros)
         if mesh.cell_type == "mixed" and len(mesh.blocks()) > 1:
             # Gmsh 4.1 needs one entity per element block, and meshio takes the
             # entities from the nodes' (dim, tag): the quads are surface 1, the
@@ -543,9 +595,10 @@ def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None
                 tags = np.ones(mesh.n_nodes, np.int64)
                 tags[-1] = 2
                 pdata["gmsh:dim_tags"] = np.stack([np.full(mesh.n_nodes, 2), tags], 1)
-        else:
+        elif groups is None:
             cdata.setdefault("gmsh:geometrical", zeros)
-    out = _meshio_mesh(meshio, mesh, pts, pdata, cdata)
+    out = _meshio_mesh(meshio, mesh, pts, pdata, cdata, groups, gmsh41=fmt == "gmsh",
+                       node_ids=None if binary else _gmsh_ascii)
     kw = {} if binary is None else {"binary": bool(binary)}
 
     def write_into(tmp):
@@ -727,7 +780,7 @@ def _gmsh22_cell_data_fix(fam):
 
 
 def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=None,
-         sliding_groups=None, surface=None):
+         sliding_groups=None, surface=None, return_groups=False):
     """Read a mesh written by :func:`write` or by any tool meshio understands.
 
     Lower-dimensional cell blocks (Gmsh boundary lines and vertices, boundary
@@ -773,6 +826,11 @@ def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=
         also return the remaining point and cell data as dicts of arrays
         (``(mesh, point_data, cell_data)``), with meshio bookkeeping fields
         (``gmsh:*``, ``obj:*``) removed.
+    return_groups:
+        also return the file's boundary elements and physical groups as a
+        :class:`~gridjax.io_groups.PhysicalGroups` (last in the returned tuple:
+        ``(mesh, groups)`` or ``(mesh, point_data, cell_data, groups)``), in the
+        mesh's node numbering; ``write(..., groups=groups)`` writes them again.
     surface:
         a :class:`~gridjax.surfaces.Surface`: return a
         :class:`~gridjax.surfaces.SurfaceMesh` on it, whose parameters are the
@@ -832,11 +890,11 @@ def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=
     if fam == "vtk":
         _check_vtk_counts(path, m)
     return _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data,
-                        surface)
+                        surface, return_groups)
 
 
 def from_meshio(m, *, fixed=None, return_data=False, fixed_groups=None, sliding_groups=None,
-                surface=None):
+                surface=None, return_groups=False):
     """A gridjax mesh from a ``meshio.Mesh`` in memory, with the rules and options
     of :func:`read` (``fixed`` point data, structured order, Gmsh physical groups
     in ``m.field_data``/``gmsh:physical``, lower-dimensional blocks ignored; the
@@ -847,7 +905,7 @@ def from_meshio(m, *, fixed=None, return_data=False, fixed_groups=None, sliding_
     if fixed is not None and fixed_groups is not None:
         raise GridError("from_meshio: give fixed or fixed_groups, not both")
     return _from_meshio(m, "meshio.Mesh", None, fixed, fixed_groups, sliding_groups,
-                        return_data, surface)
+                        return_data, surface, return_groups)
 
 
 def _surface_parameters(m, pts, force):
@@ -899,10 +957,31 @@ def _attach_surface(mesh, surface, xyz, path):
     return out
 
 
+def _restore_node_order(m):
+    """The meshio mesh with its nodes in the order of the ``gridjax:node`` point
+    data (Gmsh 4.1 files gridjax wrote with physical groups), else ``m``."""
+    ids = m.point_data.get(_NODE_ORDER)
+    if ids is None:
+        return m
+    ids = np.asarray(ids, dtype=np.float64).reshape(-1)
+    n = len(m.points)
+    if ids.shape != (n,) or not np.array_equal(np.sort(ids), np.arange(n)):
+        return m                                   # not ours, or edited: keep the file's
+    new = ids.astype(np.int64)                     # new index of each file node
+    inv = np.empty(n, np.int64)
+    inv[new] = np.arange(n)
+    import meshio
+    return meshio.Mesh(
+        np.asarray(m.points)[inv], [(c.type, new[np.asarray(c.data)]) for c in m.cells],
+        point_data={k: np.asarray(v)[inv] for k, v in m.point_data.items()},
+        cell_data=m.cell_data, field_data=m.field_data, cell_sets=m.cell_sets)
+
+
 def _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data,
-                 surface=None):
+                 surface=None, return_groups=False):
     """:func:`read` after meshio: checks, cells, the fixed mask, data (``path``
     labels the messages)."""
+    m = _restore_node_order(m)
     pts = _native(m.points)
     if pts.ndim != 2 or pts.shape[0] == 0:
         raise EmptyMeshError(f"{path}: the file has no points")
@@ -999,6 +1078,10 @@ def _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data,
         sl = np.zeros(n, bool)
         sl[_group_nodes(m, path, sliding_groups, top)] = True
         pd["sliding"] = sl
+    groups = None
+    if return_groups:
+        from .io_groups import from_meshio_blocks
+        groups = from_meshio_blocks(m, [k for k, _ in blocks], top)
     shape = None
     if ctype in ("quad", "hexahedron"):
         order = _structured_order(pd, n, cells.shape[0], 3 if ctype == "hexahedron" else 2)
@@ -1014,6 +1097,8 @@ def _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data,
                     if mask.shape == (n,):
                         mask = mask[inv]
                 pd = {k: v[inv] if v.shape[:1] == (n,) else v for k, v in pd.items()}
+                if groups is not None:
+                    groups = groups.renumbered(new)
             for name in _STRUCTURED[:len(shape)]:
                 pd.pop(name)
     pd.pop("fixed", None)
@@ -1028,6 +1113,7 @@ def _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data,
                             "boundary (only boundary nodes can slide)")
     if surface is not None:
         mesh = _attach_surface(mesh, surface, pd.pop("xyz", None), path)
-    if return_data:
-        return mesh, pd, cd
-    return mesh
+    out = (mesh, pd, cd) if return_data else (mesh,)
+    if return_groups:
+        out += (groups,)
+    return out if len(out) > 1 else mesh

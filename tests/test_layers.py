@@ -109,6 +109,8 @@ LAYERS = {
     "gridjax.conformal": 7,
     "gridjax.moving": 7,
     "gridjax.io": 8,
+    "gridjax.io_groups": 8,
+    "gridjax.interop": 8,
     "gridjax.plot": 8,
     "gridjax.cli": 8,
     "gridjax.cli.commands": 8,

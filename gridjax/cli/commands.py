@@ -163,16 +163,30 @@ def info_cmd(args) -> int:
 
 
 # -- mesh files --------------------------------------------------------------
-def _read(path, return_data=False):
-    from .. import io
+def _check_input(path):
     if not os.path.exists(path):
         raise CommandLineError(f"{path}: no such file")
     if os.path.isdir(path):
         raise CommandLineError(f"{path}: is a directory, not a mesh file")
+
+
+def _read(path, return_data=False):
+    from .. import io
+    _check_input(path)
     if return_data:
         mesh, point_data, _ = io.read(path, return_data=True)
         return mesh, point_data
     return io.read(path)
+
+
+def _read_input(args):
+    """The input mesh of an iterative command; its boundary elements and physical
+    groups are kept on ``args`` for :func:`_finish` to write with OUT (the solvers
+    move nodes but never renumber them)."""
+    from .. import io
+    _check_input(args.input)
+    mesh, args.groups = io.read(args.input, return_groups=True)
+    return mesh
 
 
 def _check_out(path):
@@ -190,9 +204,12 @@ def _check_out(path):
             + ", ... (meshio's formats)")
 
 
-def _write(path, mesh):
+def _write(path, mesh, groups=None):
     from .. import io
-    io.write(path, mesh)
+    if groups is not None and not groups.blocks and not groups.names \
+            and not groups.cell_tags.any():
+        groups = None                       # nothing to keep: the plain file
+    io.write(path, mesh, groups=groups)
 
 
 def _check_out_file(path, what):
@@ -319,7 +336,7 @@ def _finish(args, name, before, res, extra=""):
     """Write OUT, print the summary, return the exit code."""
     import gridjax as gj
     out = res.mesh
-    _write(args.output, out)
+    _write(args.output, out, getattr(args, "groups", None))
     folded = gj.folded_cells(out).size
     h = res.history
     e = h.get("energy")
@@ -381,7 +398,7 @@ def smooth_cmd(args) -> int:
     import gridjax as gj
     _check_options(args)
     _check_out(args.output)
-    mesh = _read(args.input)
+    mesh = _read_input(args)
     _require_unfolded(mesh, args.input)
     ckw = _checkpoint_kw(args)
     with _progress(args) as prog:
@@ -394,7 +411,7 @@ def untangle_cmd(args) -> int:
     import gridjax as gj
     _check_options(args)
     _check_out(args.output)
-    mesh = _read(args.input)
+    mesh = _read_input(args)
     fn = _functional(args.functional)
     with _progress(args) as prog:
         return _run_solver(args, "untangle", mesh, lambda: gj.untangle(
@@ -407,7 +424,7 @@ def adapt_cmd(args) -> int:
     _check_options(args)
     _check_out(args.output)
     control = parse_expression(args.control)
-    mesh = _read(args.input)
+    mesh = _read_input(args)
     check_control(control, mesh.points)
     _require_unfolded(mesh, args.input)
     ckw = _checkpoint_kw(args)
