@@ -122,6 +122,7 @@ LAYERS = {
     "gridjax.apps": 9,
     "gridjax.apps.bathymetry": 9,
     "gridjax.apps.lake": 9,
+    "gridjax.apps.free_surface": 9,
 }
 
 
