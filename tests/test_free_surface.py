@@ -39,14 +39,14 @@ def _slosh(shape, periods, per_period=100):
     T = F.linear_sloshing_period(1.0, 0.5)
     tau = T / per_period
     top, _ = F._top_edges(state.mesh)
-    t, eta, vol = [0.0], [state.mesh.points[top[0], 1]], [F._areas(state.mesh).sum()]
+    t, eta, vol = [0.0], [state.mesh.points[top[0], 1]], [F.cell_areas(state.mesh).sum()]
     folded = 0
     for _ in range(int(periods * per_period)):
         state = F.step(tank, state, tau)
         folded += gj.count_folded(state.mesh)
         t.append(state.time)
         eta.append(state.mesh.points[top[0], 1])
-        vol.append(F._areas(state.mesh).sum())
+        vol.append(F.cell_areas(state.mesh).sum())
     return state, F.measured_period(np.array(t), np.array(eta)) / T - 1, \
         np.array(eta), np.array(vol), folded
 

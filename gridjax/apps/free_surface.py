@@ -42,7 +42,7 @@ import scipy.sparse.linalg as spla
 
 from ..errors import GridError, ShapeError
 from ..fem.assembly import assemble_system
-from ..fem.pointwise import Location, gradient_at
+from ..fem.pointwise import cell_areas, centres, edge_cells, gradient_at
 from ..mesh import QuadMesh
 
 __all__ = ["Tank", "TankState", "sloshing_tank", "step", "run", "linear_sloshing_period"]
@@ -167,42 +167,11 @@ def _boundary(tank, mesh, surface):
     return g.reshape(-1, 2, order="F")
 
 
-def _cell_centres(mesh):
-    m = mesh.n_cells
-    return Location(np.arange(m), np.full(m, 0.5), np.full(m, 0.5), np.zeros(m))
-
-
-def _areas(mesh):
-    c = mesh.cells
-    X, Y = mesh.points[c, 0], mesh.points[c, 1]
-    return 0.5 * ((X[:, 2] - X[:, 0]) * (Y[:, 3] - Y[:, 1])
-                  - (X[:, 3] - X[:, 1]) * (Y[:, 2] - Y[:, 0]))
-
-
-def _edge_topology(mesh):
-    """Interior edges (a, b) with the cell on each side: left (ccw a -> b) and right."""
-    c = mesh.cells
-    e = np.stack([c, np.roll(c, -1, axis=1)], -1).reshape(-1, 2)
-    owner = np.repeat(np.arange(len(c)), 4)
-    key = np.sort(e, 1)
-    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
-    first = np.full(cnt.size, -1)
-    second = np.full(cnt.size, -1)
-    order = np.argsort(inv, kind="stable")
-    srt = inv[order]
-    starts = np.r_[0, np.flatnonzero(np.diff(srt)) + 1]
-    first[srt[starts]] = order[starts]
-    two = cnt[srt[starts]] == 2
-    second[srt[starts[two]]] = order[starts[two] + 1]
-    inner = second >= 0
-    i1, i2 = first[inner], second[inner]
-    return e[i1], owner[i1], owner[i2]
-
-
 def _transport(old, new, vel, tau):
     """Stage 1 without gravity: upwind transport with u - w on the moving grid."""
-    edges, left, right = _edge_topology(new)
+    edges, left, right = edge_cells(new)
+    inner = right >= 0                                      # walls and surface: no flux
+    edges, left, right = edges[inner], left[inner], right[inner]
     xa, xb = new.points[edges[:, 0]], new.points[edges[:, 1]]
     d = xb - xa
     nds = np.stack([d[:, 1], -d[:, 0]], 1)                  # outward of `left`, times |e|
@@ -210,7 +179,7 @@ def _transport(old, new, vel, tau):
                + (new.points[edges[:, 1]] - old.points[edges[:, 1]])) / tau
     a = 0.5 * (vel[left] + vel[right]) - w
     F = (a * nds).sum(1)                                    # left -> right
-    area = _areas(new)
+    area = cell_areas(new)
     inflow_r = np.maximum(F, 0.0)                           # into right from left
     inflow_l = np.maximum(-F, 0.0)
     du = np.zeros_like(vel)
@@ -249,7 +218,7 @@ def step(tank: Tank, state: TankState, tau: float, **grid_options) -> TankState:
     K[top, top] = 1.0
     b[top] = 0.0
     p = spla.spsolve(K.tocsc(), b)
-    gp = gradient_at(mesh, p, where=_cell_centres(mesh))
+    gp = gradient_at(mesh, p, where=centres(mesh))
     vel = ut - tau / tank.rho * gp
     return TankState(mesh, vel, p, state.time + tau, state.iterations + [moved.iterations])
 

@@ -55,7 +55,7 @@ import scipy.sparse.linalg as spla
 
 from ..errors import LakeError, ShapeError
 from ..fem.assembly import assemble_system
-from ..fem.pointwise import Location, gradient_at, locate
+from ..fem.pointwise import cell_areas, centres, edge_cells, gradient_at, locate
 from ..fem.reference import QUADRATURES, _cell_geometry
 from ..mesh import QuadMesh
 from .bathymetry import Bathymetry, synthetic_bathymetry
@@ -195,15 +195,10 @@ def wind_load(mesh, depth, wind, C_w=C_W):
     return np.bincount(cells.ravel(), np.asarray(local).ravel(), minlength=mesh.n_nodes)
 
 
-def _centres(mesh):
-    m = len(mesh.cells)
-    return Location(np.arange(m), np.full(m, 0.5), np.full(m, 0.5), np.zeros(m))
-
-
 def cell_velocities(mesh, psi, depth):
     """Depth-averaged (u, v) (m, 2) at the cell centres and the centres (m, 2):
     h u = Psi_y, h v = -Psi_x from the bilinear Psi of each cell (11.1)."""
-    loc = _centres(mesh)
+    loc = centres(mesh)
     g = gradient_at(mesh, psi, where=loc)
     cells, X, Y = _cells_xy(mesh)
     xc = np.stack([X.mean(1), Y.mean(1)], 1)      # x(1/2, 1/2) of a bilinear cell
@@ -211,23 +206,17 @@ def cell_velocities(mesh, psi, depth):
     return np.stack([g[:, 1] / h, -g[:, 0] / h], 1), xc
 
 
-def _cell_areas(mesh):
-    _, X, Y = _cells_xy(mesh)
-    return 0.5 * ((X[:, 2] - X[:, 0]) * (Y[:, 3] - Y[:, 1])
-                  - (X[:, 3] - X[:, 1]) * (Y[:, 2] - Y[:, 0]))
-
-
 def kinetic_energy(mesh, psi, depth) -> float:
     """int h |u|^2 / 2 dA = int |grad Psi|^2 / (2 h) dA (cell-centre rule)."""
     vel, xc = cell_velocities(mesh, psi, depth)
     h = np.asarray(depth(xc[:, 0], xc[:, 1]))
-    return float(0.5 * (h * (vel ** 2).sum(1) * _cell_areas(mesh)).sum())
+    return float(0.5 * (h * (vel ** 2).sum(1) * cell_areas(mesh)).sum())
 
 
 def _nodal_speed(mesh, vel):
     """|u| at the nodes: area-weighted mean of the cells around each node."""
     cells = np.asarray(mesh.cells)
-    a = _cell_areas(mesh)
+    a = cell_areas(mesh)
     s = np.sqrt((vel ** 2).sum(1))
     num = np.bincount(cells.ravel(), np.repeat(a * s, 4), minlength=mesh.n_nodes)
     den = np.bincount(cells.ravel(), np.repeat(a, 4), minlength=mesh.n_nodes)
@@ -315,15 +304,12 @@ def boundary_flux(result: Circulation):
     discretisation error."""
     mesh = result.mesh
     cells = np.asarray(mesh.cells)
-    edges = np.stack([cells, np.roll(cells, -1, axis=1)], -1).reshape(-1, 2)   # ccw a->b
-    owner = np.repeat(np.arange(len(cells)), 4)
-    key = np.sort(edges, 1)
-    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    on_b = cnt[inv.ravel()] == 1
+    edges, left, right = edge_cells(mesh)
+    on_b = right < 0
     a, b = edges[on_b, 0], edges[on_b, 1]
     dx = mesh.points[b] - mesh.points[a]
     normal_ds = np.stack([dx[:, 1], -dx[:, 0]], 1)          # outward for a ccw cell
-    c = owner[on_b]
+    c = left[on_b]
     h = np.asarray(result.depth)[cells[c]].mean(1)
     net = float((h * (result.velocity[c] * normal_ds).sum(1)).sum())
     return net, float(result.psi.max() - result.psi.min())
@@ -341,7 +327,7 @@ def compare(result: Circulation, reference: Circulation, depth):
     x = result.mesh.points
     ref_psi = evaluate(ref_mesh, reference.psi, x)
     cells = np.asarray(result.mesh.cells)
-    w = np.bincount(cells.ravel(), np.repeat(_cell_areas(result.mesh) / 4, 4),
+    w = np.bincount(cells.ravel(), np.repeat(cell_areas(result.mesh) / 4, 4),
                     minlength=result.mesh.n_nodes)
     e = result.psi - ref_psi
     s = np.abs(reference.psi).max()
@@ -351,7 +337,7 @@ def compare(result: Circulation, reference: Circulation, depth):
     ref_vel = np.stack([g[:, 1] / h, -g[:, 0] / h], 1)
     ev = np.sqrt(((result.velocity - ref_vel) ** 2).sum(1))
     sv = np.sqrt((reference.velocity ** 2).sum(1)).max()
-    a = _cell_areas(result.mesh)
+    a = cell_areas(result.mesh)
     return {"psi_max": float(np.abs(e).max() / s),
             "psi_l2": float(np.sqrt((w * e ** 2).sum() / (w * ref_psi ** 2).sum())),
             "velocity_max": float(ev.max() / sv),

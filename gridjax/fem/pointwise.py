@@ -141,3 +141,42 @@ def gradient_at(mesh: QuadMesh, values, points=None, *, where: Location | None =
     ux, ue = (Nx * U).sum(-1), (Ne * U).sum(-1)
     J = xx * ye - xe * yx
     return np.stack([(ux * ye - ue * yx) / J, (-ux * xe + ue * xx) / J], -1)
+
+
+def centres(mesh: QuadMesh) -> Location:
+    """The :class:`Location` of every cell's centre, x(1/2, 1/2) (14.8)."""
+    m = len(mesh.cells)
+    return Location(np.arange(m), np.full(m, 0.5), np.full(m, 0.5), np.zeros(m))
+
+
+def cell_areas(mesh: QuadMesh) -> np.ndarray:
+    """(m,) area of every (bilinear) cell: half the cross product of its diagonals."""
+    c = np.asarray(mesh.cells)
+    X, Y = mesh.points[c, 0], mesh.points[c, 1]
+    return 0.5 * ((X[:, 2] - X[:, 0]) * (Y[:, 3] - Y[:, 1])
+                  - (X[:, 3] - X[:, 1]) * (Y[:, 2] - Y[:, 0]))
+
+
+__all__ += ["centres", "cell_areas"]
+
+
+def edge_cells(mesh: QuadMesh):
+    """Every edge once: (edges (E, 2) node ids, counter-clockwise as seen from
+    ``left``; ``left`` (E,) the cell that lists it first; ``right`` (E,) the cell
+    on the other side, -1 on the boundary).  The outward normal of ``left``
+    times the length is (dy, -dx) of the edge."""
+    c = np.asarray(mesh.cells)
+    e = np.stack([c, np.roll(c, -1, axis=1)], -1).reshape(-1, 2)
+    owner = np.repeat(np.arange(len(c)), c.shape[1])
+    _, inv = np.unique(np.sort(e, 1), axis=0, return_inverse=True)
+    inv = inv.ravel()
+    order = np.argsort(inv, kind="stable")
+    srt = inv[order]
+    starts = np.r_[0, np.flatnonzero(np.diff(srt)) + 1]
+    ends = np.r_[starts[1:], len(srt)]
+    first = order[starts]
+    right = np.where(ends - starts == 2, owner[order[np.minimum(starts + 1, len(srt) - 1)]], -1)
+    return e[first], owner[first], right
+
+
+__all__ += ["edge_cells"]
