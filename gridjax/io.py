@@ -970,8 +970,7 @@ def _restore_node_order(m):
     new = ids.astype(np.int64)                     # new index of each file node
     inv = np.empty(n, np.int64)
     inv[new] = np.arange(n)
-    import meshio
-    return meshio.Mesh(
+    return _meshio().Mesh(
         np.asarray(m.points)[inv], [(c.type, new[np.asarray(c.data)]) for c in m.cells],
         point_data={k: np.asarray(v)[inv] for k, v in m.point_data.items()},
         cell_data=m.cell_data, field_data=m.field_data, cell_sets=m.cell_sets)

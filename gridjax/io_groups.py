@@ -13,10 +13,12 @@ Writing (:func:`blocks_for_writing`): one meshio cell block per (cell type,
 physical tag), each its own geometrical entity, which is what meshio's Gmsh 4.1
 writer needs to give every entity its physical tag (it takes the entities from
 the nodes' ``gmsh:dim_tags``; each node is put in the lowest-dimensional entity
-that holds it).  Gmsh 4.1 lists nodes entity by entity, so such a file reads
-back with its nodes renumbered (the same mesh; a structured grid is put back in
-n(i, j) order by its ``i``, ``j`` data).  Gmsh 2.2 and VTU keep the node order.
-VTU keeps the tags (cell data ``gmsh:physical``) but has no place for names.
+that holds it).  Gmsh 4.1 lists nodes entity by entity, and meshio reads the
+node data back in tag order, so gridjax writes the nodes in entity order with
+each node's index as the point data ``gridjax:node``, from which
+:func:`gridjax.io.read` restores the mesh's order; Gmsh 2.2 and VTU keep it as
+it is.  VTU keeps the tags (cell data ``gmsh:physical``) but has no place for
+names.
 """
 from __future__ import annotations
 
@@ -49,16 +51,22 @@ class PhysicalGroups:
             raise KeyError(f"no physical group named {name!r} (named: "
                            f"{', '.join(map(repr, self.names)) or 'none'})")
         tag, dim = self.names[name]
-        out = [(t, c[g == tag]) for t, c, g in self.blocks if _LOWER.get(t) == dim]
-        out = [(t, c) for t, c in out if len(c)]
-        if out:
-            return out[0][0], np.concatenate([c for _, c in out if _ == out[0][0]])
-        return "cells", np.flatnonzero(self.cell_tags == tag)
+        found = [(t, c[g == tag]) for t, c, g in self.blocks
+                 if _LOWER.get(t) == dim and (g == tag).any()]
+        if not found:
+            return "cells", np.flatnonzero(self.cell_tags == tag)
+        kind = found[0][0]                     # one element type per group
+        return kind, np.concatenate([c for t, c in found if t == kind])
 
     def nodes(self, name) -> np.ndarray:
         """Sorted node ids of the named group."""
         kind, c = self.group(name)
         return np.unique(c) if kind != "cells" else np.array([], np.int64)
+
+    @property
+    def empty(self) -> bool:
+        """No boundary element, no name and no cell tag: nothing a file would keep."""
+        return not self.blocks and not self.names and not self.cell_tags.any()
 
     def renumbered(self, new):
         """The groups with node ids mapped by ``new`` (old id -> new id)."""

@@ -118,6 +118,15 @@ class Bathymetry(Raster):
                 "depth must be finite and > 0")
 
 
+def _square_raster(lo, hi, n, margin):
+    """A square raster over the box [lo, hi] with ``margin`` extra steps on every
+    side, ``n`` nodes along its longer side: (step, x, y)."""
+    step = float((hi - lo).max()) / (int(n) - 1 - 2 * margin)
+    x, y = (a - margin * step + step * np.arange(int(np.ceil((b - a) / step)) + 1 + 2 * margin)
+            for a, b in zip(lo, hi))
+    return step, x, y
+
+
 def resample(mesh, values, *, n: int = 129) -> Raster:
     """Nodal ``values`` (n,) of a quad ``mesh`` on a square raster over its bounding
     box (``n`` nodes along the longer side, bilinear on the mesh's cells; points
@@ -127,9 +136,7 @@ def resample(mesh, values, *, n: int = 129) -> Raster:
 
     p = np.asarray(mesh.points, np.float64)
     lo, hi = p.min(0), p.max(0)
-    step = float((hi - lo).max()) / (int(n) - 1)
-    x = lo[0] + step * np.arange(int(np.ceil((hi[0] - lo[0]) / step)) + 1)
-    y = lo[1] + step * np.arange(int(np.ceil((hi[1] - lo[1]) / step)) + 1)
+    step, x, y = _square_raster(lo, hi, n, margin=0)
     X, Y = np.meshgrid(x, y)
     v = evaluate(mesh, values, np.stack([X.ravel(), Y.ravel()], 1))
     return Raster(float(x[0]), float(y[0]), step, v.reshape(X.shape))
@@ -196,9 +203,7 @@ def synthetic_bathymetry(contour, *, n: int = 129, h_shore: float = 1.0,
     a, _ = _segments(contour)
     lo, hi = a.min(0), a.max(0)
     D = float(np.hypot(*(hi - lo)))
-    step = float((hi - lo).max()) / (int(n) - 5)
-    x = lo[0] - 2 * step + step * np.arange(int(np.ceil((hi[0] - lo[0]) / step)) + 5)
-    y = lo[1] - 2 * step + step * np.arange(int(np.ceil((hi[1] - lo[1]) / step)) + 5)
+    step, x, y = _square_raster(lo, hi, n, margin=2)
     X, Y = np.meshgrid(x, y)                        # (ny, nx)
     P = np.stack([X.ravel(), Y.ravel()], 1)
     d = np.where(inside_contour(contour, P), shore_distance(contour, P), 0.0)

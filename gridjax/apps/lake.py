@@ -56,7 +56,7 @@ import scipy.sparse.linalg as spla
 from ..errors import LakeError, ShapeError
 from ..fem.assembly import assemble_system
 from ..fem.pointwise import cell_areas, centres, edge_cells, gradient_at, locate
-from ..fem.reference import QUADRATURES, _cell_geometry
+from ..fem.reference import QUADRATURES, _cell_geometry, _shape
 from ..mesh import QuadMesh
 from .bathymetry import Bathymetry, synthetic_bathymetry
 
@@ -184,7 +184,7 @@ def wind_load(mesh, depth, wind, C_w=C_W):
     on the shore), by 2 x 2 Gauss points, h and W at those points."""
     cells, X, Y = _cells_xy(mesh)
     xi, eta, w = QUADRATURES["gauss"]
-    N = np.stack([(1 - xi) * (1 - eta), xi * (1 - eta), xi * eta, (1 - xi) * eta], -1)
+    N = _shape(xi, eta)[0]                                              # (G, 4)
     J, gx, gy = _cell_geometry(jnp.asarray(X), jnp.asarray(Y), xi, eta)     # (m, G[, 4])
     xg, yg = jnp.asarray(X) @ N.T, jnp.asarray(Y) @ N.T                      # (m, G)
     Wx, Wy = _wind_at(wind, xg, yg)
@@ -195,28 +195,39 @@ def wind_load(mesh, depth, wind, C_w=C_W):
     return np.bincount(cells.ravel(), np.asarray(local).ravel(), minlength=mesh.n_nodes)
 
 
+def _centre_depth(mesh, depth):
+    """The cell centres x(1/2, 1/2) (m, 2) (the vertex mean of a bilinear cell) and
+    the depth there."""
+    _, X, Y = _cells_xy(mesh)
+    xc = np.stack([X.mean(1), Y.mean(1)], 1)
+    return xc, np.asarray(depth(xc[:, 0], xc[:, 1]))
+
+
+def _velocities(mesh, psi, hc):
+    g = gradient_at(mesh, psi, where=centres(mesh))
+    return np.stack([g[:, 1] / hc, -g[:, 0] / hc], 1)
+
+
+def _energy(vel, hc, area):
+    return float(0.5 * (hc * (vel ** 2).sum(1) * area).sum())
+
+
 def cell_velocities(mesh, psi, depth):
     """Depth-averaged (u, v) (m, 2) at the cell centres and the centres (m, 2):
     h u = Psi_y, h v = -Psi_x from the bilinear Psi of each cell (11.1)."""
-    loc = centres(mesh)
-    g = gradient_at(mesh, psi, where=loc)
-    cells, X, Y = _cells_xy(mesh)
-    xc = np.stack([X.mean(1), Y.mean(1)], 1)      # x(1/2, 1/2) of a bilinear cell
-    h = np.asarray(depth(xc[:, 0], xc[:, 1]))
-    return np.stack([g[:, 1] / h, -g[:, 0] / h], 1), xc
+    xc, hc = _centre_depth(mesh, depth)
+    return _velocities(mesh, psi, hc), xc
 
 
 def kinetic_energy(mesh, psi, depth) -> float:
     """int h |u|^2 / 2 dA = int |grad Psi|^2 / (2 h) dA (cell-centre rule)."""
-    vel, xc = cell_velocities(mesh, psi, depth)
-    h = np.asarray(depth(xc[:, 0], xc[:, 1]))
-    return float(0.5 * (h * (vel ** 2).sum(1) * cell_areas(mesh)).sum())
+    _, hc = _centre_depth(mesh, depth)
+    return _energy(_velocities(mesh, psi, hc), hc, cell_areas(mesh))
 
 
-def _nodal_speed(mesh, vel):
-    """|u| at the nodes: area-weighted mean of the cells around each node."""
+def _nodal_speed(mesh, vel, a):
+    """|u| at the nodes: mean of the cells around each node weighted by their areas a."""
     cells = np.asarray(mesh.cells)
-    a = cell_areas(mesh)
     s = np.sqrt((vel ** 2).sum(1))
     num = np.bincount(cells.ravel(), np.repeat(a * s, 4), minlength=mesh.n_nodes)
     den = np.bincount(cells.ravel(), np.repeat(a, 4), minlength=mesh.n_nodes)
@@ -266,32 +277,35 @@ def circulation(mesh: QuadMesh, depth, *, wind=(10.0, 0.0), latitude: float = 46
     l_c = 2.0 * omega * np.sin(np.radians(latitude))
     inv_hdt = 1.0 / (h * dt)
     # the mass matrix-like part: A with coefficient 1/(h dt), applied to Psi^n
-    A_m = assemble_system(mesh, r=inv_hdt, scheme="standard").scipy("A")
+    first = assemble_system(mesh, r=inv_hdt, scheme="standard")
+    A_m = first.scipy("A")
+    dirichlet = np.asarray(first.dirichlet)
     b_wind = wind_load(mesh, depth, wind, C_w)
     psi = (np.zeros(mesh.n_nodes) if psi0 is None
            else np.array(psi0, dtype=np.float64).reshape(-1))
     if psi.shape != (mesh.n_nodes,) or not np.isfinite(psi).all():
         raise LakeError(f"psi0 must be {mesh.n_nodes} finite nodal values")
-    system = assemble_system(mesh, r=inv_hdt, p=l_c / h, scheme=scheme)
-    dirichlet = np.asarray(system.dirichlet)
     psi = np.where(dirichlet, 0.0, psi)
-    energy = [kinetic_energy(mesh, psi, depth)]
+    # the grid and the depth do not change: centres, their depth and the areas once
+    xc, hc = _centre_depth(mesh, depth)
+    area = cell_areas(mesh)
+    vel = _velocities(mesh, psi, hc)
+    energy = [_energy(vel, hc, area)]
     change = []
     converged = False
     for _ in range(int(max_steps)):
-        vel, _ = cell_velocities(mesh, psi, depth)
-        r = C_f * _nodal_speed(mesh, vel)
+        r = C_f * _nodal_speed(mesh, vel, area)
         system = assemble_system(mesh, r=inv_hdt + r / h ** 2, p=l_c / h, scheme=scheme)
         rhs = np.asarray(system.rhs) + np.where(dirichlet, 0.0, A_m @ psi + b_wind)
         new = spla.spsolve(system.scipy("system").tocsc(), rhs)
         scale = np.abs(new).max()
         change.append(float(np.abs(new - psi).max() / (scale if scale > 0 else 1.0)))
         psi = new
-        energy.append(kinetic_energy(mesh, psi, depth))
+        vel = _velocities(mesh, psi, hc)
+        energy.append(_energy(vel, hc, area))
         if change[-1] < tol:
             converged = True
             break
-    vel, xc = cell_velocities(mesh, psi, depth)
     return Circulation(mesh, psi, vel, xc, h, np.asarray(energy), np.asarray(change),
                        len(change), converged, float(dt), time.perf_counter() - t0)
 

@@ -206,8 +206,7 @@ def _check_out(path):
 
 def _write(path, mesh, groups=None):
     from .. import io
-    if groups is not None and not groups.blocks and not groups.names \
-            and not groups.cell_tags.any():
+    if groups is not None and groups.empty:
         groups = None                       # nothing to keep: the plain file
     io.write(path, mesh, groups=groups)
 
