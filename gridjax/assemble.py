@@ -381,6 +381,58 @@ def energy(x, prob: Problem, spec: Spec, metric=None, mode="barrier", eps=0.0):
     return jnp.sum(simplex_energies(x, prob, spec, metric, mode, eps))
 
 
+def _per_simplex(x, prob: Problem, spec: Spec, metric, mode, eps):
+    """(X, flat, per_simplex, total): the vertex coordinates as nested lists, the
+    same as one flat list of (k*d) arrays (vertex-major), w_s * density_s as a
+    function of that flat list, and its sum."""
+    d = x.shape[1]
+    k = d + 1
+    cinv, gbar = _context(x, prob, metric)
+    denom = make_denom(mode, eps)
+    w = prob.weight
+    X = _vertices(x, prob)
+    flat = [X[v][i] for v in range(k) for i in range(d)]
+
+    def per_simplex(*f):
+        Xf = [list(f[v * d:(v + 1) * d]) for v in range(k)]
+        return w * density_values(spec, prob, _jacobian(Xf, cinv), _gbar(Xf, prob, spec, gbar),
+                                  denom)
+
+    def total(*f):
+        return jnp.sum(per_simplex(*f))
+
+    return X, flat, per_simplex, total
+
+
+def simplex_hessians(x, prob: Problem, spec: Spec, metric=None, mode="barrier", eps=0.0):
+    """(I^h, g (S, k*d), H (S, k*d, k*d)): every active simplex's gradient and exact
+    Hessian of w_s * density_s with respect to its own vertex coordinates
+    (vertex-major: entry a*d + i is coordinate i of vertex a).
+
+    Autodiff, no hand derivation: one reverse pass gives g, and k*d
+    forward-over-reverse passes with a tangent of ones along one coordinate
+    give one column of every simplex's Hessian at once (the simplices are
+    independent).  The metric is an input as in :func:`energy_residual_blocks`
+    (frozen), unless the functional's metric is consistent, which every
+    derivative then sees.  Scattered to the nodes these are the global residual
+    and sparse Hessian of (4.12) / (5.19) -- see :mod:`gridjax.solvers.sparse_newton`.
+    """
+    X, flat, per_simplex, total = _per_simplex(x, prob, spec, metric, mode, eps)
+    m = len(flat)
+    grad = jax.grad(total, argnums=tuple(range(m)))
+    v, g = jax.value_and_grad(total, argnums=tuple(range(m)))(*flat)
+    ones = jnp.ones_like(flat[0])
+    cols = []
+    for j in range(m):
+        def gj(aj, j=j):
+            f = list(flat)
+            f[j] = aj
+            return grad(*f)
+        cols.append(jnp.stack(jax.jvp(gj, (flat[j],), (ones,))[1], axis=1))   # (S, m)
+    H = jnp.stack(cols, axis=2)
+    return v, jnp.stack(g, axis=1), 0.5 * (H + jnp.swapaxes(H, 1, 2))
+
+
 def energy_residual_blocks(x, prob: Problem, spec: Spec, metric=None,
                            mode="barrier", eps=0.0, with_jacobians=False):
     """(I^h, R (n, d), nodal blocks (n, d, d)); rows of fixed nodes are zero / I.
@@ -400,20 +452,7 @@ def energy_residual_blocks(x, prob: Problem, spec: Spec, metric=None,
     """
     n, d = x.shape
     k = d + 1
-    cinv, gbar = _context(x, prob, metric)
-    denom = make_denom(mode, eps)
-    w = prob.weight
-    X = _vertices(x, prob)
-    flat = [X[v][i] for v in range(k) for i in range(d)]
-
-    def per_simplex(*f):
-        Xf = [list(f[v * d:(v + 1) * d]) for v in range(k)]
-        return w * density_values(spec, prob, _jacobian(Xf, cinv), _gbar(Xf, prob, spec, gbar),
-                                  denom)
-
-    def total(*f):
-        return jnp.sum(per_simplex(*f))
-
+    X, flat, per_simplex, total = _per_simplex(x, prob, spec, metric, mode, eps)
     ones = jnp.ones_like(flat[0])
     v, g = jax.value_and_grad(total, argnums=tuple(range(len(flat))))(*flat)
 

@@ -141,6 +141,7 @@ def test_checkpoint_guards(mesh, tmp_path):
 def test_newton_and_untangle_ctrl_c(mesh):
     progress, _ = interrupt_after(1)
     res = gj.optimize(mesh, solver="newton", max_iter=50, progress=progress, tol=1e-12,
+                      linear_solver="cg",
                       chunk=2)
     assert res.status == "interrupted" and res.message == "interrupted at iteration 2"
     assert res.iterations == 2 and gj.is_unfolded(res.mesh)

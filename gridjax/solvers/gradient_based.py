@@ -370,8 +370,36 @@ def _newton_chunk(x, prob, spec, n_iter, tol, *, chunk, cg_steps=200, cg_rtol=1e
 
 
 def optimize_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progress=None, chunk=10,
-                    cg_steps=200, devices=None):
-    """``devices``: shard nodes and simplices over these devices (gridjax.sharding)."""
+                    cg_steps=200, devices=None, linear_solver="auto"):
+    """Newton's method with the barrier line search; ``linear_solver`` picks how
+    H p = -R is solved:
+
+    * ``"amg"``, ``"cholmod"``, ``"superlu"``: the exact sparse Hessian
+      (:mod:`gridjax.solvers.sparse_newton`), CG preconditioned by an AMG
+      V-cycle (pyamg) of its coordinate Laplacian, or by its own sparse
+      factorisation (CHOLMOD through ``cholespy``, SciPy's SuperLU), with a
+      modified factorisation where H is indefinite;
+    * ``"cg"``: matrix-free Newton-Krylov (Hessian-vector products by autodiff,
+      nodal-block preconditioned CG, at most ``cg_steps`` steps), ``chunk``
+      iterations per jitted call -- for GPUs and ``devices``;
+    * ``"auto"`` (default): on a CPU backend without ``devices`` the first
+      installed of ``sparse_newton.backends()`` (amg, cholmod, superlu), else
+      ``"cg"``.
+
+    ``devices``: shard nodes and simplices over these devices (gridjax.sharding).
+    """
+    from . import sparse_newton
+    if linear_solver == "auto":
+        on_cpu = jax.default_backend() == "cpu" and (devices is None or len(devices) <= 1)
+        linear_solver = sparse_newton.backends()[0] if on_cpu else "cg"
+    if linear_solver != "cg":
+        if linear_solver not in ("amg", "cholmod", "superlu"):
+            from ..errors import GridError
+            raise GridError(f"unknown linear_solver {linear_solver!r}: 'auto', 'cg', "
+                            "'amg', 'cholmod' or 'superlu'")
+        return sparse_newton.optimize_sparse_newton(
+            mesh, functional, tol=tol, max_iter=max_iter, progress=progress,
+            backend=linear_solver)
     prob, spec = asm.build(mesh, functional)
     check_unfolded_start(mesh, prob)
     t0 = time.perf_counter()

@@ -1,0 +1,416 @@
+"""Newton with the exact sparse Hessian: AMG-preconditioned CG or sparse factorisations (CPU).
+
+The Hessian of the discrete functional I^h = sum_s w_s F(J_s) is the sum of
+the simplices' small Hessians with respect to their own vertex coordinates
+((k d) x (k d), k = d + 1 vertices): :func:`gridjax.assemble.simplex_hessians`
+gets them by autodiff (no hand derivation, no colouring), and one scatter
+with a pattern computed once per mesh (:func:`hessian_pattern`) adds them into
+the block-sparse (d x d blocks) matrix of the movable nodes.  Each Newton
+iteration then
+
+1. evaluates energy, residual, the nodal blocks (for the scale-free stopping
+   rule shared by every solver) and the Hessian blocks in one jitted call;
+2. solves H p = -R on the host (:class:`Linear`) by CG on the exact sparse H,
+   to a relative tolerance (an inexact Newton step), preconditioned by
+
+   * ``"amg"``: one smoothed-aggregation V-cycle (pyamg) per coordinate of the
+     scalar matrix S_pq = tr(H_pq) / d (:func:`component_laplacian`) -- near
+     the optimum H is close to d copies of that Laplacian-like operator, so
+     CG needs a handful of steps whatever the size, and the set-up is linear
+     in N;
+   * ``"cholmod"`` / ``"superlu"``: a sparse Cholesky factorisation of H
+     itself (CHOLMOD through ``cholespy``; SciPy's SuperLU in symmetric mode
+     with diagonal pivots, whose pivots give the inertia) -- exact when
+     fresh, superlinear in N;
+
+   The preconditioner is kept across iterations (H changes little in Newton's
+   region) and rebuilt at the current iterate when CG needs more than
+   ``max_steps`` steps.  Where CG meets negative curvature even then (far from
+   the optimum the barrier functionals are not convex), the direction is the
+   modified Newton step of H + beta diag(H), beta = 1e-3, 1e-2, ... the first
+   that factorises (Nocedal & Wright 3.4), and failing everything the book's
+   block-Jacobi step;
+3. takes the barrier step halving with Armijo's test
+   (:func:`gridjax.solvers.line_search.barrier_armijo`): never a folded iterate.
+
+The run loops over iterations in Python (one iteration per driver chunk:
+progress, Ctrl-C, NaN handling and the history as for every solver,
+:mod:`gridjax.solvers.driver`); the matrix-free Newton-Krylov of
+:mod:`gridjax.solvers.gradient_based` stays the path for GPUs, ``devices=``
+and ``jax.jit``.  Measured side by side with MFEM's TMOP in
+``benchmarks/bench_newton.py``.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .. import assemble as asm
+from ..cells import simplex_jacobians
+from ..errors import GridError
+from .block_jacobi import COLUMNS, solve_blocks
+from .drive import check_unfolded_start
+from .driver import Chunk, run_chunks
+from .line_search import barrier_armijo
+
+#: shifts beta of H + beta diag(H) tried when H is not positive definite
+SHIFTS = (0.0, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0)
+
+
+class Pattern(NamedTuple):
+    """Where the simplices' Hessian blocks go in the block-sparse (BSR) matrix of
+    the movable nodes (host arrays; d x d blocks, node-major unknowns)."""
+
+    blocks: np.ndarray    # (S*k*k,) block id of vertex pair (a, b) of simplex s; n_blocks
+    #                       where a node is fixed (dropped by the scatter)
+    indptr: np.ndarray    # block-row pointers, (n_mov + 1,)
+    indices: np.ndarray   # block-column (movable node) ids, (n_blocks,)
+    n_mov: int            # movable nodes
+    d: int
+
+    @property
+    def n_blocks(self) -> int:
+        return len(self.indices)
+
+    @property
+    def n_dof(self) -> int:
+        return self.n_mov * self.d
+
+
+def hessian_pattern(nodes, movable, d) -> Pattern:
+    """The BSR pattern of the Hessian over the movable nodes.
+
+    Coordinate i of the q-th movable node is unknown q*d + i; the d x d block
+    (a, b) of simplex s goes to block row q(nodes[s, a]), block column
+    q(nodes[s, b]), and is dropped where either node is fixed.  Sorting works
+    on node pairs (k^2 per simplex), not on the (k d)^2 scalar entries.
+    """
+    nodes = np.asarray(nodes)
+    S, k = nodes.shape
+    mov = np.flatnonzero(np.asarray(movable))
+    q = np.full(len(movable), -1, np.int64)
+    q[mov] = np.arange(mov.size)
+    qn = q[nodes]                                                 # (S, k)
+    rows = np.broadcast_to(qn[:, :, None], (S, k, k)).reshape(-1)
+    cols = np.broadcast_to(qn[:, None, :], (S, k, k)).reshape(-1)
+    keep = (rows >= 0) & (cols >= 0)
+    key = rows * mov.size + cols
+    uniq, inv = np.unique(key[keep], return_inverse=True)
+    blocks = np.full(S * k * k, uniq.size, np.int64)
+    blocks[keep] = inv
+    indptr = np.searchsorted(uniq // max(mov.size, 1), np.arange(mov.size + 1))
+    return Pattern(blocks.astype(np.int32), indptr.astype(np.int32),
+                   (uniq % max(mov.size, 1)).astype(np.int32), int(mov.size), int(d))
+
+
+@partial(jax.jit, static_argnames=("spec", "n_blocks"))
+def newton_system(x, prob, spec, blocks, *, n_blocks):
+    """Energy, residual, history numbers and the BSR blocks of H at x.
+
+    Returns (E, R (n, d), rel, max |R|, min J, folded, H blocks (n_blocks, d, d),
+    nodal blocks B (n, d, d)); rel is the scale-free residual
+    max_n |B_n^{-1} R_n| / h of every gridjax solver, B_n the nodal blocks (the
+    diagonal blocks of H).
+    """
+    n, d = x.shape
+    k = d + 1
+    metric = asm.nodal_metric(x, prob, spec)
+    E, g, H = asm.simplex_hessians(x, prob, spec, metric)
+    S = H.shape[0]
+    ids = prob.nodes.reshape(-1)                                  # simplex-major
+    mov = prob.movable
+    R = jax.ops.segment_sum(g.reshape(S * k, d), ids, n)
+    R = jnp.where(mov[:, None], R, 0.0)
+    Hb = jnp.transpose(H.reshape(S, k, d, k, d), (0, 1, 3, 2, 4))   # (S, a, b, i, j)
+    diag = jnp.stack([Hb[:, a, a] for a in range(k)], axis=1)       # (S, k, d, d)
+    B = jax.ops.segment_sum(diag.reshape(S * k, d, d), ids, n)
+    B = jnp.where(mov[:, None, None], B, jnp.eye(d))
+    rel = jnp.max(jnp.linalg.norm(solve_blocks(B, R), axis=1)) / prob.h
+    J = simplex_jacobians(x, prob.nodes)
+    data = jax.ops.segment_sum(Hb.reshape(S * k * k, d, d), blocks, n_blocks)
+    return (E, R, rel, jnp.max(jnp.linalg.norm(R, axis=1)), jnp.min(J), jnp.sum(J <= 0),
+            data, B)
+
+
+@partial(jax.jit, static_argnames=("spec",))
+def newton_line_search(x, p, E, R, prob, spec):
+    """Barrier step halving with Armijo's test along p (frozen metric at x)."""
+    metric = asm.nodal_metric(x, prob, spec)
+    slope = jnp.sum(R * p)
+    t, ok = barrier_armijo(lambda t: asm.energy(x + t * p, prob, spec, metric), E, slope)
+    t = jnp.where(ok, t, 0.0)
+    return x + t * p, t, ok
+
+
+# ---------------------------------------------------------------------------
+# linear solvers: AMG-preconditioned CG, sparse factorisations
+# ---------------------------------------------------------------------------
+def _cholespy():
+    try:
+        import cholespy
+    except ImportError:
+        return None
+    return cholespy
+
+
+def _pyamg():
+    try:
+        import pyamg
+    except ImportError:
+        return None
+    return pyamg
+
+
+def backends() -> list[str]:
+    """The linear solvers installed, preferred first: "amg" (pyamg), "cholmod"
+    (cholespy), "superlu" (SciPy, always)."""
+    return ((["amg"] if _pyamg() is not None else [])
+            + (["cholmod"] if _cholespy() is not None else []) + ["superlu"])
+
+
+class NotPositiveDefinite(Exception):
+    pass
+
+
+@contextlib.contextmanager
+def _quiet_stderr():
+    """Silence C-level writes to stdout and stderr (CHOLMOD prints a warning
+    for every matrix that is not positive definite; the modified factorisation
+    expects those)."""
+    import sys
+    for s in (sys.stdout, sys.stderr):
+        try:
+            s.flush()
+        except (AttributeError, ValueError):
+            pass
+    try:
+        saved = [os.dup(1), os.dup(2)]
+    except OSError:              # nothing to silence
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in saved:
+            os.close(fd)
+
+
+def factorise(A: sp.csr_matrix, backend: str):
+    """A solve function x = A^{-1} b of the symmetric A, or NotPositiveDefinite."""
+    A = sp.csr_matrix(A)
+    if backend == "cholmod":
+        cholespy = _cholespy()
+        n = A.shape[0]
+        try:
+            with _quiet_stderr():
+                f = cholespy.CholeskySolverD(n, A.indptr.astype(np.int32),
+                                             A.indices.astype(np.int32),
+                                             np.array(A.data, np.float64),
+                                             cholespy.MatrixType.CSR)
+        except ValueError as e:          # "Matrix is not positive definite!"
+            raise NotPositiveDefinite(str(e)) from None
+
+        def solve(b):
+            out = np.zeros_like(b)
+            f.solve(np.array(b, np.float64), out)
+            return out
+        return solve
+    if backend == "superlu":
+        # symmetric mode, diagonal pivots: LU = P A P^T with U's diagonal the
+        # LDL^T pivots, whose signs are A's inertia (Sylvester)
+        try:
+            lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                           options=dict(SymmetricMode=True))
+        except RuntimeError as e:        # exactly singular
+            raise NotPositiveDefinite(str(e)) from None
+        if (not np.array_equal(lu.perm_r, lu.perm_c)
+                or not np.all(lu.U.diagonal() > 0)):
+            raise NotPositiveDefinite("a non-positive pivot")
+        return lu.solve
+    raise GridError(f"unknown sparse backend {backend!r}; installed: {backends()}")
+
+
+def modified_factor(A, backend):
+    """(solve, beta): the factor of A + beta diag(A) with the first beta of SHIFTS
+    that makes it positive definite (None, inf if none does)."""
+    A = sp.csr_matrix(A)
+    dg = np.abs(A.diagonal())
+    dg = np.where(dg > 0, dg, dg.max(initial=1.0))
+    for beta in SHIFTS:
+        M = A if beta == 0 else (A + sp.diags(beta * dg, format="csr")).tocsr()
+        try:
+            return factorise(M, backend), beta
+        except NotPositiveDefinite:
+            continue
+    return None, np.inf
+
+
+def pcg(A, solve, b, *, rtol, max_steps):
+    """CG on A p = b preconditioned by ``solve``: (p, steps, ok), ok False on
+    negative curvature or no convergence to rtol (preconditioned norm) in
+    max_steps."""
+    p = np.zeros_like(b)
+    r = b.copy()
+    z = solve(r)
+    d = z.copy()
+    rz = rz0 = float(r @ z)
+    if not rz0 > 0:
+        return p, 0, False
+    for k in range(max_steps):
+        if rz <= rtol ** 2 * rz0:
+            return p, k, True
+        Ad = A @ d
+        dAd = float(d @ Ad)
+        if not dAd > 0:
+            return p, k, False
+        alpha = rz / dAd
+        p += alpha * d
+        r -= alpha * Ad
+        z = solve(r)
+        rz_new = float(r @ z)
+        d = z + (rz_new / rz) * d
+        rz = rz_new
+    return p, max_steps, bool(rz <= rtol ** 2 * rz0)
+
+
+def component_laplacian(data, pattern: Pattern):
+    """The scalar node matrix S_pq = tr(H_pq) / d (CSR, one row per movable node).
+
+    Near the optimum of the harmonic functionals H is close to d copies of a
+    Laplacian-like operator, one per coordinate; S is that operator, so S^{-1}
+    on each coordinate is a good preconditioner at a d-th of the unknowns.
+    """
+    tr = np.trace(np.asarray(data), axis1=1, axis2=2) / pattern.d
+    return sp.csr_matrix((tr, pattern.indices, pattern.indptr),
+                         shape=(pattern.n_mov, pattern.n_mov))
+
+
+def amg_preconditioner(S, d):
+    """One smoothed-aggregation V-cycle of S (pyamg) on each coordinate."""
+    ml = _pyamg().smoothed_aggregation_solver(S, symmetry="hermitian")
+    M = ml.aspreconditioner(cycle="V")
+
+    def solve(r):
+        rr = r.reshape(-1, d)
+        return np.stack([M @ rr[:, i] for i in range(d)], axis=1).reshape(-1)
+    return solve
+
+
+class Linear:
+    """The host side of Newton's direction: the sparse H of each iteration, the
+    kept preconditioner, and which iterations rebuilt it.
+
+    The direction solves H p = rhs by CG preconditioned with the kept
+    preconditioner (to ``rtol``, at most ``max_steps`` steps); where that fails
+    the preconditioner is rebuilt at the current iterate and CG tried again;
+    where that fails too (negative curvature: H is not positive definite) the
+    direction is the modified Newton step of a factorisation of H + beta diag(H).
+    ``method``: "amg" (the preconditioner is an AMG V-cycle of
+    :func:`component_laplacian`), "cholmod" or "superlu" (the preconditioner is
+    the factorisation of H itself, exact when fresh).
+    """
+
+    def __init__(self, pattern: Pattern, method: str, max_steps: int, rtol: float):
+        self.pattern, self.method = pattern, method
+        self.max_steps, self.rtol = max_steps, rtol
+        self.direct = (method if method != "amg"
+                       else "cholmod" if _cholespy() is not None else "superlu")
+        self.prec = None
+
+    def _build(self, A, data):
+        if self.method == "amg":
+            return amg_preconditioner(component_laplacian(data, self.pattern), self.pattern.d)
+        return modified_factor(A, self.method)[0]
+
+    def direction(self, data, rhs):
+        """(p or None, CG steps, rebuilt) for H p = rhs, H from the BSR blocks."""
+        pat = self.pattern
+        data = np.asarray(data)
+        A = sp.bsr_matrix((data, pat.indices, pat.indptr), shape=(pat.n_dof, pat.n_dof))
+        steps = 0
+        if self.prec is not None:
+            p, k, ok = pcg(A, self.prec, rhs, rtol=self.rtol, max_steps=self.max_steps)
+            steps += k
+            if ok:
+                return p, steps, False
+        self.prec = self._build(A, data)
+        if self.prec is not None:
+            p, k, ok = pcg(A, self.prec, rhs, rtol=self.rtol, max_steps=self.max_steps)
+            steps += k
+            if ok:
+                return p, steps, True
+        solve, beta = modified_factor(A, self.direct)
+        if solve is None:
+            return None, steps, True
+        if self.method != "amg":
+            self.prec = solve
+        return solve(rhs), steps + 1, True
+
+
+def optimize_sparse_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progress=None,
+                           backend=None, max_steps=40, cg_rtol=1e-3):
+    """Newton with the exact sparse Hessian (see the module docstring).
+
+    ``backend``: "amg", "cholmod" or "superlu" (:class:`Linear`); default the
+    first installed of :func:`backends`.  ``max_steps``: CG steps with a kept
+    preconditioner before it is rebuilt; ``cg_rtol`` their tolerance (relative,
+    preconditioned norm: an inexact Newton step).  History: ``cg_steps`` (CG
+    steps per iteration; a direct modified step counts 1) and ``rebuilt`` (1
+    where the preconditioner or factorisation was built anew).
+    """
+    from .gradient_based import _result
+    prob, spec = asm.build(mesh, functional)
+    check_unfolded_start(mesh, prob)
+    backend = backends()[0] if backend is None else backend
+    if backend not in backends():
+        raise GridError(f"linear solver {backend!r} is not installed; installed: {backends()}"
+                        " (pip install pyamg for 'amg', cholespy for 'cholmod')")
+    t0 = time.perf_counter()
+    d = mesh.dim
+    pat = hessian_pattern(np.asarray(prob.nodes), np.asarray(prob.movable), d)
+    blocks = jnp.asarray(pat.blocks)
+    mov = np.asarray(prob.mov_idx)
+    lin = Linear(pat, backend, max_steps, cg_rtol)
+    rebuilt = []          # per iteration: 1 where the preconditioner was built anew
+
+    def step(x, carry, left):
+        E, R, rel, maxr, jmin, folded, data, B = newton_system(
+            x, prob, spec, blocks, n_blocks=pat.n_blocks)
+        row = [float(E), float(rel), float(maxr), float(jmin), 0.0, float(folded), 0.0, 1.0]
+        if not np.isfinite(row[0]) or not np.isfinite(row[1]):
+            rebuilt.append(0.0)
+            return Chunk(x, carry, 1, False, False, np.array([row]), nonfinite=True)
+        if row[1] < tol:
+            rebuilt.append(0.0)
+            return Chunk(x, carry, 1, True, False, np.array([row]))
+        Rn = np.asarray(R)
+        p, steps, new = lin.direction(data, -Rn[mov].reshape(-1))
+        rebuilt.append(float(new))
+        pf = np.zeros_like(Rn)
+        if p is not None and np.all(np.isfinite(p)):
+            pf[mov] = p.reshape(-1, d)
+        if p is None or not float(np.sum(Rn * pf)) < 0:
+            pf = np.asarray(solve_blocks(B, R))     # the book's block-Jacobi step
+        xn, t, ok = newton_line_search(x, jnp.asarray(pf), E, R, prob, spec)
+        row[4], row[6] = float(t), float(steps)
+        return Chunk(xn, carry, 1, False, not bool(ok), np.array([row]))
+
+    out = run_chunks(step, jnp.asarray(mesh.points), (), max_iter=max_iter,
+                     n_columns=len(COLUMNS), progress=progress, t0=t0)
+    res = _result(mesh, out, "newton", t0, mesh.n_nodes, rename={"eps": "cg_steps"})
+    res.history["rebuilt"] = np.asarray(rebuilt[:out.rows.shape[0]])
+    return res
