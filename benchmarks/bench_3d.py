@@ -61,7 +61,8 @@ import numpy as np  # noqa: E402
 
 from benchmarks.common import (Recorder, add_common_args, block, fit_exponent,  # noqa: E402
                                finish, interleaved, machine_info, make_chunk,
-                               current_rss_bytes, peak_rss_bytes, print_machine, say)
+                               current_rss_bytes, mfem_tmop_run, peak_rss_bytes, print_machine,
+                               say)
 
 DEFAULT_JSON = ROOT / "benchmarks" / "results" / "bench_3d.json"
 EXPONENT_GOAL = 1.1
@@ -273,57 +274,24 @@ def gmsh_run(gmsh, mesh, method, niter, elements="tet"):
 
 
 def mfem_tmop(mesh, newton_iters=200):
-    """MFEM TMOP, shape metric mu_303, Newton, boundary fixed: (seconds, points).
-    Raises ImportError when PyMFEM is not installed."""
+    """MFEM TMOP, shape metric mu_303, Newton, boundary fixed: (seconds, points,
+    iterations).  Raises ImportError when PyMFEM is not installed."""
     import mfem.ser as mfem
-    from mfem._ser import tmop, tmop_tools
-    pts, cells = mesh.points, mesh.cells
+    from mfem._ser import tmop
     m = mfem.Mesh(3, mesh.n_nodes, mesh.n_cells, 0, 3)
-    for p in pts:
+    for p in mesh.points:
         m.AddVertex(*[float(v) for v in p])
-    for c in cells:
+    for c in mesh.cells:
         m.AddHex(*[int(v) for v in c], 1)
     m.FinalizeHexMesh(1, 1, True)
-    fec = mfem.H1_FECollection(1, 3)
-    fes = mfem.FiniteElementSpace(m, fec, 3)
-    m.SetNodalFESpace(fes)
-    x = mfem.GridFunction(fes)
-    m.GetNodes(x)
-    metric = tmop.TMOP_Metric_303()
-    target = tmop.TargetConstructor(tmop.TargetConstructor.IDEAL_SHAPE_UNIT_SIZE)
-    integ = tmop.TMOP_Integrator(metric, target)
-    ir = mfem.IntRules.Get(mfem.Geometry.CUBE, 8)
-    integ.SetIntegrationRule(ir)
-    a = mfem.NonlinearForm(fes)
-    a.AddDomainIntegrator(integ)
-    ess = mfem.intArray(m.bdr_attributes.Max())
-    ess.Assign(1)
-    a.SetEssentialBC(ess)
     lin = mfem.GMRESSolver()
     lin.SetMaxIter(100)
     lin.SetRelTol(1e-12)
     lin.SetAbsTol(0.0)
-    solver = tmop_tools.TMOPNewtonSolver(ir)
-    solver.SetPreconditioner(lin)
-    solver.SetMaxIter(newton_iters)
-    solver.SetRelTol(1e-10)
-    solver.SetAbsTol(0.0)
-    solver.SetOperator(a)
-    solver.SetPrintLevel(-1)
-    b = mfem.Vector()
-    t0 = time.perf_counter()
-    solver.Mult(b, x.GetTrueVector())
-    x.SetFromTrueVector()
-    t = time.perf_counter() - t0
-    # vertex v's dofs (byVDIM ordering off: byNODES, component-major)
-    arr = np.array(x.GetDataArray(), copy=True)
-    n = mesh.n_nodes
-    vdofs = [fes.GetVertexDofs(v)[0] if hasattr(fes, "GetVertexDofs") else v for v in range(n)]
-    if fes.GetOrdering() == mfem.Ordering.byNODES:
-        out = np.stack([arr[np.array(vdofs) + k * fes.GetNDofs()] for k in range(3)], 1)
-    else:
-        out = arr[(3 * np.array(vdofs))[:, None] + np.arange(3)]
-    return t, out, int(solver.GetNumIterations())
+    t, pts, its, _ = mfem_tmop_run(m, 3, tmop.TMOP_Metric_303(),
+                                   mfem.IntRules.Get(mfem.Geometry.CUBE, 8), lin,
+                                   newton_iters, 1e-10, mesh.n_nodes)
+    return t, pts, its
 
 
 def peers(n, domain, rec, repeat, niters):

@@ -45,8 +45,8 @@ if str(ROOT) not in sys.path:
 import numpy as np  # noqa: E402
 
 from benchmarks.common import (Recorder, add_common_args, finish, fit_exponent,  # noqa: E402
-                               machine_info, perturbed_square, print_machine, say,
-                               size_label)
+                               machine_info, mfem_tmop_run, perturbed_square,
+                               print_machine, say, size_label)
 
 DEFAULT_JSON = ROOT / "benchmarks" / "results" / "newton.json"
 TARGET = 5.0
@@ -63,7 +63,7 @@ def mfem_tmop_2d(mesh, newton_iters=200, rtol=1e-10):
     boundary fixed; (seconds of Mult, points, Newton iterations, converged).
     Raises ImportError when PyMFEM is not installed."""
     import mfem.ser as mfem
-    from mfem._ser import tmop, tmop_tools
+    from mfem._ser import tmop
     cells = np.asarray(mesh.cells)
     e = np.concatenate([cells[:, [k, (k + 1) % 4]] for k in range(4)])
     key, cnt = np.unique(np.sort(e, 1), axis=0, return_counts=True)
@@ -77,46 +77,17 @@ def mfem_tmop_2d(mesh, newton_iters=200, rtol=1e-10):
     for r in bdr:
         m.AddBdrSegment(int(r[0]), int(r[1]), 1)
     m.FinalizeQuadMesh(1, 1, True)
-    fes = mfem.FiniteElementSpace(m, mfem.H1_FECollection(1, 2), 2)
-    m.SetNodalFESpace(fes)
-    x = mfem.GridFunction(fes)
-    m.GetNodes(x)
-    metric = tmop.TMOP_Metric_002()
-    target = tmop.TargetConstructor(tmop.TargetConstructor.IDEAL_SHAPE_UNIT_SIZE)
-    integ = tmop.TMOP_Integrator(metric, target)
-    irules = mfem.IntegrationRules(0, mfem.Quadrature1D.GaussLobatto)
-    ir = irules.Get(mfem.Geometry.SQUARE, 1)
-    integ.SetIntegrationRule(ir)
-    a = mfem.NonlinearForm(fes)
-    a.AddDomainIntegrator(integ)
-    ess = mfem.intArray(m.bdr_attributes.Max())
-    ess.Assign(1)
-    a.SetEssentialBC(ess)
     lin = mfem.MINRESSolver()
     lin.SetMaxIter(100)
     lin.SetRelTol(1e-12)
     lin.SetAbsTol(0.0)
     prec = mfem.DSmoother(1, 1.0, 1)
     lin.SetPreconditioner(prec)
-    solver = tmop_tools.TMOPNewtonSolver(ir)
-    solver.SetPreconditioner(lin)
-    solver.SetMaxIter(newton_iters)
-    solver.SetRelTol(rtol)
-    solver.SetAbsTol(0.0)
-    solver.SetOperator(a)
-    solver.SetPrintLevel(-1)
-    b = mfem.Vector()
-    t0 = time.perf_counter()
-    solver.Mult(b, x.GetTrueVector())
-    x.SetFromTrueVector()
-    t = time.perf_counter() - t0
-    arr = np.array(x.GetDataArray(), copy=True)
-    n = mesh.n_nodes
-    if fes.GetOrdering() == mfem.Ordering.byNODES:
-        pts = np.stack([arr[np.arange(n) + k * fes.GetNDofs()] for k in range(2)], 1)
-    else:
-        pts = arr.reshape(-1, 2)
-    return t, pts, int(solver.GetNumIterations()), bool(solver.GetConverged())
+    # the rule set owns its rules: keep it referenced while ``ir`` is used
+    irules = mfem.IntegrationRules(0, mfem.Quadrature1D.GaussLobatto)
+    ir = irules.Get(mfem.Geometry.SQUARE, 1)
+    return mfem_tmop_run(m, 2, tmop.TMOP_Metric_002(), ir, lin, newton_iters, rtol,
+                         mesh.n_nodes)
 
 
 def run_gridjax(mesh, linear_solver, repeat):
@@ -138,6 +109,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--sizes", nargs="+", type=int, default=None)
     ap.add_argument("--large", action="store_true", help="add 1025^2 (needs ~10 GB)")
     ap.add_argument("--repeat", type=int, default=None)
+    ap.add_argument("--tmop-max", type=int, default=513,
+                    help="largest size TMOP runs at (default %(default)s: 1025^2 takes ~15 min)")
     ap.add_argument("--solvers", nargs="+", default=None,
                     help="linear solvers of solver='newton' (auto amg cholmod superlu cg)")
     args = ap.parse_args(argv)
@@ -167,7 +140,7 @@ def main(argv=None) -> dict:
         say(f"\n{lab}: {mesh.n_nodes} nodes")
         for ls in solvers:
             if ls == "cg" and n > 257:
-                say(f"  cg skipped above 257^2 (minutes: measured in bench_scaling.py)")
+                say("  cg skipped above 257^2 (minutes: measured in bench_scaling.py)")
                 continue
             res, first, warm = run_gridjax(mesh, ls, repeat)
             dist = float(np.abs(res.mesh.points - uniform).max() / h)
@@ -185,6 +158,9 @@ def main(argv=None) -> dict:
             rec.check(f"gridjax/{ls}: never folded", lab, float(res.history["min_jacobian"].min()),
                       0.0, bool((res.history["min_jacobian"] > 0).all()))
             times.setdefault(ls, {})[n] = warm
+        if n > args.tmop_max:
+            say(f"  MFEM TMOP skipped above --tmop-max {args.tmop_max}")
+            continue
         try:
             t, pts, its, conv = mfem_tmop_2d(mesh)
         except ImportError as e:

@@ -490,3 +490,44 @@ def interleaved(fns: dict, calls: int) -> dict:
 def ensure_root_on_path():
     if str(ROOT) not in sys.path:
         sys.path.insert(0, str(ROOT))
+
+
+def mfem_tmop_run(m, dim, metric, ir, lin, newton_iters, rtol, n_nodes):
+    """Run MFEM's TMOPNewtonSolver on the PyMFEM mesh ``m`` (linear elements,
+    all boundary attributes fixed, ideal shape/unit size target) with the TMOP
+    ``metric``, integration rule ``ir`` and linear solver ``lin``:
+    (seconds of Mult, points (n_nodes, dim), Newton iterations, converged)."""
+    import numpy as np
+    import mfem.ser as mfem
+    from mfem._ser import tmop, tmop_tools
+    fec = mfem.H1_FECollection(1, dim)     # kept referenced: fes points to it
+    fes = mfem.FiniteElementSpace(m, fec, dim)
+    m.SetNodalFESpace(fes)
+    x = mfem.GridFunction(fes)
+    m.GetNodes(x)
+    target = tmop.TargetConstructor(tmop.TargetConstructor.IDEAL_SHAPE_UNIT_SIZE)
+    integ = tmop.TMOP_Integrator(metric, target)
+    integ.SetIntegrationRule(ir)
+    a = mfem.NonlinearForm(fes)
+    a.AddDomainIntegrator(integ)
+    ess = mfem.intArray(m.bdr_attributes.Max())
+    ess.Assign(1)
+    a.SetEssentialBC(ess)
+    solver = tmop_tools.TMOPNewtonSolver(ir)
+    solver.SetPreconditioner(lin)
+    solver.SetMaxIter(newton_iters)
+    solver.SetRelTol(rtol)
+    solver.SetAbsTol(0.0)
+    solver.SetOperator(a)
+    solver.SetPrintLevel(-1)
+    b = mfem.Vector()
+    t0 = time.perf_counter()
+    solver.Mult(b, x.GetTrueVector())
+    x.SetFromTrueVector()
+    t = time.perf_counter() - t0
+    arr = np.array(x.GetDataArray(), copy=True)
+    if fes.GetOrdering() == mfem.Ordering.byNODES:   # vertex v's dofs: v + k * ndofs
+        pts = np.stack([arr[np.arange(n_nodes) + k * fes.GetNDofs()] for k in range(dim)], 1)
+    else:
+        pts = arr.reshape(-1, dim)
+    return t, pts, int(solver.GetNumIterations()), bool(solver.GetConverged())

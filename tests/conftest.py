@@ -71,7 +71,8 @@ def square11():
 #: running on one worker while the other idles.
 HEAVY_FIRST = ("test_surfaces.py", "test_differentiable_core.py", "test_boundary.py",
                "test_adapt.py", "test_solvers.py", "test_notebooks.py", "test_lake.py",
-               "test_hex.py",
+               "test_hex.py", "test_sparse_newton.py", "test_free_surface.py",
+               "test_moving.py",
                "test_book_formulas.py", "test_chapter12.py", "test_faults.py",
                "test_hex_solvers.py", "test_oned.py", "test_fem.py", "test_surface_fd.py",
                "test_readme.py", "test_solvers_gradient.py", "test_cli.py", "test_mixed.py",

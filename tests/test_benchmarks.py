@@ -191,6 +191,25 @@ def test_3d_benchmark_quick_runs(tmp_path, capsys):
 
 
 @pytest.mark.slow
+def test_newton_benchmark_quick_runs(tmp_path):
+    """bench_newton.py --quick (33^2, 65^2): every linear solver of Newton
+    reaches the uniform grid, the TMOP ratios are written when PyMFEM is there."""
+    from benchmarks import bench_newton
+    path = tmp_path / "newton.json"
+    out = bench_newton.main(["--quick", "--repeat", "1", "--json", str(path)])
+    assert out["exit_code"] == 0
+    data = json.loads(path.read_text())
+    assert data["mode"] == "quick" and data["checks"] and all(c["ok"] for c in data["checks"])
+    names = {r["name"] for r in data["ratios"]}
+    assert "exponent/newton_auto" in names
+    try:
+        import mfem  # noqa: F401
+        assert {"tmop_over_gridjax/33x33", "tmop_over_gridjax/65x65"} <= names
+    except ImportError:
+        pass
+
+
+@pytest.mark.slow
 def test_compile_benchmark_quick_runs(tmp_path):
     """bench_compile.py --quick: both XLA CPU emitter settings in fresh
     subprocesses give the same converged grids, and the ratios are written."""

@@ -94,6 +94,7 @@ LAYERS = {
     "gridjax.solvers.driver": 6,
     "gridjax.solvers.line_search": 6,
     "gridjax.solvers.gradient_based": 6,
+    "gridjax.solvers.sparse_newton": 6,
     "gridjax.solvers.result": 6,
     "gridjax.solvers.untangle": 6,
     "gridjax.adapt": 7,

@@ -32,11 +32,11 @@ def test_readme_block_runs(line, code, capsys):
     if res is not None:
         assert res.status == "converged", (line, res.status, res.message)
     if "loss" in ns and "c_a" in code:
-        # the gradient block: jax.grad and jax.jit(jax.grad) through gj.adapt print
-        # the same number, and it is d loss / d c_a (central differences)
-        printed = [float(v) for v in capsys.readouterr().out.split()[-2:]]
+        # the gradient block: jax.grad through gj.adapt prints d loss / d c_a
+        # (central differences; jax.jit(jax.grad) of the same is
+        # tests/test_differentiable_core.py's)
+        printed = [float(v) for v in capsys.readouterr().out.split()[-1:]]
         fd = (float(ns["loss"](0.3 + 1e-4)) - float(ns["loss"](0.3 - 1e-4))) / 2e-4
-        assert abs(printed[0] - printed[1]) <= 1e-8 * abs(printed[0]), printed
         assert abs(printed[0] - fd) <= 1e-5 * abs(fd), (printed, fd)
         assert abs(printed[0]) > 1e-3          # c_a moves the grid: not a vacuous zero
     if "smooth" in ns:

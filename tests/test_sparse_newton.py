@@ -125,8 +125,9 @@ def test_sparse_newton_indefinite_hessian_takes_shifted_steps():
 def test_factorise_reports_indefinite_matrices():
     A = sp.csr_matrix(np.array([[2.0, 1.0], [1.0, -1.0]]))
     for backend in [b for b in sn.backends() if b != "amg"]:
-        with pytest.raises(sn.NotPositiveDefinite):
-            sn.factorise(A, backend)
+        assert sn.factorise(A, backend) is None
+        assert np.allclose(sn.factorise(A + 2 * sp.eye(2), backend)(np.array([5.0, 2.0])),
+                           [1.0, 1.0])
         solve, beta = sn.modified_factor(A, backend)
         assert beta > 0 and np.isfinite(solve(np.ones(2))).all()
 
@@ -165,3 +166,26 @@ def test_sparse_newton_interrupt_keeps_the_last_iterate():
     assert res.status == "interrupted" and res.iterations == 2
     assert gj.is_unfolded(res.mesh)
     assert not np.array_equal(res.mesh.points, mesh.points)
+
+
+@pytest.mark.parametrize("domain", ["horseshoe", "swan3"])
+def test_newton_reaches_mfem_tmops_grid(domain):
+    """A peer on the same input: MFEM's TMOP with mu_2 = |T|^2 / (2 det T) - 1,
+    the ideal target and the 4 Gauss-Lobatto corner points minimises the same
+    functional as the book's harmonic one on the corner triangles (up to a
+    factor and a constant), so both must end at the same grid (measured: 1e-13 h
+    on the horseshoe, 2e-9 h on swan3 at 13^2)."""
+    pytest.importorskip("mfem")
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from benchmarks.bench_newton import mfem_tmop_2d
+    mesh = gj.domains.structured(domain, (13, 13))
+    if not gj.is_unfolded(mesh):
+        mesh = gj.untangle(mesh, optimize=False).mesh
+    res = gj.optimize(mesh, solver="newton", tol=1e-11)
+    _, tmop, _, converged = mfem_tmop_2d(mesh, rtol=1e-12)
+    h = np.sqrt(np.abs(gj.corner_jacobians(mesh)).mean())
+    assert res.converged and converged
+    assert np.abs(res.mesh.points - mesh.points).max() > 0.3 * h      # it moved
+    assert np.abs(res.mesh.points - tmop).max() < 1e-7 * h

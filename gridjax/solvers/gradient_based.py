@@ -40,7 +40,7 @@ from .block_jacobi import COLUMNS, _block_solve, solve_blocks
 from .drive import check_unfolded_start
 from .driver import Chunk, run_chunks
 from .line_search import barrier_armijo  # noqa: F401  (also used by gridjax.oned)
-from .result import OptimizeResult
+from .result import from_outcome as _result
 
 CHUNK = 100
 
@@ -169,27 +169,6 @@ def _run(mesh, functional, chunk_fn, name, *, tol, max_iter, progress, chunk=CHU
     out = run_chunks(step, x, (), max_iter=max_iter, n_columns=len(COLUMNS),
                      progress=progress, finite_columns=(0,), t0=t0)
     return _result(mesh, out, name, t0, n_real=mesh.n_nodes)
-
-
-def _result(mesh, out, name, t0, n_real, rename=None):
-    """OptimizeResult from a driver Outcome; NonFiniteEnergyError for status nonfinite."""
-    history = {c: out.rows[:, i] for i, c in enumerate(COLUMNS)}
-    for old, new in (rename or {}).items():
-        history[new] = history.pop(old)
-    history["stage"] = np.full(out.rows.shape[0], 2)
-    msg = {"converged": "converged", "max_iter": "max_iter reached",
-           "stalled": "stalled: no step decreases the energy",
-           "interrupted": f"interrupted at iteration {out.done}",
-           "nonfinite": f"the energy became non-finite at iteration {out.bad_row}; the last "
-                        "finite iterate is kept -- check the control function / functional "
-                        "for NaN there"}[out.status]
-    res = OptimizeResult(mesh.with_points(np.asarray(out.x)[:n_real]),
-                         out.status == "converged", out.done, history, msg, name,
-                         time.perf_counter() - t0, out.status)
-    if out.status == "nonfinite":
-        from ..errors import NonFiniteEnergyError
-        raise NonFiniteEnergyError(msg, iteration=out.bad_row, result=res)
-    return res
 
 
 def optimize_optimistix(name):

@@ -1,6 +1,7 @@
 """The result object shared by all solvers."""
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -68,3 +69,25 @@ def concat_history(parts: list[dict]) -> dict:
                 for p in parts if p]
         out[k] = np.concatenate(arrs) if arrs else np.zeros(0)
     return out
+
+
+def from_outcome(mesh, out, name, t0, n_real, rename=None):
+    """OptimizeResult from a driver Outcome; NonFiniteEnergyError for status nonfinite."""
+    from .block_jacobi import COLUMNS
+    history = {c: out.rows[:, i] for i, c in enumerate(COLUMNS)}
+    for old, new in (rename or {}).items():
+        history[new] = history.pop(old)
+    history["stage"] = np.full(out.rows.shape[0], 2)
+    msg = {"converged": "converged", "max_iter": "max_iter reached",
+           "stalled": "stalled: no step decreases the energy",
+           "interrupted": f"interrupted at iteration {out.done}",
+           "nonfinite": f"the energy became non-finite at iteration {out.bad_row}; the last "
+                        "finite iterate is kept -- check the control function / functional "
+                        "for NaN there"}[out.status]
+    res = OptimizeResult(mesh.with_points(np.asarray(out.x)[:n_real]),
+                         out.status == "converged", out.done, history, msg, name,
+                         time.perf_counter() - t0, out.status)
+    if out.status == "nonfinite":
+        from ..errors import NonFiniteEnergyError
+        raise NonFiniteEnergyError(msg, iteration=out.bad_row, result=res)
+    return res

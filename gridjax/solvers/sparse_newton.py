@@ -61,6 +61,7 @@ from .block_jacobi import COLUMNS, solve_blocks
 from .drive import check_unfolded_start
 from .driver import Chunk, run_chunks
 from .line_search import barrier_armijo
+from .result import from_outcome
 
 #: shifts beta of H + beta diag(H) tried when H is not positive definite
 SHIFTS = (0.0, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0)
@@ -177,10 +178,6 @@ def backends() -> list[str]:
             + (["cholmod"] if _cholespy() is not None else []) + ["superlu"])
 
 
-class NotPositiveDefinite(Exception):
-    pass
-
-
 @contextlib.contextmanager
 def _quiet_stderr():
     """Silence C-level writes to stdout and stderr (CHOLMOD prints a warning
@@ -210,7 +207,8 @@ def _quiet_stderr():
 
 
 def factorise(A: sp.csr_matrix, backend: str):
-    """A solve function x = A^{-1} b of the symmetric A, or NotPositiveDefinite."""
+    """A solve function x = A^{-1} b of the symmetric A; None where A is not
+    positive definite (or singular)."""
     A = sp.csr_matrix(A)
     if backend == "cholmod":
         cholespy = _cholespy()
@@ -221,8 +219,8 @@ def factorise(A: sp.csr_matrix, backend: str):
                                              A.indices.astype(np.int32),
                                              np.array(A.data, np.float64),
                                              cholespy.MatrixType.CSR)
-        except ValueError as e:          # "Matrix is not positive definite!"
-            raise NotPositiveDefinite(str(e)) from None
+        except ValueError:               # "Matrix is not positive definite!"
+            return None
 
         def solve(b):
             out = np.zeros_like(b)
@@ -235,11 +233,10 @@ def factorise(A: sp.csr_matrix, backend: str):
         try:
             lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                            options=dict(SymmetricMode=True))
-        except RuntimeError as e:        # exactly singular
-            raise NotPositiveDefinite(str(e)) from None
-        if (not np.array_equal(lu.perm_r, lu.perm_c)
-                or not np.all(lu.U.diagonal() > 0)):
-            raise NotPositiveDefinite("a non-positive pivot")
+        except RuntimeError:             # exactly singular
+            return None
+        if not np.array_equal(lu.perm_r, lu.perm_c) or not np.all(lu.U.diagonal() > 0):
+            return None                  # a non-positive pivot
         return lu.solve
     raise GridError(f"unknown sparse backend {backend!r}; installed: {backends()}")
 
@@ -252,10 +249,9 @@ def modified_factor(A, backend):
     dg = np.where(dg > 0, dg, dg.max(initial=1.0))
     for beta in SHIFTS:
         M = A if beta == 0 else (A + sp.diags(beta * dg, format="csr")).tocsr()
-        try:
-            return factorise(M, backend), beta
-        except NotPositiveDefinite:
-            continue
+        solve = factorise(M, backend)
+        if solve is not None:
+            return solve, beta
     return None, np.inf
 
 
@@ -372,7 +368,6 @@ def optimize_sparse_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progres
     steps per iteration; a direct modified step counts 1) and ``rebuilt`` (1
     where the preconditioner or factorisation was built anew).
     """
-    from .gradient_based import _result
     prob, spec = asm.build(mesh, functional)
     check_unfolded_start(mesh, prob)
     backend = backends()[0] if backend is None else backend
@@ -411,6 +406,6 @@ def optimize_sparse_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progres
 
     out = run_chunks(step, jnp.asarray(mesh.points), (), max_iter=max_iter,
                      n_columns=len(COLUMNS), progress=progress, t0=t0)
-    res = _result(mesh, out, "newton", t0, mesh.n_nodes, rename={"eps": "cg_steps"})
+    res = from_outcome(mesh, out, "newton", t0, mesh.n_nodes, rename={"eps": "cg_steps"})
     res.history["rebuilt"] = np.asarray(rebuilt[:out.rows.shape[0]])
     return res
