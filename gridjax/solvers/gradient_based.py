@@ -361,16 +361,19 @@ def optimize_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progress=None,
     * ``"cg"``: matrix-free Newton-Krylov (Hessian-vector products by autodiff,
       nodal-block preconditioned CG, at most ``cg_steps`` steps), ``chunk``
       iterations per jitted call -- for GPUs and ``devices``;
-    * ``"auto"`` (default): on a CPU backend without ``devices`` the first
-      installed of ``sparse_newton.backends()`` (amg, cholmod, superlu), else
-      ``"cg"``.
+    * ``"auto"`` (default): on a CPU backend without ``devices`` and with at
+      least ``sparse_newton.MIN_NODES`` movable nodes the first installed of
+      ``sparse_newton.backends()`` (amg, cholmod, superlu), else ``"cg"`` (on
+      smaller meshes the jitted matrix-free iteration is as fast or faster: no
+      host round trips; measured in benchmarks/bench_newton.py).
 
     ``devices``: shard nodes and simplices over these devices (gridjax.sharding).
     """
     from . import sparse_newton
     if linear_solver == "auto":
         on_cpu = jax.default_backend() == "cpu" and (devices is None or len(devices) <= 1)
-        linear_solver = sparse_newton.backends()[0] if on_cpu else "cg"
+        large = int(np.sum(mesh.movable)) >= sparse_newton.MIN_NODES
+        linear_solver = sparse_newton.backends()[0] if on_cpu and large else "cg"
     if linear_solver != "cg":
         if linear_solver not in ("amg", "cholmod", "superlu"):
             from ..errors import GridError

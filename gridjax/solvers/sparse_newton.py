@@ -10,26 +10,29 @@ iteration then
 
 1. evaluates energy, residual, the nodal blocks (for the scale-free stopping
    rule shared by every solver) and the Hessian blocks in one jitted call;
-2. solves H p = -R on the host (:class:`Linear`) by CG on the exact sparse H,
-   to a relative tolerance (an inexact Newton step), preconditioned by
+2. solves H p = -R on the host (:class:`Linear`) by truncated CG on the exact
+   sparse H (Steihaug: a descent direction also where H is indefinite), to the
+   forcing tolerance min(1e-2, residual) (an inexact Newton step that becomes
+   exact as the run converges), preconditioned by
 
-   * ``"amg"``: one smoothed-aggregation V-cycle (pyamg) per coordinate of the
-     scalar matrix S_pq = tr(H_pq) / d (:func:`component_laplacian`) -- near
-     the optimum H is close to d copies of that Laplacian-like operator, so
-     CG needs a handful of steps whatever the size, and the set-up is linear
-     in N;
-   * ``"cholmod"`` / ``"superlu"``: a sparse Cholesky factorisation of H
-     itself (CHOLMOD through ``cholespy``; SciPy's SuperLU in symmetric mode
-     with diagonal pivots, whose pivots give the inertia) -- exact when
-     fresh, superlinear in N;
+   * ``"amg"``: one smoothed-aggregation V-cycle (pyamg), first of the scalar
+     matrix S_pq = tr(H_pq) / d on each coordinate
+     (:func:`component_laplacian`: near a mildly distorted optimum H is close
+     to d copies of that Laplacian), and once that has failed CG of the
+     coupled block matrix H with the translations as near-null space;
+   * ``"cholmod"`` / ``"superlu"``: a sparse Cholesky factorisation
+     (CHOLMOD through ``cholespy``; SciPy's SuperLU in symmetric mode with
+     diagonal pivots, whose pivots give the inertia) of H + beta diag(H), beta
+     = 0, 1e-3, 1e-2, ... the first that is positive definite (a modified
+     Newton step, Nocedal & Wright 3.4) -- exact when fresh, superlinear in N.
 
    The preconditioner is kept across iterations (H changes little in Newton's
-   region) and rebuilt at the current iterate when CG needs more than
-   ``max_steps`` steps.  Where CG meets negative curvature even then (far from
-   the optimum the barrier functionals are not convex), the direction is the
-   modified Newton step of H + beta diag(H), beta = 1e-3, 1e-2, ... the first
-   that factorises (Nocedal & Wright 3.4), and failing everything the book's
-   block-Jacobi step;
+   region) and rebuilt when CG runs out of ``max_steps``; failing everything
+   the direction is the book's block-Jacobi step.  Known limit: truncated CG
+   takes no negative-curvature step, so on a non-convex functional the
+   ``"amg"`` path (like the matrix-free Newton-Krylov) can stop at a saddle
+   point where the modified factorisations find a minimum
+   (tests/test_sparse_newton.py shows one);
 3. takes the barrier step halving with Armijo's test
    (:func:`gridjax.solvers.line_search.barrier_armijo`): never a folded iterate.
 
@@ -62,6 +65,12 @@ from .drive import check_unfolded_start
 from .driver import Chunk, run_chunks
 from .line_search import barrier_armijo
 from .result import from_outcome
+
+#: movable nodes from which ``linear_solver="auto"`` takes this path on a CPU
+#: (measured, 2 cores: at 129^2 = 16k movable nodes AMG-CG and the matrix-free
+#: Newton-Krylov take the same time on the perturbed square and AMG-CG twice as
+#: long on the horseshoe; at 257^2 AMG-CG is 3.5x / 1.3x faster)
+MIN_NODES = 30_000
 
 #: shifts beta of H + beta diag(H) tried when H is not positive definite
 SHIFTS = (0.0, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0)
@@ -256,23 +265,26 @@ def modified_factor(A, backend):
 
 
 def pcg(A, solve, b, *, rtol, max_steps):
-    """CG on A p = b preconditioned by ``solve``: (p, steps, ok), ok False on
-    negative curvature or no convergence to rtol (preconditioned norm) in
-    max_steps."""
+    """CG on A p = b preconditioned by ``solve``, truncated as in Steihaug's
+    method: (p, steps, status).  status "converged" (to rtol, preconditioned
+    norm), "max_steps" (p is the last iterate), "negative" (a direction of
+    non-positive curvature: p is the iterate before it or, on the first step,
+    the preconditioned steepest-descent direction -- a descent direction
+    either way) or "indefinite_preconditioner" (p is None)."""
     p = np.zeros_like(b)
     r = b.copy()
     z = solve(r)
-    d = z.copy()
     rz = rz0 = float(r @ z)
-    if not rz0 > 0:
-        return p, 0, False
+    if not rz0 > 0 or not np.all(np.isfinite(z)):
+        return None, 0, "indefinite_preconditioner"
+    d = z.copy()
     for k in range(max_steps):
         if rz <= rtol ** 2 * rz0:
-            return p, k, True
+            return p, k, "converged"
         Ad = A @ d
         dAd = float(d @ Ad)
         if not dAd > 0:
-            return p, k, False
+            return (p if k else d), k, "negative"
         alpha = rz / dAd
         p += alpha * d
         r -= alpha * Ad
@@ -280,91 +292,99 @@ def pcg(A, solve, b, *, rtol, max_steps):
         rz_new = float(r @ z)
         d = z + (rz_new / rz) * d
         rz = rz_new
-    return p, max_steps, bool(rz <= rtol ** 2 * rz0)
+    return p, max_steps, "converged" if rz <= rtol ** 2 * rz0 else "max_steps"
 
 
-def component_laplacian(data, pattern: Pattern):
-    """The scalar node matrix S_pq = tr(H_pq) / d (CSR, one row per movable node).
+def component_laplacian(A, d):
+    """The scalar node matrix S_pq = tr(H_pq) / d of the block-sparse H (CSR).
 
-    Near the optimum of the harmonic functionals H is close to d copies of a
-    Laplacian-like operator, one per coordinate; S is that operator, so S^{-1}
-    on each coordinate is a good preconditioner at a d-th of the unknowns.
+    Near the optimum of the harmonic functionals on a mildly distorted grid H
+    is close to d copies of that Laplacian-like operator, one per coordinate,
+    so S^{-1} on each coordinate preconditions H at a d-th of the unknowns.
     """
-    tr = np.trace(np.asarray(data), axis1=1, axis2=2) / pattern.d
-    return sp.csr_matrix((tr, pattern.indices, pattern.indptr),
-                         shape=(pattern.n_mov, pattern.n_mov))
+    A = sp.bsr_matrix(A, blocksize=(d, d))
+    tr = np.trace(A.data, axis1=1, axis2=2) / d
+    return sp.csr_matrix((tr, A.indices, A.indptr), shape=(A.shape[0] // d,) * 2)
 
 
-def amg_preconditioner(S, d):
-    """One smoothed-aggregation V-cycle of S (pyamg) on each coordinate."""
-    ml = _pyamg().smoothed_aggregation_solver(S, symmetry="hermitian")
-    M = ml.aspreconditioner(cycle="V")
+def amg_preconditioner(A, d, coupled):
+    """One smoothed-aggregation V-cycle (pyamg): of the :func:`component_laplacian`
+    on each coordinate (``coupled=False``: cheap, enough near a mildly distorted
+    optimum) or of the block-sparse H itself with the d translations as near-null
+    space (``coupled=True``: sees the coupling of the coordinates, which strongly
+    curved grids need)."""
+    pyamg = _pyamg()
+    if not coupled:
+        M = pyamg.smoothed_aggregation_solver(component_laplacian(A, d),
+                                              symmetry="hermitian").aspreconditioner()
 
-    def solve(r):
-        rr = r.reshape(-1, d)
-        return np.stack([M @ rr[:, i] for i in range(d)], axis=1).reshape(-1)
-    return solve
+        def solve(r):
+            rr = r.reshape(-1, d)
+            return np.stack([M @ rr[:, i] for i in range(d)], axis=1).reshape(-1)
+        return solve
+    n = A.shape[0] // d
+    B = np.kron(np.ones((n, 1)), np.eye(d))
+    M = pyamg.smoothed_aggregation_solver(sp.bsr_matrix(A, blocksize=(d, d)), B=B,
+                                          symmetry="hermitian").aspreconditioner()
+    return lambda r: M @ r
 
 
 class Linear:
     """The host side of Newton's direction: the sparse H of each iteration, the
     kept preconditioner, and which iterations rebuilt it.
 
-    The direction solves H p = rhs by CG preconditioned with the kept
-    preconditioner (to ``rtol``, at most ``max_steps`` steps); where that fails
-    the preconditioner is rebuilt at the current iterate and CG tried again;
-    where that fails too (negative curvature: H is not positive definite) the
-    direction is the modified Newton step of a factorisation of H + beta diag(H).
-    ``method``: "amg" (the preconditioner is an AMG V-cycle of
-    :func:`component_laplacian`), "cholmod" or "superlu" (the preconditioner is
-    the factorisation of H itself, exact when fresh).
+    The direction is truncated CG on H p = rhs (:func:`pcg`, to the forcing
+    tolerance the caller gives, at most ``max_steps`` steps), preconditioned by
+    the kept preconditioner; one that did not take CG to the tolerance (too
+    many steps, or negative curvature) is rebuilt at the next iterate.
+    ``method``: "amg" (an AMG V-cycle, :func:`amg_preconditioner`: of the
+    coordinate Laplacian first, of the coupled H once that has failed CG),
+    "cholmod" or "superlu" (the modified factorisation of H + beta diag(H),
+    :func:`modified_factor`: exact where H is positive definite and fresh).
     """
 
-    def __init__(self, pattern: Pattern, method: str, max_steps: int, rtol: float):
-        self.pattern, self.method = pattern, method
-        self.max_steps, self.rtol = max_steps, rtol
-        self.direct = (method if method != "amg"
-                       else "cholmod" if _cholespy() is not None else "superlu")
-        self.prec = None
+    def __init__(self, pattern: Pattern, method: str, max_steps: int):
+        self.pattern, self.method, self.max_steps = pattern, method, max_steps
+        self.prec, self.stale = None, True
+        self.coupled = False      # "amg": the cheap scalar V-cycle until it fails once
 
-    def _build(self, A, data):
+    def _build(self, A):
         if self.method == "amg":
-            return amg_preconditioner(component_laplacian(data, self.pattern), self.pattern.d)
+            if self.prec is not None:
+                self.coupled = True
+            try:
+                return amg_preconditioner(A, self.pattern.d, self.coupled)
+            except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+                return None
         return modified_factor(A, self.method)[0]
 
-    def direction(self, data, rhs):
+    def direction(self, data, rhs, rtol):
         """(p or None, CG steps, rebuilt) for H p = rhs, H from the BSR blocks."""
         pat = self.pattern
-        data = np.asarray(data)
-        A = sp.bsr_matrix((data, pat.indices, pat.indptr), shape=(pat.n_dof, pat.n_dof))
-        steps = 0
-        if self.prec is not None:
-            p, k, ok = pcg(A, self.prec, rhs, rtol=self.rtol, max_steps=self.max_steps)
-            steps += k
-            if ok:
-                return p, steps, False
-        self.prec = self._build(A, data)
-        if self.prec is not None:
-            p, k, ok = pcg(A, self.prec, rhs, rtol=self.rtol, max_steps=self.max_steps)
-            steps += k
-            if ok:
-                return p, steps, True
-        solve, beta = modified_factor(A, self.direct)
-        if solve is None:
-            return None, steps, True
-        if self.method != "amg":
-            self.prec = solve
-        return solve(rhs), steps + 1, True
+        A = sp.bsr_matrix((np.asarray(data), pat.indices, pat.indptr),
+                          shape=(pat.n_dof, pat.n_dof))
+        rebuilt = self.stale or self.prec is None
+        if rebuilt:
+            self.prec = self._build(A)
+        if self.prec is None:
+            self.stale = True
+            return None, 0, rebuilt
+        p, steps, status = pcg(A, self.prec, rhs, rtol=rtol, max_steps=self.max_steps)
+        # rebuild when CG ran out of steps (negative curvature is H's, not the
+        # preconditioner's: a new V-cycle of an indefinite H would not help)
+        self.stale = status in ("max_steps", "indefinite_preconditioner")
+        return p, steps, rebuilt
 
 
 def optimize_sparse_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progress=None,
-                           backend=None, max_steps=40, cg_rtol=1e-3):
+                           backend=None, max_steps=40, cg_rtol=1e-2):
     """Newton with the exact sparse Hessian (see the module docstring).
 
     ``backend``: "amg", "cholmod" or "superlu" (:class:`Linear`); default the
-    first installed of :func:`backends`.  ``max_steps``: CG steps with a kept
-    preconditioner before it is rebuilt; ``cg_rtol`` their tolerance (relative,
-    preconditioned norm: an inexact Newton step).  History: ``cg_steps`` (CG
+    first installed of :func:`backends`.  ``max_steps``: CG steps per Newton
+    step; the forcing tolerance of CG (relative, preconditioned norm: an
+    inexact Newton step) is min(``cg_rtol``, the scale-free residual), so the
+    steps become exact as the run converges.  History: ``cg_steps`` (CG
     steps per iteration; a direct modified step counts 1) and ``rebuilt`` (1
     where the preconditioner or factorisation was built anew).
     """
@@ -379,7 +399,7 @@ def optimize_sparse_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progres
     pat = hessian_pattern(np.asarray(prob.nodes), np.asarray(prob.movable), d)
     blocks = jnp.asarray(pat.blocks)
     mov = np.asarray(prob.mov_idx)
-    lin = Linear(pat, backend, max_steps, cg_rtol)
+    lin = Linear(pat, backend, max_steps)
     rebuilt = []          # per iteration: 1 where the preconditioner was built anew
 
     def step(x, carry, left):
@@ -393,7 +413,7 @@ def optimize_sparse_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progres
             rebuilt.append(0.0)
             return Chunk(x, carry, 1, True, False, np.array([row]))
         Rn = np.asarray(R)
-        p, steps, new = lin.direction(data, -Rn[mov].reshape(-1))
+        p, steps, new = lin.direction(data, -Rn[mov].reshape(-1), min(cg_rtol, row[1]))
         rebuilt.append(float(new))
         pf = np.zeros_like(Rn)
         if p is not None and np.all(np.isfinite(p)):
