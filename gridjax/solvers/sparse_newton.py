@@ -315,8 +315,13 @@ def amg_preconditioner(A, d, coupled):
     curved grids need)."""
     pyamg = _pyamg()
     if not coupled:
-        M = pyamg.smoothed_aggregation_solver(component_laplacian(A, d),
-                                              symmetry="hermitian").aspreconditioner()
+        # one forward sweep before, one backward after: a symmetric V-cycle at
+        # half the smoothing of pyamg's default symmetric sweeps (fewer CG-step
+        # seconds, measured at 257^2)
+        M = pyamg.smoothed_aggregation_solver(
+            component_laplacian(A, d), symmetry="hermitian",
+            presmoother=("gauss_seidel", {"sweep": "forward"}),
+            postsmoother=("gauss_seidel", {"sweep": "backward"})).aspreconditioner()
 
         def solve(r):
             rr = r.reshape(-1, d)
