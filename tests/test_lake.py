@@ -230,6 +230,25 @@ def test_bad_input_names_the_problem(channel_depth):
 
 # ------------------------------------------------------------ a real lake
 
+def test_real_lake_adapt_to_circulation_small():
+    """The whole loop on a real outline at a small size (Jyvasjarvi, 13 x 13,
+    10 m/s west wind at 62 deg N): unfolded grids, a steady circulation with
+    Psi = 0 on the shore, mass conserved to discretisation error (measured net
+    outflow 0.4 % of the transport scale), and the adapted grid orthogonal at
+    the shore (median angle off orthogonal measured 30.0 -> 8.2 deg).  The
+    accuracy claim against a finer reference is the slow test below."""
+    contour, depth = L.water_body("Jyvasjarvi", size=20e3)
+    opts = dict(wind=(10.0, 0.0), latitude=62.0, dt=6 * 3600.0)
+    uniform, first, adapted = L.adapt_to_circulation(contour, (13, 13), depth, **opts)
+    assert gj.is_unfolded(uniform) and gj.is_unfolded(adapted) and first.converged
+    assert np.all(first.psi[uniform.fixed] == 0.0)                        # (13.10)
+    assert first.energy[-1] == pytest.approx(first.energy[-2], rel=1e-5)
+    net, scale = L.boundary_flux(first)
+    assert abs(net) / scale < 0.01
+    assert np.median(L.shore_angles(adapted)) < 10.0 < 25.0 < np.median(L.shore_angles(uniform))
+
+
+@pytest.mark.slow
 def test_real_lake_adapted_grid_against_a_fine_reference():
     """Jyvasjarvi (a Finnish lake), 17 x 17 nodes, 10 m/s west wind at 62 deg N,
     against a 49 x 49 uniform-parameter reference.  Measured: relative L2 error of
