@@ -390,8 +390,8 @@ def optimize_sparse_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progres
     step; the forcing tolerance of CG (relative, preconditioned norm: an
     inexact Newton step) is min(``cg_rtol``, the scale-free residual), so the
     steps become exact as the run converges.  History: ``cg_steps`` (CG
-    steps per iteration; a direct modified step counts 1) and ``rebuilt`` (1
-    where the preconditioner or factorisation was built anew).
+    steps per iteration) and ``rebuilt`` (1 where the preconditioner or the
+    factorisation was built anew).
     """
     prob, spec = asm.build(mesh, functional)
     check_unfolded_start(mesh, prob)
