@@ -81,6 +81,14 @@ def _block_solve(B, r):
     return jnp.linalg.solve(B, r[..., None])[..., 0]
 
 
+def residual_numbers(x, prob, R, B):
+    """(scale-free residual max_n |B_n^{-1} R_n| / h, max |R_n|, min J, folded
+    simplices): the stopping rule and history numbers every solver reports."""
+    J = simplex_jacobians(x, prob.nodes)
+    rel = jnp.max(jnp.linalg.norm(solve_blocks(B, R), axis=1)) / prob.h
+    return rel, jnp.max(jnp.linalg.norm(R, axis=1)), jnp.min(J), jnp.sum(J <= 0)
+
+
 def solve_blocks(B, R):
     """delta_n = -B_n^{-1} R_n for all nodes; falls back to a scaled gradient
     step where a block is not positive definite (the step must descend)."""

@@ -36,7 +36,7 @@ import numpy as np
 
 from .. import assemble as asm
 from ..cells import simplex_jacobians
-from .block_jacobi import COLUMNS, _block_solve, solve_blocks
+from .block_jacobi import COLUMNS, _block_solve, residual_numbers, solve_blocks
 from .drive import check_unfolded_start
 from .driver import Chunk, run_chunks
 from .line_search import barrier_armijo  # noqa: F401  (also used by gridjax.oned)
@@ -75,10 +75,7 @@ def _energy_z(z, args):
 def _residual_row(x, prob, spec, metric):
     """[energy, scale-free residual, max |R|, min J] at x, and (R, B)."""
     E, R, B = asm.energy_residual_blocks(x, prob, spec, metric)
-    delta = solve_blocks(B, R)
-    rel = jnp.max(jnp.linalg.norm(delta, axis=1)) / prob.h
-    J = simplex_jacobians(x, prob.nodes)
-    return E, rel, jnp.max(jnp.linalg.norm(R, axis=1)), jnp.min(J), jnp.sum(J <= 0), B
+    return (E, *residual_numbers(x, prob, R, B), B)
 
 
 def _hist_row(E, rel, maxr, jmin, folded, tau, x):

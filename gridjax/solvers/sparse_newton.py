@@ -58,9 +58,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .. import assemble as asm
-from ..cells import simplex_jacobians
 from ..errors import GridError
-from .block_jacobi import COLUMNS, solve_blocks
+from .block_jacobi import COLUMNS, residual_numbers, solve_blocks
 from .drive import check_unfolded_start
 from .driver import Chunk, run_chunks
 from .line_search import barrier_armijo
@@ -127,7 +126,8 @@ def newton_system(x, prob, spec, blocks, *, n_blocks):
     """Energy, residual, history numbers and the BSR blocks of H at x.
 
     Returns (E, R (n, d), rel, max |R|, min J, folded, H blocks (n_blocks, d, d),
-    nodal blocks B (n, d, d)); rel is the scale-free residual
+    nodal blocks B (n, d, d), the frozen metric at x for the line search); rel
+    is the scale-free residual
     max_n |B_n^{-1} R_n| / h of every gridjax solver, B_n the nodal blocks (the
     diagonal blocks of H).
     """
@@ -144,17 +144,14 @@ def newton_system(x, prob, spec, blocks, *, n_blocks):
     diag = jnp.stack([Hb[:, a, a] for a in range(k)], axis=1)       # (S, k, d, d)
     B = jax.ops.segment_sum(diag.reshape(S * k, d, d), ids, n)
     B = jnp.where(mov[:, None, None], B, jnp.eye(d))
-    rel = jnp.max(jnp.linalg.norm(solve_blocks(B, R), axis=1)) / prob.h
-    J = simplex_jacobians(x, prob.nodes)
     data = jax.ops.segment_sum(Hb.reshape(S * k * k, d, d), blocks, n_blocks)
-    return (E, R, rel, jnp.max(jnp.linalg.norm(R, axis=1)), jnp.min(J), jnp.sum(J <= 0),
-            data, B)
+    return (E, R, *residual_numbers(x, prob, R, B), data, B, metric)
 
 
 @partial(jax.jit, static_argnames=("spec",))
-def newton_line_search(x, p, E, R, prob, spec):
-    """Barrier step halving with Armijo's test along p (frozen metric at x)."""
-    metric = asm.nodal_metric(x, prob, spec)
+def newton_line_search(x, p, E, R, prob, spec, metric):
+    """Barrier step halving with Armijo's test along p (``metric``: the frozen
+    metric at x, from :func:`newton_system`)."""
     slope = jnp.sum(R * p)
     t, ok = barrier_armijo(lambda t: asm.energy(x + t * p, prob, spec, metric), E, slope)
     t = jnp.where(ok, t, 0.0)
@@ -368,7 +365,7 @@ class Linear:
         pat = self.pattern
         A = sp.bsr_matrix((np.asarray(data), pat.indices, pat.indptr),
                           shape=(pat.n_dof, pat.n_dof))
-        rebuilt = self.stale or self.prec is None
+        rebuilt = self.stale          # True at the start and after a failed build
         if rebuilt:
             self.prec = self._build(A)
         if self.prec is None:
@@ -408,7 +405,7 @@ def optimize_sparse_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progres
     rebuilt = []          # per iteration: 1 where the preconditioner was built anew
 
     def step(x, carry, left):
-        E, R, rel, maxr, jmin, folded, data, B = newton_system(
+        E, R, rel, maxr, jmin, folded, data, B, metric = newton_system(
             x, prob, spec, blocks, n_blocks=pat.n_blocks)
         row = [float(E), float(rel), float(maxr), float(jmin), 0.0, float(folded), 0.0, 1.0]
         if not np.isfinite(row[0]) or not np.isfinite(row[1]):
@@ -425,7 +422,7 @@ def optimize_sparse_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progres
             pf[mov] = p.reshape(-1, d)
         if p is None or not float(np.sum(Rn * pf)) < 0:
             pf = np.asarray(solve_blocks(B, R))     # the book's block-Jacobi step
-        xn, t, ok = newton_line_search(x, jnp.asarray(pf), E, R, prob, spec)
+        xn, t, ok = newton_line_search(x, jnp.asarray(pf), E, R, prob, spec, metric)
         row[4], row[6] = float(t), float(steps)
         return Chunk(xn, carry, 1, False, not bool(ok), np.array([row]))
 
