@@ -250,20 +250,31 @@ def import_gmsh():
     return gmsh, None
 
 
-def boundary_loop(mesh) -> np.ndarray:
-    """Boundary node ids in counter-clockwise order (one loop only)."""
+def boundary_loops(mesh) -> list[np.ndarray]:
+    """The boundary node ids as closed loops in the mesh's edge direction (the
+    outer loop counter-clockwise, holes clockwise), the longest first."""
     e = boundary_edges(mesh.cells, mesh.facets)
     nxt = {int(a): int(b) for a, b in e}
     if len(nxt) != len(e):
-        raise ValueError("boundary is not a simple loop")
-    loop = [int(e[0, 0])]
-    while nxt[loop[-1]] != loop[0]:
-        loop.append(nxt[loop[-1]])
-        if len(loop) > len(e):
-            raise ValueError("boundary is not a simple loop")
-    if len(loop) != len(e):
+        raise ValueError("boundary is not a union of simple loops")
+    left, loops = set(nxt), []
+    while left:
+        loop = [min(left)]
+        while nxt[loop[-1]] != loop[0]:
+            loop.append(nxt[loop[-1]])
+            if len(loop) > len(e):
+                raise ValueError("boundary is not a union of simple loops")
+        left -= set(loop)
+        loops.append(np.array(loop))
+    return sorted(loops, key=len, reverse=True)
+
+
+def boundary_loop(mesh) -> np.ndarray:
+    """Boundary node ids in counter-clockwise order (one loop only)."""
+    loops = boundary_loops(mesh)
+    if len(loops) != 1:
         raise ValueError("boundary has more than one loop (holes are not supported)")
-    return np.array(loop)
+    return loops[0]
 
 
 class GmshModel:
@@ -274,19 +285,26 @@ class GmshModel:
         g = gmsh
         g.model.add(f"bench{id(self)}")
         pts = np.asarray(mesh.points, float)
-        loop = boundary_loop(mesh)
+        loops = boundary_loops(mesh)
+        loop = np.concatenate(loops)
         if not np.all(mesh.fixed[loop]) or mesh.fixed.sum() != loop.size:
             raise ValueError("the benchmark expects exactly the boundary nodes to be fixed")
         inner = np.flatnonzero(mesh.movable)
         etype = {3: 2, 4: 3}[mesh.cells.shape[1]]
         if kind == "plane":
-            nb = loop.size
-            for k, i in enumerate(loop):
-                g.model.geo.addPoint(pts[i, 0], pts[i, 1], 0.0, tag=k + 1)
-            for k in range(nb):
-                g.model.geo.addLine(k + 1, (k + 1) % nb + 1, tag=k + 1)
-            g.model.geo.addCurveLoop(list(range(1, nb + 1)), 1)
-            g.model.geo.addPlaneSurface([1], 1)
+            # one geometric point per boundary node, a line per boundary edge,
+            # a curve loop per boundary loop (the outer one first, then holes)
+            start = 0
+            for li, lp in enumerate(loops):
+                nb = lp.size
+                for k, i in enumerate(lp):
+                    g.model.geo.addPoint(pts[i, 0], pts[i, 1], 0.0, tag=start + k + 1)
+                for k in range(nb):
+                    g.model.geo.addLine(start + k + 1, start + (k + 1) % nb + 1,
+                                        tag=start + k + 1)
+                g.model.geo.addCurveLoop(list(range(start + 1, start + nb + 1)), li + 1)
+                start += nb
+            g.model.geo.addPlaneSurface(list(range(1, len(loops) + 1)), 1)
             g.model.geo.synchronize()
             for k, i in enumerate(loop):
                 g.model.mesh.addNodes(0, k + 1, [int(i) + 1], [pts[i, 0], pts[i, 1], 0.0])

@@ -531,3 +531,47 @@ def mfem_tmop_run(m, dim, metric, ir, lin, newton_iters, rtol, n_nodes):
     else:
         pts = arr.reshape(-1, dim)
     return t, pts, int(solver.GetNumIterations()), bool(solver.GetConverged())
+
+
+def disc_with_hole(n_triangles: int, r0: float = 0.3, seed: int = 0):
+    """A Delaunay triangle mesh of the annulus r0 <= r <= 1 with about
+    ``n_triangles`` near-equilateral triangles: rings of nodes a triangle height
+    apart, each with about 2 pi r / h nodes, alternate rings shifted by half a
+    spacing; both circles fixed.  Returns a ``gj.TriMesh`` (counter-clockwise)."""
+    import numpy as np
+    import scipy.spatial as ss
+    import gridjax as gj
+    h = np.sqrt(4 * np.pi * (1 - r0 ** 2) / (np.sqrt(3) * n_triangles))
+    n_rings = max(int(round((1 - r0) / (h * np.sqrt(3) / 2))), 2)
+    rng = np.random.default_rng(seed)
+    pts, fixed = [], []
+    for i, r in enumerate(np.linspace(r0, 1, n_rings + 1)):
+        m = max(int(round(2 * np.pi * r / h)), 6)
+        th = 2 * np.pi * (np.arange(m) + 0.5 * i + 0.1 * rng.uniform()) / m
+        pts.append(np.c_[r * np.cos(th), r * np.sin(th)])
+        fixed += [i in (0, n_rings)] * m
+    p, fixed = np.concatenate(pts), np.array(fixed)
+    tri = ss.Delaunay(p).simplices
+    c = p[tri].mean(axis=1)
+    tri = tri[np.hypot(c[:, 0], c[:, 1]) > r0]          # drop the hole's triangles
+    a = p[tri]
+    area = ((a[:, 1, 0] - a[:, 0, 0]) * (a[:, 2, 1] - a[:, 0, 1])
+            - (a[:, 1, 1] - a[:, 0, 1]) * (a[:, 2, 0] - a[:, 0, 0]))
+    tri[area < 0] = tri[area < 0][:, [0, 2, 1]]
+    return gj.TriMesh(p, tri, fixed=fixed, reorient=False)
+
+
+def vortex(mesh, angle: float, centre=(0.65, 0.0), sigma: float = 0.12):
+    """``mesh`` with every movable node rotated about ``centre`` by
+    ``angle`` exp(-d^2 / sigma^2) (d its distance to the centre): a smooth
+    swirl that folds the triangles where the rotation changes faster than they
+    are wide.  The fixed nodes stay (on the default annulus the rotation there
+    would be below 2e-3 rad); the continuous map is one-to-one, so an unfolded
+    grid with these boundary nodes exists."""
+    import numpy as np
+    c = np.asarray(centre, float)
+    d = mesh.points - c
+    a = np.where(mesh.fixed, 0.0, angle * np.exp(-np.sum(d * d, axis=1) / sigma ** 2))
+    co, si = np.cos(a), np.sin(a)
+    moved = c + np.c_[co * d[:, 0] - si * d[:, 1], si * d[:, 0] + co * d[:, 1]]
+    return mesh.with_points(np.where(mesh.fixed[:, None], mesh.points, moved))

@@ -130,3 +130,51 @@ def test_quick_run_end_to_end(tmp_path):
     assert {"time gmsh/gridjax", "min_quality gmsh/gridjax",
             "mean_quality gmsh/gridjax"} <= metrics
     assert all(np.isfinite(r["value"]) and r["value"] >= 0 for r in out["ratios"])
+
+
+def test_disc_with_hole_and_its_swirl():
+    """The untangling benchmark's input (benchmarks/bench_untangle.py): a
+    counter-clockwise annulus mesh, two boundary loops (the hole's clockwise),
+    both circles fixed; the swirl folds triangles, keeps the fixed nodes, and is
+    undone exactly by the opposite swirl."""
+    from benchmarks.common import disc_with_hole, vortex
+    m = disc_with_hole(2000)
+    assert abs(m.n_cells - 2000) < 100 and gj.count_folded(m) == 0
+    r = np.hypot(*m.points[m.fixed].T)
+    assert np.all(np.isclose(r, 0.3) | np.isclose(r, 1.0))
+    area = m.points[m.cells]
+    area = ((area[:, 1, 0] - area[:, 0, 0]) * (area[:, 2, 1] - area[:, 0, 1])
+            - (area[:, 1, 1] - area[:, 0, 1]) * (area[:, 2, 0] - area[:, 0, 0])).sum() / 2
+    assert area == pytest.approx(np.pi * (1 - 0.3 ** 2), rel=2e-3)    # polygon vs circles
+    loops = bench.boundary_loops(m)
+    assert [len(lp) for lp in loops] == [int(np.isclose(r, 1.0).sum()),
+                                         int(np.isclose(r, 0.3).sum())]
+    with pytest.raises(ValueError, match="more than one loop"):
+        bench.boundary_loop(m)
+    s = vortex(m, 9.0)
+    assert gj.count_folded(s) > 0
+    np.testing.assert_array_equal(s.points[m.fixed], m.points[m.fixed])
+    c = np.array([0.65, 0.0])
+    d0, d1 = m.points - c, s.points - c
+    np.testing.assert_allclose(np.hypot(*d1.T), np.hypot(*d0.T), rtol=1e-13)   # a rotation
+    # the opposite swirl about the same centre gives the mesh back
+    back = vortex(s, -9.0)
+    np.testing.assert_allclose(back.points, m.points, atol=1e-13)
+
+
+def test_untangle_benchmark_quick_runs(tmp_path):
+    """bench_untangle.py on a 3k-triangle swirled disc: gridjax unfolds it (its
+    own checks: no inverted triangle, boundary fixed); with Gmsh installed its
+    three methods run and the ratios are printed."""
+    from benchmarks import bench_untangle
+    path = tmp_path / "u.json"
+    out = bench_untangle.main(["--quick", "--sizes", "3000", "--json", str(path)])
+    assert out["exit_code"] == 0
+    data = json.loads(path.read_text())
+    assert data["checks"] and all(c["ok"] for c in data["checks"])
+    rec = {(r["case"], r["metric"]): r["value"] for r in data["records"]}
+    assert rec[("input", "inverted")] > 0
+    assert rec[("gridjax untangle", "inverted")] == 0
+    if bench.import_gmsh()[0] is not None:
+        assert {r["name"].split("/")[0] for r in data["ratios"]} >= {
+            "laplace2d_x10_over_untangle", "untanglemeshgeometry_over_untangle"}
