@@ -34,9 +34,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import math
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,19 +51,6 @@ GMSH_STEPS = {"Laplace2D x10": [("Laplace2D", 10)],
               "UntangleMeshGeometry": [("UntangleMeshGeometry", 1)],
               "UntangleMeshGeometry + Laplace2D x10": [("UntangleMeshGeometry", 1),
                                                        ("Laplace2D", 10)]}
-
-
-def timed(fn, repeat):
-    """(first-call seconds, best warm seconds, last result)."""
-    t0 = time.perf_counter()
-    res = fn()
-    first = time.perf_counter() - t0
-    warm = math.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        res = fn()
-        warm = min(warm, time.perf_counter() - t0)
-    return first, warm, res
 
 
 def quality(mesh, points):
@@ -116,7 +101,7 @@ def main(argv=None) -> dict:
                 "gridjax untangle + optimize": lambda: gj.untangle(mesh, solver="newton",
                                                                    tol=1e-8)}
         for name, fn in runs.items():
-            first, warm, res = timed(fn, repeat)
+            first, warm, res = bench_gmsh.run_gridjax(fn, repeat)
             st = quality(mesh, res.mesh.points)
             stages = res.history["stage"]
             its = {f"stage{k}": int((stages == k).sum()) for k in (0, 1, 2)}

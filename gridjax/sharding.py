@@ -23,6 +23,16 @@ from jax.sharding import NamedSharding, PartitionSpec
 from .assemble import Problem
 
 
+def to_host(a) -> np.ndarray:
+    """A NumPy copy of ``a``; an array sharded over the devices of several
+    processes (after ``jax.distributed.initialize()``) is gathered from all of
+    them first -- a collective: every process makes the same call."""
+    if isinstance(a, jax.Array) and not (a.is_fully_addressable or a.is_fully_replicated):
+        from jax.experimental import multihost_utils
+        return np.asarray(multihost_utils.process_allgather(a, tiled=True))
+    return np.asarray(a)
+
+
 def _pad_rows(a, total, fill_rows):
     a = np.asarray(a)
     extra = total - a.shape[0]

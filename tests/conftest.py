@@ -75,7 +75,8 @@ HEAVY_FIRST = ("test_surfaces.py", "test_differentiable_core.py", "test_boundary
                "test_moving.py",
                "test_book_formulas.py", "test_chapter12.py", "test_faults.py",
                "test_hex_solvers.py", "test_oned.py", "test_fem.py", "test_surface_fd.py",
-               "test_readme.py", "test_solvers_gradient.py", "test_cli.py", "test_mixed.py",
+               "test_readme.py", "test_distributed.py", "test_solvers_gradient.py",
+               "test_cli.py", "test_mixed.py",
                "test_fd.py", "test_boundary3d.py", "test_benchmarks.py", "test_sharding.py",
                "test_differentiable_adaptation.py", "test_implicit.py", "test_io3d.py")
 

@@ -11,6 +11,7 @@ from .. import assemble as asm
 from ..errors import FoldedMeshError, GridError, NonFiniteEnergyError, ScaleError
 from .block_jacobi import COLUMNS, run_chunk
 from .driver import Chunk, run_chunks
+from ..sharding import to_host
 from .result import OptimizeResult
 
 DEFAULT_CHUNK = 64
@@ -112,7 +113,7 @@ def iterate(x, prob, spec, *, max_iter, tol, accept="energy", mode="barrier",
             jnp.asarray(alpha, x.dtype), jnp.asarray(eps1, x.dtype), chunk=chunk,
             accept=accept, mode=mode, eps_rule=eps_rule, bspec=bspec, bdata=bdata)
         it = int(it)
-        return Chunk(x, (tau, eps), it, bool(c), bool(s), np.asarray(h)[:it])
+        return Chunk(x, (tau, eps), it, bool(c), bool(s), to_host(h)[:it])
 
     chunk_hook = None if on_chunk is None else (
         lambda x, carry, done, rows: on_chunk(x, carry[0], carry[1], done, rows))
@@ -234,14 +235,14 @@ def optimize_block_jacobi(mesh, functional, *, tol=1e-8, max_iter=50_000,
 
         def saver(x, tau, eps, done, rows, final=False, force=False):
             if final or force or done - last[0] >= every:
-                ck.save(checkpoint, points=np.asarray(x)[:n_real], tau=tau, eps=eps,
+                ck.save(checkpoint, points=to_host(x)[:n_real], tau=tau, eps=eps,
                         iteration=done, history={c: rows[:, i] for i, c in
                                                  enumerate(COLUMNS)},
                         stage=2, fingerprint_hex=fp, description=desc, done=final)
                 last[0] = done
 
     def result(x, n, hist, msg, status, conv=False):
-        return OptimizeResult(mesh.with_points(np.asarray(x)[:n_real]), conv, n, hist, msg,
+        return OptimizeResult(mesh.with_points(to_host(x)[:n_real]), conv, n, hist, msg,
                               "block_jacobi", time.perf_counter() - t0, status)
 
     def rows(hist):

@@ -23,6 +23,8 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
+from ..sharding import to_host
+
 
 class Chunk(NamedTuple):
     """What one jitted chunk returns (numpy / Python values)."""
@@ -72,7 +74,7 @@ def run_chunks(step: Callable[[Any, Any, int], Chunk], x, carry, *, max_iter: in
             bad = np.flatnonzero(~np.isfinite(h[:, cols]).all(axis=1))
             if ch.nonfinite and not bad.size:
                 bad = np.array([max(len(h) - 1, 0)])
-            x_finite = bool(np.isfinite(np.asarray(ch.x)).all())
+            x_finite = bool(np.isfinite(to_host(ch.x)).all())
             if bad.size or not x_finite:
                 b = int(bad[0]) if bad.size else max(len(h) - 1, 0)
                 h = h[:b + 1]

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..mesh import Mesh
+from ..sharding import to_host
 
 
 @dataclass
@@ -84,7 +85,7 @@ def from_outcome(mesh, out, name, t0, n_real, rename=None):
            "nonfinite": f"the energy became non-finite at iteration {out.bad_row}; the last "
                         "finite iterate is kept -- check the control function / functional "
                         "for NaN there"}[out.status]
-    res = OptimizeResult(mesh.with_points(np.asarray(out.x)[:n_real]),
+    res = OptimizeResult(mesh.with_points(to_host(out.x)[:n_real]),
                          out.status == "converged", out.done, history, msg, name,
                          time.perf_counter() - t0, out.status)
     if out.status == "nonfinite":
