@@ -303,12 +303,14 @@ def newton_iteration(x, prob, spec, tol, cg_steps=200, cg_rtol=1e-2):
     """
     mov = prob.movable[:, None]
     metric = asm.nodal_metric(x, prob, spec)
-    E, rel, maxr, jmin, folded, B = _residual_row(x, prob, spec, metric)
+    # R from the block assembly (a separate jax.grad here would be one more copy
+    # of the reverse pass for XLA to compile; the HVPs below need their own)
+    E, R, B = asm.energy_residual_blocks(x, prob, spec, metric)
+    rel, maxr, jmin, folded = residual_numbers(x, prob, R, B)
 
     def grad(y):
         return jnp.where(mov, jax.grad(asm.energy)(y, prob, spec, metric), 0.0)
 
-    R = grad(x)
     conv = rel < tol
     hvp = lambda v: jnp.where(mov, jax.jvp(grad, (x,), (v,))[1], 0.0)  # noqa: E731
     Pinv = lambda v: jnp.where(mov, _block_solve(B, v), 0.0)  # noqa: E731
