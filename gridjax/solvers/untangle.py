@@ -101,7 +101,7 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
              max_iter: int = 5000, patience: int = 300, gk_outer: int = 200,
              gk_inner: int = 40, theta: float = 1.0 / 128, optimize: bool = True,
              tol: float = 1e-8, barrier_iter: int = 10_000, method: str = "auto",
-             solver: str = "block_jacobi", progress=None) -> OptimizeResult:
+             solver: str = "auto", progress=None) -> OptimizeResult:
     """Unfold ``mesh`` and (``optimize=True``) finish with the barrier solver.
 
     The history holds every iteration of every stage, with ``folded`` (active
@@ -109,7 +109,13 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
     ``converged`` is True when the final grid is unfolded and (if optimised) the
     barrier stage converged.  ``method``: "auto" (book, then Garanzha-Kaporin if
     the book's rule stalls), "book" or "gk" (one stage only).  ``solver`` runs
-    the barrier stage (any name of ``gridjax.solvers.names()``).
+    the barrier stage (any name of ``gridjax.solvers.names()``); "auto":
+    "newton", but "block_jacobi" where the functional has a frozen metric (a
+    control function with the book's frozen metric, a surface) (measured: untangling the 65^2 swan3 TFI grid, the barrier stage to
+    tol 1e-8 takes 26 Newton iterations, 1.3 s for the whole call, where
+    block-Jacobi stops at 10 000 iterations unconverged, 9.3 s; with a frozen
+    control metric Newton's model misses the metric's change and can stall
+    where block-Jacobi converges).
     """
     from .. import functionals as F
     from .api import run_optimize as _optimize
@@ -186,6 +192,9 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
     if not optimize:
         return OptimizeResult(out, True, n, hist, "unfolded", "untangle",
                               time.perf_counter() - t0, "unfolded")
+    if solver == "auto":      # a frozen metric (see the docstring): block-Jacobi
+        frozen = (spec.has_control and not spec.consistent) or prob.surface is not None
+        solver = "block_jacobi" if frozen else "newton"
     try:
         res = _optimize(out, functional, solver=solver, tol=tol, max_iter=barrier_iter,
                         progress=progress)
