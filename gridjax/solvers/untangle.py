@@ -111,11 +111,12 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
     the book's rule stalls), "book" or "gk" (one stage only).  ``solver`` runs
     the barrier stage (any name of ``gridjax.solvers.names()``); "auto":
     "newton", but "block_jacobi" where the functional has a frozen metric (a
-    control function with the book's frozen metric, a surface) (measured: untangling the 65^2 swan3 TFI grid, the barrier stage to
-    tol 1e-8 takes 26 Newton iterations, 1.3 s for the whole call, where
+    control function with the book's frozen metric, a surface).  Measured:
+    untangling the 65^2 swan3 TFI grid, the barrier stage to tol 1e-8 takes
+    26 Newton iterations, 1.3 s for the whole call, where
     block-Jacobi stops at 10 000 iterations unconverged, 9.3 s; with a frozen
     control metric Newton's model misses the metric's change and can stall
-    where block-Jacobi converges).
+    where block-Jacobi converges.
     """
     from .. import functionals as F
     from .api import run_optimize as _optimize
