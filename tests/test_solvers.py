@@ -260,3 +260,23 @@ def test_untangle_refuses_a_self_crossing_fixed_boundary_at_once():
     assert len(gj.cells.boundary_crossings(m)) == 0
     with pytest.raises(gj.errors.BoundaryError, match=r"boundary edge \d+-\d+ crosses edge"):
         gj.untangle(bad, progress=lambda info: pytest.fail("it iterated"))
+
+
+def test_untangle_barrier_stage_solver_auto():
+    """untangle(solver="auto"): Newton for the barrier stage of a functional
+    without a frozen metric (the same optimum as block-Jacobi's, in far fewer
+    iterations), block-Jacobi for the frozen control metric."""
+    import jax.numpy as jnp
+    m = gj.domains.structured("swan3", shape=(13, 13))
+    auto = gj.untangle(m)
+    bj = gj.untangle(m, solver="block_jacobi")
+    assert auto.converged and bj.converged and gj.is_unfolded(auto.mesh)
+    n_auto = int((auto.history["stage"] == 2).sum())
+    n_bj = int((bj.history["stage"] == 2).sum())
+    assert "cg_steps" in auto.history and "cg_steps" not in bj.history
+    assert n_auto < n_bj / 5
+    assert auto.energy == pytest.approx(bj.energy, rel=1e-9)
+    np.testing.assert_allclose(auto.mesh.points, bj.mesh.points, atol=1e-6)
+    fn = gj.functionals.adaptive(control=lambda p: jnp.sin(3 * p[:, :1]), c_a=0.5)
+    ad = gj.untangle(m, fn)
+    assert "cg_steps" not in ad.history and gj.is_unfolded(ad.mesh)
