@@ -70,3 +70,26 @@ def test_distributed_processes_reproduce_the_single_process_grid(n, tmp_path):
                                    atol=1e-12)
         # and not trivially: the grid moved from its start
         assert np.abs(ref.mesh.points - mesh.points).max() > 1e-3
+
+
+@pytest.mark.parametrize("n", [5, 9, 33])
+def test_halo_of_two_shards_is_one_grid_line(n):
+    """bench_distributed's halo count: split in two by rows, an n x n grid's
+    cut runs along one grid line, so the shards use n nodes the other one owns
+    (d + d + d^2 float64 each per assembly pass in 2D: 64 bytes)."""
+    from benchmarks.bench_distributed import halo
+    h = halo(n, 2)
+    assert h["ghost_total"] == n and min(h["ghost_nodes"]) > 0
+    assert h["bytes_per_assembly_pass"] == 64 * n
+    four = halo(n, 4)
+    assert n <= four["ghost_total"] <= 3 * 2 * n      # three cuts, two sides each
+
+
+@pytest.mark.slow     # 25 s: four processes compile and run on two cores
+def test_distributed_benchmark_quick_runs(tmp_path):
+    from benchmarks import bench_distributed
+    path = tmp_path / "d.json"
+    out = bench_distributed.main(["--quick", "--json", str(path)])
+    assert out["exit_code"] == 0
+    data = json.loads(path.read_text())
+    assert data["checks"] and all(c["ok"] for c in data["checks"])
