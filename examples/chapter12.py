@@ -221,7 +221,9 @@ def main(argv=None):
                           f"conv={r['converged']!s:5s} it={r['iterations']:<6d} "
                           + " ".join(f"{k}={r[k]:.3e}" for k in MEASURES)
                           + f"  {r['seconds']:.1f}s", flush=True)
-    write_tables(rows, args.out)
+                    # the tables so far after every run: the full study takes
+                    # over an hour, and a run stopped part-way keeps its rows
+                    write_tables(rows, args.out)
     figs = plot_figures(rows, args.out)
     print(f"wrote {args.out / 'chapter12.csv'}, {args.out / 'chapter12.md'}, "
           + ", ".join(str(p) for p in figs))

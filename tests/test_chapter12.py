@@ -191,3 +191,19 @@ def test_script_writes_tables_and_figures(tmp_path):
     # the same numbers as the cached case the other tests use
     assert rows[1]["E0"] == pytest.approx(case("analytic", 0.2, 9, "adaptive")["E0"], rel=1e-12)
     assert (tmp_path / "fig12_2.png").stat().st_size > 5000
+
+
+def test_script_writes_tables_and_figures(tmp_path):
+    """examples/chapter12.py main() at one size: the CSV and Markdown tables
+    (rewritten after every run, so a study stopped part-way keeps its rows)
+    and the figure of its series."""
+    import csv
+    rows = c12.main(["--sizes", "9", "--eps", "0.2", "--series", "analytic",
+                      "--out", str(tmp_path)])
+    with open(tmp_path / "chapter12.csv") as fh:
+        table = list(csv.DictReader(fh))
+    assert [(r["grid"], r["n"]) for r in table] == [("uniform", "9"), ("adaptive", "9")]
+    assert float(table[1]["E0"]) == pytest.approx(rows[1]["E0"], rel=1e-12)
+    assert float(table[1]["E0"]) < float(table[0]["E0"])       # adaptation helps (Fig. 12.2)
+    assert "| adaptive | 0.2 | 9 |" in (tmp_path / "chapter12.md").read_text()
+    assert (tmp_path / "fig12_2.png").stat().st_size > 0
