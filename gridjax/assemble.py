@@ -243,6 +243,13 @@ def control_at_nodes(x, prob: Problem, spec: Spec):
     return f[:, None] if f.ndim == 1 else f
 
 
+def has_frozen_metric(prob: Problem, spec: Spec) -> bool:
+    """Whether the functional has a metric frozen at the nodes during a step
+    (:func:`nodal_metric` is not None): a control with the book's frozen
+    metric (5.19), or a surface (6.2)."""
+    return prob.surface is not None or (spec.has_control and not spec.consistent)
+
+
 def nodal_metric(x, prob: Problem, spec: Spec):
     """Per-simplex frozen metric (d, d, S) (entry-major), or None without a control.
 
@@ -251,10 +258,10 @@ def nodal_metric(x, prob: Problem, spec: Spec):
     On a surface: a :class:`~gridjax.surfaces.metric.SurfaceMetric` of the
     frozen parts (the nodal surface metric, the frozen control part).
     """
+    if not has_frozen_metric(prob, spec):
+        return None
     if prob.surface is not None:
         return _surface_nodal_metric(x, prob, spec)
-    if not spec.has_control or spec.consistent:
-        return None
     f = control_at_nodes(x, prob, spec)
     g = control_metric(x, f, prob.c, prob.deriv_nodes, prob.deriv_owners,
                        x.shape[0], scale=spec.scale)                 # (n, d, d)

@@ -9,9 +9,9 @@ import numpy as np
 
 from .. import assemble as asm
 from ..errors import FoldedMeshError, GridError, NonFiniteEnergyError, ScaleError
+from ..sharding import to_host
 from .block_jacobi import COLUMNS, run_chunk
 from .driver import Chunk, run_chunks
-from ..sharding import to_host
 from .result import OptimizeResult
 
 DEFAULT_CHUNK = 64

@@ -73,9 +73,9 @@ def _energy_z(z, args):
 
 
 def _residual_row(x, prob, spec, metric):
-    """[energy, scale-free residual, max |R|, min J] at x, and (R, B)."""
+    """(energy, R, scale-free residual, max |R|, min J, folded, B) at x."""
     E, R, B = asm.energy_residual_blocks(x, prob, spec, metric)
-    return (E, *residual_numbers(x, prob, R, B), B)
+    return (E, R, *residual_numbers(x, prob, R, B), B)
 
 
 def _hist_row(E, rel, maxr, jmin, folded, tau, x):
@@ -106,7 +106,7 @@ def _optx_solver(name, atol):
 def _optx_chunk(x, prob, spec, n_iter, tol, *, solver_name, chunk):
     """Up to ``chunk`` steps of an optimistix minimiser from x (fresh scaling)."""
     metric = asm.nodal_metric(x, prob, spec)
-    E0, rel0, maxr0, jmin0, f0, B = _residual_row(x, prob, spec, metric)
+    E0, _, rel0, maxr0, jmin0, f0, B = _residual_row(x, prob, spec, metric)
     x0, mov, L, Linv_T = _scaled_tree(x, prob, B)
     args = (x0, mov, Linv_T, prob, spec, metric)
     solver = _optx_solver(solver_name, atol=1e-14)
@@ -214,7 +214,7 @@ def _import_jaxopt():
 def _jaxopt_chunk(x, prob, spec, n_iter, tol, *, chunk):
     jaxopt = _import_jaxopt()
     metric = asm.nodal_metric(x, prob, spec)
-    E0, rel0, maxr0, jmin0, f0, B = _residual_row(x, prob, spec, metric)
+    E0, _, rel0, maxr0, jmin0, f0, B = _residual_row(x, prob, spec, metric)
     x0, mov, L, Linv_T = _scaled_tree(x, prob, B)
     args = (x0, mov, Linv_T, prob, spec, metric)
     fun = lambda z: _energy_z(z, args)  # noqa: E731
@@ -305,8 +305,7 @@ def newton_iteration(x, prob, spec, tol, cg_steps=200, cg_rtol=1e-2):
     metric = asm.nodal_metric(x, prob, spec)
     # R from the block assembly (a separate jax.grad here would be one more copy
     # of the reverse pass for XLA to compile; the HVPs below need their own)
-    E, R, B = asm.energy_residual_blocks(x, prob, spec, metric)
-    rel, maxr, jmin, folded = residual_numbers(x, prob, R, B)
+    E, R, rel, maxr, jmin, folded, B = _residual_row(x, prob, spec, metric)
 
     def grad(y):
         return jnp.where(mov, jax.grad(asm.energy)(y, prob, spec, metric), 0.0)

@@ -194,8 +194,7 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
         return OptimizeResult(out, True, n, hist, "unfolded", "untangle",
                               time.perf_counter() - t0, "unfolded")
     if solver == "auto":      # a frozen metric (see the docstring): block-Jacobi
-        frozen = (spec.has_control and not spec.consistent) or prob.surface is not None
-        solver = "block_jacobi" if frozen else "newton"
+        solver = "block_jacobi" if asm.has_frozen_metric(prob, spec) else "newton"
     try:
         res = _optimize(out, functional, solver=solver, tol=tol, max_iter=barrier_iter,
                         progress=progress)
