@@ -22,6 +22,7 @@ tables as CSV and Markdown and the log-log plots of Figs. 12.2-12.5 as PNG.
     python examples/chapter12.py                 # the full study (tens of minutes)
     python examples/chapter12.py --quick         # 9^2 and 17^2 only
     python examples/chapter12.py --sizes 9 17 33 --eps 0.2 0.01 --out results/
+    python examples/chapter12.py --merge a/ b/ --out docs/chapter12/   # tables of runs split by --series
 
 Every adaptive run is the barrier block-Jacobi iteration of gridjax (each
 iterate unfolded); "converged" means the scale-free residual fell below
@@ -160,6 +161,23 @@ def write_tables(rows, out: Path):
     (out / "chapter12.md").write_text("\n".join(lines))
 
 
+_CSV_TYPES = {"eps": float, "n": int, "h": float, "c_a": float, "iterations": int,
+              "seconds": float, **{k: float for k in MEASURES},
+              "converged": lambda v: v == "True"}
+
+
+def read_tables(dirs):
+    """The rows of the ``chapter12.csv`` of each directory, typed as run_case
+    returns them (without the points): the study split over processes, e.g. one
+    ``--series`` each, is put back together by ``--merge``."""
+    rows = []
+    for d in dirs:
+        with open(Path(d) / "chapter12.csv", newline="") as fh:
+            for r in csv.DictReader(fh):
+                rows.append({k: _CSV_TYPES.get(k, str)(v) for k, v in r.items()})
+    return rows
+
+
 def plot_figures(rows, out: Path):
     import matplotlib
     matplotlib.use("Agg")
@@ -206,7 +224,18 @@ def main(argv=None):
                     help="adaptive metric of the analytic and gradient series")
     ap.add_argument("--max-iter", type=int, default=None,
                     help="block-Jacobi iterations per adaptive run (default 40 n^2)")
+    ap.add_argument("--merge", type=Path, nargs="+", metavar="DIR",
+                    help="run nothing: write the tables and figures of the "
+                         "chapter12.csv files in these directories to --out")
     args = ap.parse_args(argv)
+    if args.merge:
+        args.out.mkdir(parents=True, exist_ok=True)
+        rows = read_tables(args.merge)
+        write_tables(rows, args.out)
+        figs = plot_figures(rows, args.out)
+        print(f"merged {len(rows)} rows into {args.out}: "
+              + ", ".join(str(p) for p in figs))
+        return rows
     sizes = args.sizes or (QUICK_SIZES if args.quick else SIZES)
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []

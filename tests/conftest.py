@@ -84,3 +84,29 @@ HEAVY_FIRST = ("test_surfaces.py", "test_differentiable_core.py", "test_boundary
 def pytest_collection_modifyitems(session, config, items):
     rank = {name: k for k, name in enumerate(HEAVY_FIRST)}
     items.sort(key=lambda it: rank.get(it.path.name, len(rank)))
+
+
+
+if os.environ.get("GRIDJAX_COMPILE_REPORT"):
+    # GRIDJAX_COMPILE_REPORT=FILE: one line per test, (node id, wall seconds,
+    # {jax.monitoring event: seconds}) -- tracing, lowering, XLA compile, and the
+    # compile time the persistent cache saved -- appended to FILE.<pid>, so that
+    # the tests that cost a cold CI run the most can be found (most of the
+    # default run is compilation).
+    import collections
+    import time
+
+    import jax.monitoring
+
+    _EVENT_SECONDS = collections.Counter()
+    jax.monitoring.register_event_duration_secs_listener(
+        lambda event, duration, **kw: _EVENT_SECONDS.update({event: duration}))
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item, nextitem):
+        before, t0 = dict(_EVENT_SECONDS), time.perf_counter()
+        yield
+        spent = {k: v - before.get(k, 0.0) for k, v in _EVENT_SECONDS.items()
+                 if v - before.get(k, 0.0) > 1e-3}
+        with open(f"{os.environ['GRIDJAX_COMPILE_REPORT']}.{os.getpid()}", "a") as fh:
+            fh.write(repr((item.nodeid, time.perf_counter() - t0, spent)) + "\n")

@@ -182,18 +182,6 @@ def test_fem_loops_all_eps_17():
 
 
 def test_script_writes_tables_and_figures(tmp_path):
-    rows = c12.main(["--out", str(tmp_path), "--sizes", "9", "--eps", "0.2",
-                     "--series", "analytic"])
-    assert len(rows) == 2
-    text = (tmp_path / "chapter12.csv").read_text().splitlines()
-    assert text[0].startswith("series,grid,metric,eps,n") and len(text) == 3
-    assert "| adaptive | 0.2 | 9 |" in (tmp_path / "chapter12.md").read_text()
-    # the same numbers as the cached case the other tests use
-    assert rows[1]["E0"] == pytest.approx(case("analytic", 0.2, 9, "adaptive")["E0"], rel=1e-12)
-    assert (tmp_path / "fig12_2.png").stat().st_size > 5000
-
-
-def test_script_writes_tables_and_figures(tmp_path):
     """examples/chapter12.py main() at one size: the CSV and Markdown tables
     (rewritten after every run, so a study stopped part-way keeps its rows)
     and the figure of its series."""
@@ -207,3 +195,10 @@ def test_script_writes_tables_and_figures(tmp_path):
     assert float(table[1]["E0"]) < float(table[0]["E0"])       # adaptation helps (Fig. 12.2)
     assert "| adaptive | 0.2 | 9 |" in (tmp_path / "chapter12.md").read_text()
     assert (tmp_path / "fig12_2.png").stat().st_size > 0
+    # a study split over processes is put back together: --merge reads the
+    # CSV back and writes the same table and the figures
+    merged = c12.main(["--merge", str(tmp_path), "--out", str(tmp_path / "m")])
+    assert merged[1]["E0"] == rows[1]["E0"] and merged[1]["converged"] is rows[1]["converged"]
+    assert (tmp_path / "m" / "chapter12.csv").read_text() == \
+        (tmp_path / "chapter12.csv").read_text()
+    assert (tmp_path / "m" / "fig12_2.png").stat().st_size > 0
