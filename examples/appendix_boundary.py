@@ -34,6 +34,15 @@ LABEL = {"fixed": "fixed position", "project": "unconstrained", "oned": "1-D",
          "constrained": "constrained", "parametric": "parametric"}
 
 
+#: the fragments drawn, as in the book's figures: ((x0, x1), (y0, y1))
+A1_BOX = ((0.0, 0.3), (0.35, 0.65))    # where the discontinuity meets the left side
+A2_BOX = ((0.4, 0.8), (0.8, 1.0))      # where the oblique front meets the top
+
+
+def _box(b):
+    return f"[{b[0][0]:g}, {b[0][1]:g}] x [{b[1][0]:g}, {b[1][1]:g}]"
+
+
 def f_a1(x, y):
     return np.where(y < 0.5, 1.0, 0.0)
 
@@ -96,13 +105,14 @@ def main(argv=None):
         for k, meth in enumerate(METHODS):
             res = run(n, f_a1, c_a, 0.15, meth, it_a1)
             s = spread(res.mesh, rows)
-            nf = draw(axs[r, k], res.mesh, ((0, 0.3), (0.35, 0.65)),
+            nf = draw(axs[r, k], res.mesh, A1_BOX,
                       f"A.1 {LABEL[meth]}, c_a = {c_a}\n{res.iterations} it., "
                       f"spread {s:.1e}, {gj.count_folded(res.mesh)} folded")
             summary[("A.1", c_a, meth)] = dict(iterations=res.iterations, folded=nf,
                                                spread=s, status=res.status)
-    fig.suptitle(f"Fig. A.1 ({n} x {n}, tau = 0.15; spread: y range of the lines near "
-                 "y = 0.5)", fontsize=8)
+    fig.suptitle(f"Fig. A.1: {n} x {n} grid of the unit square, fragment "
+                 f"{_box(A1_BOX)} shown; control f = 1 for y < 0.5, else 0 (unscaled), "
+                 "tau = 0.15; spread: y range of the 5 lines nearest y = 0.5", fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "fig_a1.png", dpi=120)
     plt.close(fig)
@@ -110,11 +120,13 @@ def main(argv=None):
     fig, axs = plt.subplots(1, len(METHODS), figsize=(2.2 * len(METHODS), 2.0))
     for k, meth in enumerate(METHODS):
         res = run(n, f_a2, 0.3, 0.1, meth, it_a2)
-        nf = draw(axs[k], res.mesh, ((0.4, 0.8), (0.8, 1.0)),
+        nf = draw(axs[k], res.mesh, A2_BOX,
                   f"A.2 {LABEL[meth]}\n{res.iterations} it. ({res.status}), {nf_str(res)}")
         summary[("A.2", 0.3, meth)] = dict(iterations=res.iterations, folded=nf,
                                            spread=float("nan"), status=res.status)
-    fig.suptitle(f"Fig. A.2 ({n} x {n}, c_a = 0.3, tau = 0.1)", fontsize=8)
+    fig.suptitle(f"Fig. A.2: {n} x {n} grid of the unit square, fragment {_box(A2_BOX)} "
+                 "shown; control f = 1 for y > 5x - 2, else 0 (unscaled), c_a = 0.3, "
+                 "tau = 0.1", fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "fig_a2.png", dpi=120)
     plt.close(fig)

@@ -158,7 +158,26 @@ def write_tables(rows, out: Path):
                          f"{r['iterations']} | " + " | ".join(f"{r[k]:.3e}" for k in MEASURES)
                          + " |")
         lines.append("")
+        lines += _order_table(rows, series)
     (out / "chapter12.md").write_text("\n".join(lines))
+
+
+def _order_table(rows, series):
+    """Markdown lines: the observed orders of the measures its figure plots."""
+    fig = next((f for f, (s, _) in FIGURES.items() if s == series), None)
+    if fig is None:
+        return []
+    out = [f"Observed orders log2(E(h) / E(h/2)) of {fig.replace('fig', 'Fig. ').replace('_', '.')}:",
+           "", "| measure | grid | eps | orders (coarse to fine) |", "| --- | --- | --- | --- |"]
+    n_rows = 0
+    for measure, grid in FIGURES[fig][1]:
+        for eps in EPS:
+            p = orders(rows, series, grid, measure, eps)
+            if p.size:
+                n_rows += 1
+                out.append(f"| {measure} | {grid} | {eps:g} | "
+                           + ", ".join(f"{v:.2f}" for v in p) + " |")
+    return out + [""] if n_rows else []
 
 
 _CSV_TYPES = {"eps": float, "n": int, "h": float, "c_a": float, "iterations": int,
@@ -169,13 +188,15 @@ _CSV_TYPES = {"eps": float, "n": int, "h": float, "c_a": float, "iterations": in
 def read_tables(dirs):
     """The rows of the ``chapter12.csv`` of each directory, typed as run_case
     returns them (without the points): the study split over processes, e.g. one
-    ``--series`` each, is put back together by ``--merge``."""
-    rows = []
+    ``--series`` each, is put back together by ``--merge``.  A case that is in
+    several directories (a study resumed) is taken from the last one."""
+    rows = {}
     for d in dirs:
         with open(Path(d) / "chapter12.csv", newline="") as fh:
             for r in csv.DictReader(fh):
-                rows.append({k: _CSV_TYPES.get(k, str)(v) for k, v in r.items()})
-    return rows
+                r = {k: _CSV_TYPES.get(k, str)(v) for k, v in r.items()}
+                rows[(r["series"], r["grid"], r["metric"], r["eps"], r["n"])] = r
+    return list(rows.values())
 
 
 def plot_figures(rows, out: Path):

@@ -196,8 +196,10 @@ def test_script_writes_tables_and_figures(tmp_path):
     assert "| adaptive | 0.2 | 9 |" in (tmp_path / "chapter12.md").read_text()
     assert (tmp_path / "fig12_2.png").stat().st_size > 0
     # a study split over processes is put back together: --merge reads the
-    # CSV back and writes the same table and the figures
-    merged = c12.main(["--merge", str(tmp_path), "--out", str(tmp_path / "m")])
+    # CSV back and writes the same table and the figures (a case found twice,
+    # as in a resumed study, is kept once)
+    merged = c12.main(["--merge", str(tmp_path), str(tmp_path), "--out", str(tmp_path / "m")])
+    assert len(merged) == 2
     assert merged[1]["E0"] == rows[1]["E0"] and merged[1]["converged"] is rows[1]["converged"]
     assert (tmp_path / "m" / "chapter12.csv").read_text() == \
         (tmp_path / "chapter12.csv").read_text()
