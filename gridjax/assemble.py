@@ -99,23 +99,23 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
         _check_targets(C[act], simp, np.flatnonzero(act))
         cinv_act = np.linalg.inv(C[act])
         cinv = None if np.allclose(cinv_act, np.eye(C.shape[-1]), rtol=0, atol=0) \
-            else jnp.asarray(cinv_act)
+            else device_array(cinv_act)
     else:
         cinv = jnp.linalg.inv(jnp.asarray(C)[act])
     h = mean_cell_size(mesh.points, simp, act)
     prob = Problem(
-        nodes=jnp.asarray(simp.nodes[act], dtype=jnp.int32),
-        weight=jnp.asarray(simp.weight[act]),
+        nodes=_int32(simp.nodes[act]),
+        weight=device_array(simp.weight[act]),
         cinv=cinv,
-        metric_nodes=jnp.asarray(owners[act], dtype=jnp.int32),
-        deriv_nodes=jnp.asarray(simp.nodes, dtype=jnp.int32),
-        deriv_owners=jnp.asarray(downers, dtype=jnp.int32),
-        movable=jnp.asarray(mesh.movable),
-        fvals=jnp.asarray(fv),
+        metric_nodes=_int32(owners[act]),
+        deriv_nodes=_int32(simp.nodes),
+        deriv_owners=_int32(downers),
+        movable=device_array(mesh.movable),
+        fvals=device_array(fv),
         c=c,
         h=h,
-        mov_idx=jnp.asarray(np.flatnonzero(mesh.movable), dtype=jnp.int32),
-        active_idx=jnp.asarray(np.flatnonzero(act), dtype=jnp.int32),
+        mov_idx=_int32(np.flatnonzero(mesh.movable)),
+        active_idx=_int32(np.flatnonzero(act)),
         cparams=functional.control_params,
         dparams=functional.params,
     )
@@ -135,6 +135,20 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
     if surface is not None:
         prob = prob._replace(surface=surface)
     return prob, spec
+
+
+def device_array(a, dtype=None):
+    """``jnp.asarray`` for host data without a compile: JAX lifts a NumPy array
+    (``lax.stage``) or converts its dtype with a small program compiled for
+    every new shape -- a few tenths of a second per new mesh size, op by op.
+    ``jax.device_put`` copies it instead.  Tracers and JAX arrays pass through."""
+    if isinstance(a, (np.ndarray, np.generic, bool, int, float)):
+        return jax.device_put(np.asarray(a, dtype=dtype))
+    return jnp.asarray(a, dtype=dtype)
+
+
+def _int32(a):
+    return device_array(a, np.int32)
 
 
 def check_c_a(c_a, q=None):

@@ -181,9 +181,20 @@ def simplex_jacobians(x, nodes):
     return small.det(e)
 
 
+def host_jacobians(x, nodes) -> np.ndarray:
+    """:func:`simplex_jacobians` in NumPy, for checks on concrete points: the
+    same arithmetic without JAX's op-by-op dispatch, which compiles a small
+    program for every operation and every new mesh size (~0.3-0.7 s per shape)."""
+    x = np.asarray(x, dtype=np.float64)
+    nodes = np.asarray(nodes)
+    d = x.shape[1]
+    e = [[x[nodes[:, c + 1], i] - x[nodes[:, 0], i] for c in range(d)] for i in range(d)]
+    return np.asarray(small.det(e), dtype=np.float64).reshape(nodes.shape[0])
+
+
 def _jacobians_np(mesh: Mesh):
     s = simplices(mesh)
-    return s, np.asarray(simplex_jacobians(jnp.asarray(mesh.points), s.nodes))
+    return s, host_jacobians(mesh.points, s.nodes)
 
 
 def corner_jacobians(mesh: Mesh) -> np.ndarray:

@@ -10,6 +10,10 @@ from gridjax.errors import GridError, NonFiniteError, ShapeError
 
 DELTA = 0.01
 
+#: dI/dx as one compiled program per (spec, shape); op by op, jax.grad of the
+#: energy would compile a few hundred small programs
+energy_grad = jax.jit(jax.grad(asm.energy), static_argnums=2)
+
 
 def front(x):
     """A steep layer across x = 0.5 (jump 1)."""
@@ -59,7 +63,7 @@ def test_consistent_residual_and_blocks_are_autodiff_of_full_energy(square13):
     fd = (float(energy(x + e)) - float(energy(x - e))) / (2 * h)
     assert fd == pytest.approx(g[n, 0], rel=1e-6)
     # the frozen metric's gradient ignores d gbar / dx: a different vector
-    gf = np.asarray(jax.grad(asm.energy)(x, *asm.build(mesh, gj.functionals.adaptive(
+    gf = np.asarray(energy_grad(x, *asm.build(mesh, gj.functionals.adaptive(
         circle, c_a=0.4)), None))
     assert np.abs(gf[mov] - g[mov]).max() > 1e-3 * np.abs(g[mov]).max()
 
@@ -68,8 +72,8 @@ def test_consistent_adapt_is_a_stationary_point_and_descends(square13):
     res = gj.adapt(square13, circle, c_a=0.3, metric="consistent", tol=1e-9)
     assert res.converged and gj.is_unfolded(res.mesh)
     prob, spec = asm.build(square13, gj.functionals.adaptive(circle, 0.3, metric="consistent"))
-    g = np.asarray(jax.grad(asm.energy)(jnp.asarray(res.mesh.points), prob, spec, None))
-    g0 = np.asarray(jax.grad(asm.energy)(jnp.asarray(square13.points), prob, spec, None))
+    g = np.asarray(energy_grad(jnp.asarray(res.mesh.points), prob, spec, None))
+    g0 = np.asarray(energy_grad(jnp.asarray(square13.points), prob, spec, None))
     mov = square13.movable
     assert np.abs(g[mov]).max() < 1e-6 * np.abs(g0[mov]).max()
     assert np.all(np.diff(res.history["energy"]) <= 1e-12 * np.abs(res.history["energy"][0]))

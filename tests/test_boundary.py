@@ -41,16 +41,19 @@ def test_spline_periodic_and_clamped():
     s = bd.Spline(pts, "periodic")
     K, arr = s.kernel(), s.arrays()
     import jax.numpy as jnp
-    # interpolates the table at its chord-length knots, wraps periodically
-    np.testing.assert_allclose(np.asarray(K.point(arr, arr["knots"][:-1])), pts, atol=1e-14)
+    # every parameter below in one evaluation (one set of eager compiles): the
+    # knots, 0.3 + L and 0.3, the midpoints between knots
     L = float(arr["t_hi"])
-    np.testing.assert_allclose(np.asarray(K.point(arr, jnp.asarray([0.3 + L]))),
-                               np.asarray(K.point(arr, jnp.asarray([0.3]))), atol=1e-14)
+    knots = np.asarray(arr["knots"])
+    tm = 0.5 * (knots[1:] + knots[:-1])
+    P = np.asarray(K.point(arr, jnp.asarray(np.r_[knots[:-1], 0.3 + L, 0.3, tm])))
+    # interpolates the table at its chord-length knots, wraps periodically
+    np.testing.assert_allclose(P[:64], pts, atol=1e-14)
+    np.testing.assert_allclose(P[64], P[65], atol=1e-14)
     # accuracy between knots: measured 2.4e-7 off the unit circle with 64 points
     # (chord-length cubic spline, O(h^4))
-    tm = 0.5 * (arr["knots"][1:] + arr["knots"][:-1])
-    r = np.hypot(*np.asarray(K.point(arr, tm)).T)
-    assert np.abs(r - 1).max() < 3e-7
+    r = np.hypot(*P[66:].T)
+    assert r.size == 64 and np.abs(r - 1).max() < 3e-7
     c = bd.Spline(pts[:9], "clamped", d0=(0.0, 1.0), d1=(-np.sin(th[8]), np.cos(th[8])))
     Kc, ac = c.kernel(), c.arrays()
     import jax

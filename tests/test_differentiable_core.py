@@ -91,9 +91,14 @@ def test_functional_is_a_pytree_of_its_numbers():
 ADAPTIVE = gj.functionals.adaptive(front, c_a=0.3)
 
 
-# block-Jacobi's forward path under jax.grad is also run by the gj.adapt tests below
-@pytest.mark.parametrize("solver", [pytest.param("block_jacobi", marks=pytest.mark.slow),
-                                    "newton"])
+# block-Jacobi by default: its forward program for ADAPTIVE on SQUARE is the one
+# test_unconverged_forward_gives_nan_gradient_and_warns and the "c_a" case of
+# test_new_parameter_values_do_not_recompile compile anyway, so only the adjoint
+# is new here; Newton (~10 s more to compile cold) is slow -- Newton's forward
+# under jax.grad stays in the default run in test_surfaces
+# (test_grad_wrt_bump_height_matches_finite_differences)
+@pytest.mark.parametrize("solver", ["block_jacobi",
+                                    pytest.param("newton", marks=pytest.mark.slow)])
 def test_grad_optimize_wrt_boundary_matches_fd(solver):
     def loss(s):
         res = gj.optimize(SQUARE.with_points(bumped(s)), ADAPTIVE, solver=solver, tol=1e-12)

@@ -273,7 +273,7 @@ def cube5():
 
 
 def test_uniform_cube_is_a_fixed_point(cube5):
-    E, R, B = assemble.assemble(cube5, gj.functionals.harmonic())
+    E, R, B = assemble.assemble(cube5, FUNCTIONALS[0.0])
     assert np.abs(R).max() < 1e-12
     # ||cof(h I)||^2 / det(h I) = 3 h on every active tetrahedron (those with a
     # movable vertex; the rest are constant and dropped, end of 4.5), weight 1/24
@@ -283,14 +283,18 @@ def test_uniform_cube_is_a_fixed_point(cube5):
     assert (np.linalg.eigvalsh(B[cube5.movable]) > 0).all()
 
 
-@pytest.mark.parametrize("solver", ["block_jacobi", "newton"])
+# block_jacobi is slow here: its 3D program (~10 s to compile cold) is covered in
+# the default run by test_boundary3d (the fixed and sliding 5^3 runs); newton
+# stays, it is the program test_gradient_through_the_optimised_hex_grid reuses
+@pytest.mark.parametrize("solver", [pytest.param("block_jacobi", marks=pytest.mark.slow),
+                                    "newton"])
 def test_perturbed_cube_returns_to_uniform(cube5, solver):
     rng = np.random.default_rng(0)
     p = np.array(cube5.points)
     p[cube5.movable] += 0.02 * rng.standard_normal((int(cube5.movable.sum()), 3))
     start = cube5.with_points(p)
     assert gj.is_unfolded(start)
-    res = gj.optimize(start, gj.functionals.harmonic(), solver=solver, tol=1e-10,
+    res = gj.optimize(start, FUNCTIONALS[0.0], solver=solver, tol=1e-10,
                       max_iter=500)
     assert res.converged
     np.testing.assert_allclose(res.mesh.points, cube5.points, atol=1e-9)
@@ -309,7 +313,7 @@ def test_gradient_through_the_optimised_hex_grid(cube5):
 
     def loss(theta):
         mesh = cube5.with_points(jnp.asarray(cube5.points) + theta * bump)
-        res = gj.optimize(mesh, gj.functionals.harmonic(), solver="newton", tol=1e-12)
+        res = gj.optimize(mesh, FUNCTIONALS[0.0], solver="newton", tol=1e-12)
         return jnp.sum(weight * res.mesh.points[:, 2] ** 2)
 
     g = float(jax.grad(loss)(0.1))

@@ -76,18 +76,27 @@ RHO = gj.functionals.energy_density(kind="rho", control=_control, c_a=C_A, scale
                                     metric="consistent")
 
 
-def _continuous(nq=16):
+def _continuous(*nq):
     """F_rho of 10.9 for the map x(xi) of the unit cube (G = I, M = d xi) by
-    Gauss-Legendre quadrature: the integrand by jacfwd of the map and of f."""
-    t, w = np.polynomial.legendre.leggauss(nq)
-    t, w = (t + 1) / 2, w / 2
-    X = jnp.asarray(np.stack(np.meshgrid(t, t, t, indexing="ij"), -1).reshape(-1, 3))
-    W = (w[:, None, None] * w[None, :, None] * w[None, None, :]).ravel()
+    Gauss-Legendre quadrature: the integrand by jacfwd of the map and of f.
+    One value per rule of ``nq`` points a direction (default 16); the rules'
+    points go through one evaluation (one set of eager compiles)."""
+    nq = nq or (16,)
+    X, W, part = [], [], []
+    for k, n in enumerate(nq):
+        t, w = np.polynomial.legendre.leggauss(n)
+        t, w = (t + 1) / 2, w / 2
+        X.append(np.stack(np.meshgrid(t, t, t, indexing="ij"), -1).reshape(-1, 3))
+        W.append((w[:, None, None] * w[None, :, None] * w[None, None, :]).ravel())
+        part += [k] * n ** 3
+    X = jnp.asarray(np.concatenate(X))
     J = jax.vmap(jax.jacfwd(_map))(X)
     grad = jax.vmap(jax.grad(lambda q: _control(q[None])[0]))(_map(X))
     gbar = jnp.eye(3) + C_A ** 2 * grad[:, :, None] * grad[:, None, :]
     val = jax.vmap(lambda J, g: densities.energy_rho(J, g, jnp.linalg.det(J)))(J, gbar)
-    return float(jnp.sum(W * val))
+    wv = np.concatenate(W) * np.asarray(val)
+    out = [float(np.sum(wv[np.asarray(part) == k])) for k in range(len(nq))]
+    return out[0] if len(nq) == 1 else out
 
 
 def _discrete(n):
@@ -119,8 +128,8 @@ def test_rho_is_power_of_e_plus_and_one_on_target():
 
 
 def test_rho_discrete_converges_to_continuous_at_second_order():
-    exact = _continuous()
-    assert exact == pytest.approx(_continuous(24), rel=1e-11)
+    exact, finer = _continuous(16, 24)
+    assert exact == pytest.approx(finer, rel=1e-11)
     err = [abs(_discrete(n) - exact) for n in (5, 9)]
     order = np.log2(err[0] / err[1])
     assert 1.8 < order < 2.2, (err, order)      # measured 1.91 (5 -> 9), 1.98, 1.99

@@ -60,8 +60,9 @@ def test_hundred_steps_of_a_growing_free_surface_never_fold():
 def test_a_jump_the_extension_cannot_take_is_split_into_substeps():
     """A boundary jump so large that the extended start folds: the motion is
     halved until it does not, and the grid still ends unfolded on target
-    (measured: 7 sub-steps, 57 Newton iterations)."""
-    mesh = _tank(11, 6)
+    (measured: 9 sub-steps, 81 Newton iterations on the 21 x 9 tank; 7 and 57 on
+    11 x 6).  The tank of the hundred-step test: the same compiled programs."""
+    mesh = _tank()
     p = mesh.points.copy()
     top = np.isclose(p[:, 1], 0.4) & mesh.fixed
     # the middle of the surface dives to 0.05 above the bottom in one step

@@ -48,6 +48,31 @@ def test_no_recompilation_for_new_mesh_of_same_shape():
     assert run_chunk._cache_size() == size
 
 
+def test_a_new_mesh_size_compiles_only_the_solver_program():
+    """A mesh of a new size compiles the solver's program and nothing else: the
+    set-up and the checks (problem arrays, the unfolded-start test, the result's
+    J_min and folded counts) run on the host.  Op by op in JAX each of them
+    compiled a small program per new size: ~25 per call, 0.3-0.7 s on 2 cores."""
+    import jax.monitoring
+    compiles = []
+
+    def listen(event, duration, **kw):
+        if event.endswith("backend_compile_duration"):
+            compiles.append(event)
+    gj.optimize(gj.domains.structured("quarter_annulus", (6, 7)), max_iter=5)  # warm-up
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        mesh = gj.domains.structured("quarter_annulus", (7, 7))
+        size = run_chunk._cache_size()
+        res = gj.optimize(mesh, max_iter=5)
+        assert run_chunk._cache_size() == size + 1      # the new shape's program
+        assert gj.min_jacobian(res.mesh) > 0 and gj.count_folded(res.mesh) == 0
+        assert gj.quality.report(res.mesh)["measures"]["min_angle"]["min"] > 0
+        assert len(compiles) <= 1, compiles             # 0 when the disk cache has it
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+
+
 UNFOLDED_DOMAINS = ["square", "quarter_annulus", "swan", "horseshoe", "dome", "shell"]
 
 

@@ -1,4 +1,6 @@
 """Newton with the exact sparse Hessian (gridjax.solvers.sparse_newton)."""
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -20,19 +22,29 @@ def perturbed(n, amp=0.2, seed=0):
     return m.with_points(p)
 
 
+@partial(jax.jit, static_argnames=("spec",))
+def _dense_reference(x, prob, spec):
+    """jax.hessian and jax.grad of the whole energy (metric frozen at x), as one
+    compiled program per case: op by op they would compile a few hundred small
+    programs (the cold cost of this file)."""
+    metric = asm.nodal_metric(x, prob, spec)
+    energy = lambda y: asm.energy(y, prob, spec, metric)  # noqa: E731
+    return jax.hessian(energy)(x), jax.grad(energy)(x)
+
+
 def sparse_and_dense(mesh, functional):
     """(CSR Hessian of the movable coordinates, the same block of jax.hessian)."""
     prob, spec = asm.build(mesh, functional)
     x = jnp.asarray(mesh.points)
-    metric = asm.nodal_metric(x, prob, spec)
     N = x.size
-    dense = np.asarray(jax.hessian(lambda y: asm.energy(y, prob, spec, metric))(x)).reshape(N, N)
+    dense, R = _dense_reference(x, prob, spec)
+    dense = np.asarray(dense).reshape(N, N)
     pat = sn.hessian_pattern(np.asarray(prob.nodes), np.asarray(prob.movable), mesh.dim)
     out = sn.newton_system(x, prob, spec, jnp.asarray(pat.blocks), n_blocks=pat.n_blocks)
     A = sp.bsr_matrix((np.asarray(out[6]), pat.indices, pat.indptr), shape=(pat.n_dof,) * 2)
     mov = np.asarray(prob.mov_idx)
     dofs = (mov[:, None] * mesh.dim + np.arange(mesh.dim)).reshape(-1)
-    R = np.asarray(jax.grad(lambda y: asm.energy(y, prob, spec, metric))(x))
+    R = np.asarray(R)
     return A.toarray(), dense[np.ix_(dofs, dofs)], np.asarray(out[1])[mov], R[mov]
 
 

@@ -31,11 +31,11 @@ def _snap_points(K, arr, p):
 def snap(bnd: Boundary, points) -> np.ndarray:
     """Points with every segment node moved to the nearest point of its curve
     (corners included); a copy."""
-    x = jnp.asarray(points)
     out = np.array(points, dtype=np.float64)
+    x = out.copy()          # host gathers: no per-shape eager programs
     for s in bnd.segments:
         out[s.nodes] = np.asarray(_snap_points(s.curve.kernel(), s.curve.arrays(),
-                                               x[jnp.asarray(s.nodes)]))
+                                               x[np.asarray(s.nodes)]))
     return out
 
 

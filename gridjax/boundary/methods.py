@@ -375,10 +375,10 @@ def _sliding_work(mesh, functional, pts, slide, onb):
     movable at ``pts``; simplices of boundary nodes only that are not positive
     at the start dropped (they depend on no interior node, end of 4.5)."""
     from .. import assemble as asm
-    from ..cells import simplex_jacobians
+    from ..cells import host_jacobians
     work = mesh.with_points(pts).with_fixed(mesh.fixed & ~slide)
     prob, spec = asm.build(work, functional)
-    J = np.asarray(simplex_jacobians(jnp.asarray(pts), prob.nodes))
+    J = host_jacobians(pts, prob.nodes)
     allb = onb[np.asarray(prob.nodes)].all(axis=1)
     keep = None
     if (allb & (J <= 0)).any():

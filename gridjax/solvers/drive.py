@@ -66,8 +66,8 @@ def check_scale(J, d):
 def check_unfolded_start(mesh, prob):
     """Raise FoldedMeshError naming the first folded active simplex, ScaleError if
     the cells are too small or too large for float64 (:func:`check_scale`)."""
-    from ..cells import simplex_jacobians, simplices
-    J = np.asarray(simplex_jacobians(jnp.asarray(mesh.points), prob.nodes))
+    from ..cells import host_jacobians, simplices
+    J = host_jacobians(mesh.points, prob.nodes)
     bad = np.flatnonzero(J <= 0)
     if bad.size:
         simp = simplices(mesh)
@@ -99,7 +99,7 @@ def iterate(x, prob, spec, *, max_iter, tol, accept="energy", mode="barrier",
     iteration, with ``.state`` holding the grid at which it was evaluated (finite,
     and unfolded if the start was).
     """
-    x = jnp.asarray(x)
+    x = asm.device_array(x)
     tau = jnp.asarray(tau, x.dtype)
     eps = jnp.asarray(eps, x.dtype)
     args = (jnp.asarray(tol, x.dtype), jnp.asarray(tau_max, x.dtype))

@@ -383,7 +383,7 @@ def optimize_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progress=None,
     prob, spec = asm.build(mesh, functional)
     check_unfolded_start(mesh, prob)
     t0 = time.perf_counter()
-    x, n_real = jnp.asarray(mesh.points), mesh.n_nodes
+    x, n_real = asm.device_array(mesh.points), mesh.n_nodes
     if devices is not None and len(devices) > 1:
         from ..sharding import shard
         x, prob, n_real = shard(x, prob, devices)

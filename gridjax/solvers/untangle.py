@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import assemble as asm
-from ..cells import simplex_jacobians
+from ..cells import host_jacobians
 from ..errors import GridError
 from ..mesh import Mesh
 from ..errors import NonFiniteEnergyError
@@ -138,8 +138,8 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
     functional = F.harmonic() if functional is None else functional
     t0 = time.perf_counter()
     prob, spec = asm.build(mesh, functional)
-    x = jnp.asarray(mesh.points)
-    J0 = np.asarray(simplex_jacobians(x, prob.nodes))
+    x = asm.device_array(mesh.points)
+    J0 = host_jacobians(x, prob.nodes)
     check_scale(J0, mesh.dim)
     scale = float(np.mean(np.abs(J0))) if J0.size else 1.0
     eps1 = 1e-3 * scale if eps1 is None else eps1
@@ -161,7 +161,7 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
         except (Interrupted, NonFiniteEnergyError) as exc:
             return _fault(mesh, exc, parts, 1.0, 0, t0)
         parts.append(h0)
-    unfolded = float(np.min(simplex_jacobians(x, prob.nodes))) > 0 if prob.nodes.shape[0] else True
+    unfolded = float(np.min(host_jacobians(x, prob.nodes))) > 0 if prob.nodes.shape[0] else True
 
     # -- stage 1: Garanzha-Kaporin, if the book's rule stalled ----------------
     if not unfolded and method != "book":
@@ -169,7 +169,7 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
         xs = x / s
         gk_spec = dataclasses.replace(spec, density=gk_density(spec.density, theta))
         gk_prob = prob._replace(h=prob.h / s)
-        J = np.asarray(simplex_jacobians(xs, prob.nodes))
+        J = host_jacobians(xs, prob.nodes)
         eps = float(np.sqrt(1e-12 + 0.04 * min(J.min(), 0.0) ** 2))
         E_prev = float(asm.energy(xs, gk_prob, gk_spec, None, "chi", eps)) \
             if not spec.has_control else None
@@ -182,7 +182,7 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
         # unscaling moves every coordinate by up to an ulp: the fixed nodes come
         # back bit-identical, so meshes joined along a boundary still match
         x = jnp.where(jnp.asarray(mesh.fixed)[:, None], jnp.asarray(mesh.points), xs * s)
-        unfolded = float(np.min(simplex_jacobians(x, prob.nodes))) > 0
+        unfolded = float(np.min(host_jacobians(x, prob.nodes))) > 0
 
     hist = concat_history(parts)
     out = mesh.with_points(np.asarray(x))
@@ -233,7 +233,7 @@ def _gk_stage(xs, prob, spec, nodes, eps, E_prev, outer, inner, progress):
         it = int(it)
         rows = np.array(h)[:it]
         rows[:, eps_col] = eps
-        J = np.asarray(simplex_jacobians(x1, nodes))
+        J = host_jacobians(x1, nodes)
         if J.min() > 0:
             return Chunk(x1, carry, it, True, False, rows)
         metric = asm.nodal_metric(x1, prob, spec)
