@@ -91,14 +91,14 @@ def test_functional_is_a_pytree_of_its_numbers():
 ADAPTIVE = gj.functionals.adaptive(front, c_a=0.3)
 
 
-# block-Jacobi by default: its forward program for ADAPTIVE on SQUARE is the one
-# test_unconverged_forward_gives_nan_gradient_and_warns and the "c_a" case of
-# test_new_parameter_values_do_not_recompile compile anyway, so only the adjoint
-# is new here; Newton (~10 s more to compile cold) is slow -- Newton's forward
-# under jax.grad stays in the default run in test_surfaces
+# slow (21 s of a cold default run, mostly the adjoint's compile): in the default
+# run jax.grad through the frozen-metric optimum is checked against central
+# differences by the README's gradient block (d/dc_a through gj.adapt, 2D), w.r.t.
+# node positions by test_hex (test_gradient_through_the_optimised_hex_grid,
+# Newton) and w.r.t. a surface parameter by test_surfaces
 # (test_grad_wrt_bump_height_matches_finite_differences)
-@pytest.mark.parametrize("solver", ["block_jacobi",
-                                    pytest.param("newton", marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("solver", ["block_jacobi", "newton"])
 def test_grad_optimize_wrt_boundary_matches_fd(solver):
     def loss(s):
         res = gj.optimize(SQUARE.with_points(bumped(s)), ADAPTIVE, solver=solver, tol=1e-12)

@@ -212,7 +212,9 @@ def test_cli_nan_mid_run_writes_last_finite_grid_exit_4(tmp_path, capsys):
     assert np.isfinite(m.points).all() and gj.is_unfolded(m)
 
 
-@pytest.mark.parametrize("solver", ["lbfgs_optx", "lbfgs"])
+# the jaxopt backend (optional, archived upstream) is slow: the same chunked
+# driver and NaN check serve both; optimistix, the main backend, runs by default
+@pytest.mark.parametrize("solver", ["lbfgs_optx", pytest.param("lbfgs", marks=pytest.mark.slow)])
 def test_nan_under_optimistix_and_jaxopt_raises_with_last_finite_iterate(solver):
     if solver not in gj.solvers.names():
         pytest.skip(f"{solver} not installed")
