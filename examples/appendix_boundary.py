@@ -107,7 +107,7 @@ def main(argv=None):
             s = spread(res.mesh, rows)
             nf = draw(axs[r, k], res.mesh, A1_BOX,
                       f"A.1 {LABEL[meth]}, c_a = {c_a}\n{res.iterations} it., "
-                      f"spread {s:.1e}, {gj.count_folded(res.mesh)} folded")
+                      f"spread {s:.1e}, {nf_str(res)}")
             summary[("A.1", c_a, meth)] = dict(iterations=res.iterations, folded=nf,
                                                spread=s, status=res.status)
     fig.suptitle(f"Fig. A.1: {n} x {n} grid of the unit square, fragment "
@@ -141,8 +141,9 @@ def main(argv=None):
 
 
 def nf_str(res):
-    k = gj.count_folded(res.mesh)
-    return f"{k} folded" if k else "unfolded"
+    """Folded cells, counted once (with their folded corner triangles)."""
+    cells, tris = len(gj.folded_cells(res.mesh)), gj.count_folded(res.mesh)
+    return f"{cells} folded cells ({tris} corner triangles)" if cells else "unfolded"
 
 
 if __name__ == "__main__":
