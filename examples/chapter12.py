@@ -203,6 +203,7 @@ def plot_figures(rows, out: Path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker  # noqa: F401  (NullFormatter)
     written = []
     for name, (series, panels) in FIGURES.items():
         sel = [r for r in rows if r["series"] == series]
@@ -220,6 +221,9 @@ def plot_figures(rows, out: Path):
                     ax.loglog(h, e, "o-", label=f"{k + 1}: eps={eps:g}")
             ax.set_title(f"{measure}, {grid} grid ({series})")
             ax.set_xlabel("h")
+            hs = sorted({r["h"] for r in sel})
+            ax.set_xticks(hs, [f"1/{round(1 / h)}" for h in hs])
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
             ax.grid(True, which="both", alpha=0.3)
             ax.legend(fontsize=7)
         for ax in axes.ravel()[len(panels):]:
