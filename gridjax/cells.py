@@ -166,14 +166,15 @@ def edge_matrices(x, nodes):
     return jnp.swapaxes(xs[:, 1:] - xs[:, :1], 1, 2)
 
 
-def simplex_jacobians(x, nodes):
+def simplex_jacobians(x, nodes, xp=jnp):
     """det A of every simplex (doubled area J_k in 2D, 6x volume in 3D).
 
     Gathers one coordinate column at a time ((S,) arrays): on XLA CPU this is
-    several times faster than gathering (S, d+1, d) blocks.
+    several times faster than gathering (S, d+1, d) blocks.  ``xp=np`` computes
+    the same arithmetic in NumPy (:func:`host_jacobians`).
     """
-    x = jnp.asarray(x)
-    nodes = jnp.asarray(nodes)
+    x = xp.asarray(x)
+    nodes = xp.asarray(nodes)
     d = x.shape[1]
     cols = [x[:, i] for i in range(d)]
     e = [[cols[i][nodes[:, c + 1]] - cols[i][nodes[:, 0]] for c in range(d)]
@@ -185,11 +186,7 @@ def host_jacobians(x, nodes) -> np.ndarray:
     """:func:`simplex_jacobians` in NumPy, for checks on concrete points: the
     same arithmetic without JAX's op-by-op dispatch, which compiles a small
     program for every operation and every new mesh size (~0.3-0.7 s per shape)."""
-    x = np.asarray(x, dtype=np.float64)
-    nodes = np.asarray(nodes)
-    d = x.shape[1]
-    e = [[x[nodes[:, c + 1], i] - x[nodes[:, 0], i] for c in range(d)] for i in range(d)]
-    return np.asarray(small.det(e), dtype=np.float64).reshape(nodes.shape[0])
+    return simplex_jacobians(np.asarray(x, dtype=np.float64), nodes, xp=np)
 
 
 def _jacobians_np(mesh: Mesh):

@@ -86,7 +86,6 @@ def pytest_collection_modifyitems(session, config, items):
     items.sort(key=lambda it: rank.get(it.path.name, len(rank)))
 
 
-
 if os.environ.get("GRIDJAX_COMPILE_REPORT"):
     # GRIDJAX_COMPILE_REPORT=FILE: one line per test, (node id, wall seconds,
     # {jax.monitoring event: seconds}) -- tracing, lowering, XLA compile, and the

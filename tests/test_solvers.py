@@ -52,7 +52,7 @@ def test_a_new_mesh_size_compiles_only_the_solver_program():
     """A mesh of a new size compiles the solver's program and nothing else: the
     set-up and the checks (problem arrays, the unfolded-start test, the result's
     J_min and folded counts) run on the host.  Op by op in JAX each of them
-    compiled a small program per new size: ~25 per call, 0.3-0.7 s on 2 cores."""
+    compiled a small program per new size: 37 per call, 0.3-0.7 s on 2 cores."""
     import jax.monitoring
     compiles = []
 

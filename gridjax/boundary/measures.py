@@ -31,8 +31,8 @@ def _snap_points(K, arr, p):
 def snap(bnd: Boundary, points) -> np.ndarray:
     """Points with every segment node moved to the nearest point of its curve
     (corners included); a copy."""
-    out = np.array(points, dtype=np.float64)
-    x = out.copy()          # host gathers: no per-shape eager programs
+    x = np.asarray(points, dtype=np.float64)   # host gathers: no per-shape eager programs
+    out = x.copy()
     for s in bnd.segments:
         out[s.nodes] = np.asarray(_snap_points(s.curve.kernel(), s.curve.arrays(),
                                                x[np.asarray(s.nodes)]))
