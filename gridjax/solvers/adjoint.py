@@ -70,32 +70,26 @@ def fixed_point_residual(x, prob, spec):
 def _transposed_solve(Gx, x, g, mov, M, symmetric):
     """lambda with (dG/dx)^T lambda = g on the rows ``mov`` (identity on the
     others, which keeps the operator non-singular), preconditioned by ``M``;
-    (lambda, relative residual)."""
+    (lambda, relative true residual).
+
+    CG when dG/dx is symmetric, else GMRES(200) (at 41^2 with a steep front
+    GMRES(60) stalls near 1e-9, measured with the frozen metric, c_a = 0.3,
+    width 0.02).  Both are :mod:`gridjax.solvers.krylov`'s: the operator -- a
+    second-derivative program of the energy -- is compiled once, not at every
+    call site of a textbook solver (13.4 s -> see that module).
+    """
+    from . import krylov
     g = jnp.where(mov, g, 0.0)
     _, vjp_x = jax.vjp(Gx, x)
     A = lambda v: jnp.where(mov, vjp_x(v)[0], v)  # noqa: E731
     n = x.size
-
-    def relres(lam):
-        gn = jnp.sqrt(jnp.sum(g * g))
-        return jnp.sqrt(jnp.sum((A(lam) - g) ** 2)) / jnp.where(gn > 0, gn, 1.0)
-
     if symmetric:
-        lam, _ = jax.scipy.sparse.linalg.cg(A, g, tol=1e-13, maxiter=10 * n, M=M)
+        lam, rel = krylov.cg(A, g, M, tol=1e-13, maxiter=10 * n)
     else:
-        # BiCGStab, then restarted GMRES(200) from its result if it stagnated:
-        # at 41^2 with a steep front GMRES(60) stalls near 1e-9, BiCGStab reaches
-        # 1e-13 (measured, frozen metric, c_a = 0.3, width 0.02)
-        lam, _ = jax.scipy.sparse.linalg.bicgstab(A, g, tol=1e-13, maxiter=20 * n, M=M)
-        lam = jnp.where(jnp.all(jnp.isfinite(lam)), lam, 0.0)
-        lam = jax.lax.cond(
-            relres(lam) > 1e-11,
-            lambda l0: jax.scipy.sparse.linalg.gmres(A, g, x0=l0, tol=1e-13, restart=200,
-                                                     maxiter=max(20, n // 100), M=M,
-                                                     solve_method="batched")[0],
-            lambda l0: l0, lam)
-    lam = jnp.where(mov, lam, 0.0)
-    return lam, relres(lam)
+        lam, rel = krylov.gmres(A, g, M, tol=1e-13, maxiter=20 * n, restart=200)
+    # the rows off ``mov`` solve lam = g = 0 exactly (G is zero there, so they
+    # do not enter the other rows): masking them does not change the residual
+    return jnp.where(mov, lam, 0.0), rel
 
 
 def _adjoint_solve(x, prob, spec, g, symmetric):
@@ -131,6 +125,15 @@ def _backward(start, functional, x, conv, g, *, symmetric):
     pbar = (pbar + jnp.where(mov, 0.0, g)) * nan
     thbar = jax.tree_util.tree_map(lambda a: a * nan, thbar)
     return pbar, thbar, ok, rel
+
+
+@jax.jit
+def _energy_of(mesh, functional):
+    """I^h of ``mesh``'s points, its metric evaluated there: one program, not op
+    by op on the tracers of ``jax.grad`` (~50 small compiles per new shape)."""
+    prob, spec = asm.build(mesh, functional)
+    x = mesh.points
+    return asm.energy(x, prob, spec, asm.nodal_metric(x, prob, spec))
 
 
 def _with(mesh, points, surface):
@@ -291,8 +294,7 @@ def optimize_differentiable(mesh, functional, solver, *, run, run_traced, tol, m
     solve.defvjp(fwd, bwd)
     x, conv, it = solve(mesh.points, (functional, surface))
     out = mesh.with_points(x)
-    prob, spec = asm.build(out, functional)
-    energy = asm.energy(x, prob, spec, asm.nodal_metric(x, prob, spec))
+    energy = _energy_of(out, functional)
     if "result" in info:
         r = info["result"]
         if not r.converged:
