@@ -90,6 +90,7 @@ LAYERS = {
     "gridjax.solvers.api": 6,
     "gridjax.solvers.block_jacobi": 6,
     "gridjax.solvers.checkpoint": 6,
+    "gridjax.solvers.krylov": 6,
     "gridjax.solvers.drive": 6,
     "gridjax.solvers.driver": 6,
     "gridjax.solvers.line_search": 6,

@@ -76,7 +76,7 @@ def _transposed_solve(Gx, x, g, mov, M, symmetric):
     GMRES(60) stalls near 1e-9, measured with the frozen metric, c_a = 0.3,
     width 0.02).  Both are :mod:`gridjax.solvers.krylov`'s: the operator -- a
     second-derivative program of the energy -- is compiled once, not at every
-    call site of a textbook solver (13.4 s -> see that module).
+    call site of a textbook solver (measured in that module's docstring).
     """
     from . import krylov
     g = jnp.where(mov, g, 0.0)
