@@ -53,6 +53,7 @@ import numpy as np
 from .. import assemble as asm
 from ..errors import GridError
 from ..mesh import is_traced  # noqa: F401  (also gj.solvers.adjoint.is_traced)
+from . import krylov
 from .block_jacobi import _block_solve
 from .result import OptimizeResult
 
@@ -78,7 +79,6 @@ def _transposed_solve(Gx, x, g, mov, M, symmetric):
     second-derivative program of the energy -- is compiled once, not at every
     call site of a textbook solver (measured in that module's docstring).
     """
-    from . import krylov
     g = jnp.where(mov, g, 0.0)
     _, vjp_x = jax.vjp(Gx, x)
     A = lambda v: jnp.where(mov, vjp_x(v)[0], v)  # noqa: E731

@@ -50,30 +50,23 @@ def cg(A, b, M=None, *, tol, maxiter):
     def body(s):
         check = s["check"]
         w = A(jnp.where(check, s["x"], s["p"]))          # the single operator site
-        # a true-residual step: restart the recursion from r = b - A x
-        r_true = b - w
-        rn_true = jnp.sqrt(r_true @ r_true)
-        z_true = M(r_true)
-        # a CG step
+        # a CG step, or a true-residual step that restarts the recursion from
+        # r = b - A x (one preconditioner application either way)
         pw = s["p"] @ w
         alpha = s["rz"] / jnp.where(pw != 0, pw, 1.0)
-        x_cg = s["x"] + alpha * s["p"]
-        r_cg = s["r"] - alpha * w
-        z_cg = M(r_cg)
-        rz_cg = r_cg @ z_cg
-        p_cg = z_cg + (rz_cg / jnp.where(s["rz"] != 0, s["rz"], 1.0)) * s["p"]
+        r = jnp.where(check, b - w, s["r"] - alpha * w)
+        z = M(r)
+        rz = r @ z
+        rn = jnp.sqrt(r @ r)
+        p = jnp.where(check, z, z + (rz / jnp.where(s["rz"] != 0, s["rz"], 1.0)) * s["p"])
         k = s["k"] + jnp.where(check, 0, 1)
-        rz_true = r_true @ z_true
         out = k >= maxiter
-        nxt_check = ~check & ((jnp.sqrt(r_cg @ r_cg) <= target) | (pw <= 0) | out)
         return dict(
-            x=jnp.where(check, s["x"], x_cg),
-            r=jnp.where(check, r_true, r_cg),
-            p=jnp.where(check, z_true, p_cg),
-            rz=jnp.where(check, rz_true, rz_cg),
-            k=k, check=nxt_check,
-            res=jnp.where(check, rn_true, s["res"]),
-            done=check & ((rn_true <= target) | out | (rz_true <= 0)),
+            x=jnp.where(check, s["x"], s["x"] + alpha * s["p"]),
+            r=r, p=p, rz=rz, k=k,
+            check=~check & ((rn <= target) | (pw <= 0) | out),
+            res=jnp.where(check, rn, s["res"]),
+            done=check & ((rn <= target) | out | (rz <= 0)),
         )
 
     z0 = M(b)
@@ -109,7 +102,7 @@ def gmres(A, b, M=None, *, tol, maxiter, restart):
         r = b - w
         beta = jnp.sqrt(r @ r)
         V = jnp.zeros((m + 1, n), b.dtype).at[0].set(r / _safe(beta))
-        done = (beta <= target) | (s["k"] >= maxiter) | (beta == 0)
+        done = (beta <= target) | (s["k"] >= maxiter)
         return dict(s, V=V, H=jnp.zeros((m + 1, m), b.dtype), g=jnp.zeros(m + 1, b.dtype).at[0].set(beta),
                     j=jnp.where(done, 0, 1), res=beta, done=done)
 
@@ -125,7 +118,7 @@ def gmres(A, b, M=None, *, tol, maxiter, restart):
         hn = jnp.sqrt(w @ w)
         V = V.at[j].set(w / _safe(hn))
         h = h.at[j].set(hn)
-        h = jax.lax.fori_loop(0, m, lambda i, hh: jnp.where(i < col, rotate(jnp.minimum(i, m - 1), hh, s["cs"], s["sn"]), hh), h)
+        h = jax.lax.fori_loop(0, col, lambda i, hh: rotate(i, hh, s["cs"], s["sn"]), h)
         a, c = h[col], h[col + 1]
         rr = jnp.hypot(a, c)
         cs_j, sn_j = jnp.where(rr > 0, a / _safe(rr), 1.0), jnp.where(rr > 0, c / _safe(rr), 0.0)
