@@ -754,25 +754,44 @@ def _group_nodes(m, path, groups, top):
     return np.unique(np.concatenate(nodes)).astype(np.int64)
 
 
+def _split_by_blocks(cells, raw):
+    """Element data split at the cell blocks' lengths (what meshio means)."""
+    cs = np.cumsum([len(c[1]) if isinstance(c, tuple) else len(c) for c in cells])[:-1]
+    return {name: np.split(d, cs) for name, d in raw.items()}
+
+
+def _gmsh22_splits_wrongly(split) -> bool:
+    """Whether meshio's ``cell_data_from_raw`` has the bug below: two blocks of
+    3 cells each, given as the (type, array) tuples its Gmsh 2.2 reader passes."""
+    blocks = [("triangle", np.zeros((3, 3), int)), ("quad", np.zeros((3, 4), int))]
+    try:
+        parts = split(blocks, {"x": np.arange(6)})["x"]
+    except Exception:                                   # noqa: BLE001 - any failure
+        return True
+    return [len(q) for q in parts] != [3, 3]
+
+
 @contextlib.contextmanager
 def _gmsh22_cell_data_fix(fam):
     """meshio 5.3's Gmsh 2.2 reader splits element data by ``len`` of its
     (type, array) tuples, i.e. after 2 cells, so a file with more than one cell
-    block (a MixedMesh) and cell data fails to read; split by block lengths."""
+    block (a MixedMesh) and cell data fails to read; split by block lengths.
+
+    Contained: only while :func:`read` reads a Gmsh file, only when the
+    installed meshio still splits wrongly (checked on a two-block example, so a
+    fixed meshio is used as it is), and the original is put back afterwards
+    (tests/test_io_formats.py).  It replaces a name in meshio's private
+    ``meshio.gmsh._gmsh22``: meshio has no public hook for the splitter."""
     mod = None
     if fam == "gmsh":
         with contextlib.suppress(ImportError):
             from meshio.gmsh import _gmsh22 as mod
-    if mod is None or not hasattr(mod, "cell_data_from_raw"):
+    if (mod is None or not hasattr(mod, "cell_data_from_raw")
+            or not _gmsh22_splits_wrongly(mod.cell_data_from_raw)):
         yield
         return
     orig = mod.cell_data_from_raw
-
-    def fixed(cells, raw):
-        cs = np.cumsum([len(c[1]) if isinstance(c, tuple) else len(c) for c in cells])[:-1]
-        return {name: np.split(d, cs) for name, d in raw.items()}
-
-    mod.cell_data_from_raw = fixed
+    mod.cell_data_from_raw = _split_by_blocks
     try:
         yield
     finally:

@@ -713,3 +713,30 @@ def test_meshio_in_memory_round_trip_is_exact(kind):
         same_bits(cd2[k], v, True)
     with pytest.raises(GridError, match="meshio.Mesh"):
         gio.from_meshio(mesh)
+
+
+def test_gmsh22_cell_data_fix_is_contained():
+    """gridjax.io's fix for meshio's Gmsh 2.2 element-data split (io.py,
+    ``_gmsh22_cell_data_fix``): the split it installs cuts at the block lengths,
+    the bug check tells the two splitters apart, the fix is active only inside
+    the context and only for Gmsh, and meshio's function is back afterwards."""
+    from meshio.gmsh import _gmsh22 as mod
+
+    from gridjax.io import _gmsh22_cell_data_fix, _gmsh22_splits_wrongly, _split_by_blocks
+    blocks = [("triangle", np.zeros((4, 3), int)), ("quad", np.zeros((2, 4), int)),
+              ("triangle", np.zeros((1, 3), int))]
+    parts = _split_by_blocks(blocks, {"x": np.arange(7.0)})["x"]
+    assert [p.tolist() for p in parts] == [[0, 1, 2, 3], [4, 5], [6]]
+    assert not _gmsh22_splits_wrongly(_split_by_blocks)
+    # a splitter that counts the tuples' entries (2 each) -- meshio 5.3's bug
+    wrong = lambda cells, raw: {k: np.split(v, np.cumsum([len(c) for c in cells])[:-1])  # noqa: E731
+                                for k, v in raw.items()}
+    assert _gmsh22_splits_wrongly(wrong)
+    orig = mod.cell_data_from_raw
+    with _gmsh22_cell_data_fix("vtu"):
+        assert mod.cell_data_from_raw is orig
+    with _gmsh22_cell_data_fix("gmsh"):
+        assert not _gmsh22_splits_wrongly(mod.cell_data_from_raw)
+        assert mod.cell_data_from_raw is (orig if not _gmsh22_splits_wrongly(orig)
+                                          else _split_by_blocks)
+    assert mod.cell_data_from_raw is orig
