@@ -33,13 +33,14 @@ def _free_port():
         return s.getsockname()[1]
 
 
-def _run(n, tmp_path):
+def _run(n, tmp_path, solvers):
     path = tmp_path / f"out{n}.json"
     port = str(_free_port())
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     env["XLA_FLAGS"] = " ".join(f for f in env.get("XLA_FLAGS", "").split()
                                 if "host_platform_device_count" not in f)
-    procs = [subprocess.Popen([sys.executable, str(SCRIPT), str(i), str(n), port, str(path)],
+    procs = [subprocess.Popen([sys.executable, str(SCRIPT), str(i), str(n), port, str(path),
+                               ",".join(solvers)],
                               env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True) for i in range(n)]
     errs = []
@@ -55,13 +56,21 @@ def _run(n, tmp_path):
     return json.loads(path.read_text())
 
 
-# four processes on a 2-core machine: 21 s (slow); two: 12 s
-@pytest.mark.parametrize("n", [2, pytest.param(4, marks=pytest.mark.slow)])
-def test_distributed_processes_reproduce_the_single_process_grid(n, tmp_path):
+RUNS = (("block_jacobi", 0.0, 40), ("newton", 1e-10, 100))
+
+
+# four processes on a 2-core machine: 21 s (slow); two: 12 s.  The default run
+# spans two processes with block-Jacobi (40 iterations, a collective each); the
+# Newton-Krylov solve across processes is in the slow four-process case (the
+# default run has it sharded over four devices of one process, test_sharding).
+@pytest.mark.parametrize("n,solvers", [(2, ("block_jacobi",)),
+                                       pytest.param(4, ("block_jacobi", "newton"),
+                                                    marks=pytest.mark.slow)])
+def test_distributed_processes_reproduce_the_single_process_grid(n, solvers, tmp_path):
     mesh = perturbed_square(17)
-    out = _run(n, tmp_path)
+    out = _run(n, tmp_path, solvers)
     assert out["process_count"] == n and out["devices"] == n
-    for solver, tol, its in (("block_jacobi", 0.0, 40), ("newton", 1e-10, 100)):
+    for solver, tol, its in (run for run in RUNS if run[0] in solvers):
         ref = gj.optimize(mesh, solver=solver, tol=tol, max_iter=its)
         got = out[solver]
         assert got["iterations"] == ref.iterations

@@ -1,7 +1,7 @@
 """One process of a ``jax.distributed`` CPU run (tests/test_distributed.py).
 
 argv: process id, number of processes, coordinator port, output JSON path
-(written by process 0).  Every process sees one CPU device; the run's
+(written by process 0), and the solvers to run (comma-separated names of RUNS).  Every process sees one CPU device; the run's
 ``jax.devices()`` lists all processes' devices, cross-process collectives go
 through gloo.  The block-Jacobi and Newton(-Krylov) solves with
 ``devices=jax.devices()`` then span the processes.
@@ -12,6 +12,7 @@ import sys
 import jax
 
 pid, n, port, path = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4]
+solvers = sys.argv[5].split(",")
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_cpu_collectives_implementation", "gloo")
 jax.distributed.initialize(coordinator_address=f"127.0.0.1:{port}", num_processes=n,
@@ -29,7 +30,7 @@ from benchmarks.common import perturbed_square  # noqa: E402
 RUNS = (("block_jacobi", 0.0, 40), ("newton", 1e-10, 100))
 mesh = perturbed_square(17)
 out = {"process_count": jax.process_count(), "devices": len(jax.devices())}
-for solver, tol, its in RUNS:
+for solver, tol, its in (run for run in RUNS if run[0] in solvers):
     r = gj.optimize(mesh, solver=solver, tol=tol, max_iter=its, devices=jax.devices())
     out[solver] = {"points": np.asarray(r.mesh.points).tolist(), "iterations": r.iterations,
                    "converged": bool(r.converged)}
