@@ -5,7 +5,8 @@ Two solver programs in all, each compiled once: the fixed-boundary one and the
 sliding one, shared by the cube and sphere_in_box (same group sizes; the
 curved bottom of both is one callable G(x, params), a quadric, whose params
 are data, and every plane shares one kernel).  Compiling a 3D block-Jacobi
-program costs ~10-20 s.
+program costs ~10-20 s; the gradient through the sliding cube (jax.grad, the
+implicit adjoint of gridjax.solvers.adjoint) adds one more, ~25 s.
 """
 import jax
 import jax.numpy as jnp
@@ -155,3 +156,79 @@ def test_2d_only_methods_refused(method):
         Surfaces(method=method)
     with pytest.raises(UnsupportedBoundaryError, match=method):
         gj.optimize(cube, boundary=gj.boundary.Boundary(None, method))
+
+
+def _stretched_loss(start, boundary):
+    """The moment of the optimised grid as a function of a stretch s of the
+    start in z, (x, y, z) -> (x, y, (1 + s) z): the top face's derived plane
+    moves with s, the bottom z = 0 and the side planes do not."""
+    def loss(s):
+        p = start.points * jnp.array([1.0, 1.0, 1.0]) + s * start.points[:, 2:] \
+            * jnp.array([0.0, 0.0, 1.0])
+        r = gj.optimize(start.with_points(p), boundary=boundary, tol=1e-12)
+        x = r.mesh.points
+        return jnp.sum(x[:, 0] ** 2 * (1 + x[:, 2]) + x[:, 1] ** 3)
+    return loss
+
+
+def test_grad_through_sliding_faces_matches_fd(cube_run):
+    """jax.grad through gj.optimize with sliding faces (3D "project", the forward
+    program of cube_run): the implicit adjoint of the tangent step, with the
+    derived planes as the planes through the start's face nodes, equals central
+    finite differences of the re-derived, re-optimised grid (measured 4e-11)
+    and the exact value: the optimum is the uniform grid stretched, so d/ds is
+    the sum of x^2 z over the uniform grid."""
+    cube, start, _, _ = cube_run
+    loss = _stretched_loss(start, Surfaces({"bottom": BOTTOM_PLANE}))
+    g = float(jax.grad(loss)(0.0))
+    h = 1e-5
+    fd = (float(loss(h)) - float(loss(-h))) / (2 * h)
+    assert abs(g - fd) <= 1e-7 * abs(fd), (g, fd)
+    exact = float(np.sum(cube.points[:, 0] ** 2 * cube.points[:, 2]))   # 23.4375 at 5^3
+    assert abs(g - exact) <= 1e-9 * exact, (g, exact)
+
+
+@pytest.mark.slow    # a second 3D sliding adjoint program (~25 s to compile)
+def test_grad_through_a_curved_sliding_face_matches_fd(sphere_runs):
+    """The same on sphere_in_box with its cap sliding on the given sphere
+    |x| = 1/2 (an ImplicitSurface, a constant): the stretched start's cap
+    nodes are put back onto the sphere, the derived outer planes follow the
+    stretch; jax.grad equals central finite differences."""
+    m = sphere_runs[0]
+    loss = _stretched_loss(m, Surfaces({"bottom": CAP}))
+    g = float(jax.grad(loss)(0.0))
+    h = 1e-5
+    fd = (float(loss(h)) - float(loss(-h))) / (2 * h)
+    assert abs(g - fd) <= 1e-7 * abs(fd), (g, fd)
+    assert abs(fd) > 1e-2
+
+
+def test_plane_through_face_nodes_is_exact_and_differentiable():
+    """surfaces3d._plane_through, the derived plane under jax.grad: the plane of
+    coplanar points whatever the reference normal n0 (not perpendicular to
+    it), oriented along n0; on a square face (two equal in-plane singular
+    values, where an SVD's derivative is singular) its derivative is finite
+    and equals central finite differences."""
+    from gridjax.boundary.surfaces3d import _plane_through
+    rng = np.random.default_rng(0)
+    n = np.array([0.3, -0.4, 0.87])
+    n /= np.linalg.norm(n)
+    t1 = np.cross(n, [1.0, 0, 0])
+    t1 /= np.linalg.norm(t1)
+    t2 = np.cross(n, t1)
+    p = 0.7 * n + rng.uniform(-1, 1, (12, 1)) * t1 + rng.uniform(-1, 1, (12, 1)) * t2
+    got, c = _plane_through(jnp.asarray(p), -n + np.array([0.1, 0.05, 0.0]))
+    np.testing.assert_allclose(np.asarray(got), -n, atol=1e-14)
+    assert abs(float(c) + 0.7) < 1e-14
+    sq = np.stack(np.meshgrid(np.linspace(0, 1, 3), np.linspace(0, 1, 3), [1.0],
+                              indexing="ij"), -1).reshape(-1, 3)
+    f = lambda q: jnp.concatenate([_plane_through(q, (0.0, 0.0, 1.0))[0],  # noqa: E731
+                                   _plane_through(q, (0.0, 0.0, 1.0))[1][None]])
+    Jac = np.asarray(jax.jacobian(f)(jnp.asarray(sq)))
+    assert np.isfinite(Jac).all() and np.abs(Jac).max() > 0.1
+    h = 1e-6
+    for k, i in ((0, 2), (4, 2), (8, 2), (3, 0)):
+        e = np.zeros_like(sq)
+        e[k, i] = h
+        fd = (np.asarray(f(jnp.asarray(sq + e))) - np.asarray(f(jnp.asarray(sq - e)))) / (2 * h)
+        np.testing.assert_allclose(Jac[:, k, i], fd, atol=1e-8)

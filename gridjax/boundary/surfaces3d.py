@@ -422,10 +422,10 @@ def _slot_key(s, order):
     return (0, 0) if isinstance(s, Plane) else (1, order[id(s)])
 
 
-def compile_surfaces(bnd: Surfaces, mesh):
-    """(BSpec3, data): nodes grouped by the kernels of their surfaces, per-node
-    surface arrays; and the nodes snapped onto their surfaces (NumPy points)."""
-    ns = node_surfaces(bnd, mesh.n_nodes)
+def _groups(bnd: Surfaces, n: int) -> dict:
+    """{slot kernels: [(node, its surfaces in slot order), ...]}, in the order
+    of the compiled groups (:func:`compile_surfaces`, :func:`derived_planes3`)."""
+    ns = node_surfaces(bnd, n)
     order = {}
     for f in bnd.faces:
         if f.surface is not None:
@@ -435,6 +435,13 @@ def compile_surfaces(bnd: Surfaces, mesh):
         surfs = tuple(sorted(surfs, key=lambda s: _slot_key(s, order)))
         key = tuple(s.kernel() for s in surfs)
         groups.setdefault(key, []).append((i, surfs))
+    return groups
+
+
+def compile_surfaces(bnd: Surfaces, mesh):
+    """(BSpec3, data): nodes grouped by the kernels of their surfaces, per-node
+    surface arrays."""
+    groups = _groups(bnd, mesh.n_nodes)
     keys, segs = [], []
     for key, rows in groups.items():
         slots = []
@@ -448,12 +455,85 @@ def compile_surfaces(bnd: Surfaces, mesh):
     return BSpec3(tuple(keys), bnd.method, bool(bnd.barrier)), {"segs": segs, "opts": {}}
 
 
-def snap3(bspec: BSpec3, bdata, points) -> np.ndarray:
-    """The sliding nodes put onto their surfaces (NumPy)."""
-    x = jnp.asarray(points)
+def onto_surfaces(bspec: BSpec3, bdata, x):
+    """The sliding nodes of x put onto their surfaces (traceable)."""
     for key, d in zip(bspec.groups, bdata["segs"]):
         x = x.at[d["ids"]].set(_onto(key, d["slots"], x[d["ids"]]))
-    return np.asarray(x)
+    return x
+
+
+def snap3(bspec: BSpec3, bdata, points) -> np.ndarray:
+    """The sliding nodes put onto their surfaces (NumPy)."""
+    return np.asarray(onto_surfaces(bspec, bdata, jnp.asarray(points)))
+
+
+# ---------------------------------------------------------------------------
+# planes derived from the start, as functions of its points (jax.grad)
+# ---------------------------------------------------------------------------
+
+def derived_planes3(boundary, bnd: Surfaces, n: int):
+    """What ``jax.grad`` through ``gj.optimize`` rebuilds from the start grid:
+    the planes that :func:`resolve3` derived from the mesh (the user's own
+    surfaces are constants).  Hashable: (faces, rows) with faces a tuple of
+    (node ids, start normal) and rows, per compiled group and slot, the index
+    of the derived face each node's plane came from (-1: a given surface)."""
+    given = set()
+    if isinstance(boundary, Surfaces) and isinstance(boundary.faces, dict):
+        given = {id(v) for v in boundary.faces.values() if v is not None}
+    elif isinstance(boundary, Surfaces) and boundary.faces is not None:
+        given = {id(f.surface) for f in boundary.faces}
+    faces, index = [], {}
+    for f in bnd.faces:
+        if isinstance(f.surface, Plane) and id(f.surface) not in given:
+            index[id(f.surface)] = len(faces)
+            faces.append((tuple(int(i) for i in f.nodes),
+                          tuple(float(v) for v in f.surface.normal)))
+    rows = tuple(tuple(tuple(index.get(id(r[1][j]), -1) for r in rs)
+                       for j in range(len(key)))
+                 for key, rs in _groups(bnd, n).items())
+    return tuple(faces), rows
+
+
+def _plane_through(p, n0):
+    """(unit normal, offset) of the least-squares plane through the points p
+    (k, 3), its normal written as n0 + T a with T an orthonormal basis of n0's
+    complement: exact for coplanar points, differentiable without an
+    eigenproblem (a square face's two equal in-plane singular values would make
+    the SVD's derivative singular)."""
+    n0 = np.asarray(n0, np.float64)
+    T = np.linalg.svd(n0[None, :])[2][1:].T                   # (3, 2)
+    m = jnp.mean(p, axis=0)
+    d = p - m
+    C = d.T @ d
+    a = -jnp.linalg.solve(T.T @ C @ T, T.T @ (C @ n0))
+    nrm = n0 + T @ a
+    nrm = nrm / jnp.linalg.norm(nrm)
+    return nrm, jnp.dot(nrm, m)
+
+
+def surfaces_through3(bspec: BSpec3, bdata, derived, points):
+    """bdata with every derived plane (``derived`` from :func:`derived_planes3`)
+    the plane through the face's nodes of ``points`` (traced): the same plane
+    at the start, now following a deformation that keeps the face planar."""
+    faces, rows = derived
+    if not faces:
+        return bdata
+    fits = [_plane_through(points[np.asarray(nodes)], n0) for nodes, n0 in faces]
+    N = jnp.stack([f[0] for f in fits])
+    c = jnp.stack([f[1] for f in fits])
+    segs = []
+    for key, d, grp in zip(bspec.groups, bdata["segs"], rows):
+        slots = []
+        for K, arr, r in zip(key, d["slots"], grp):
+            r = np.asarray(r, np.int64)
+            if K.kind != "plane" or not (r >= 0).any():
+                slots.append(arr)
+                continue
+            use, idx = r >= 0, np.maximum(r, 0)
+            slots.append({**arr, "n": jnp.where(use[:, None], N[idx], arr["n"]),
+                          "c": jnp.where(use, c[idx], arr["c"])})
+        segs.append({**d, "slots": tuple(slots)})
+    return {**bdata, "segs": segs}
 
 
 def check_edges(bspec: BSpec3, bdata, points):

@@ -29,6 +29,13 @@ method's own: G = R on the interior rows and the method's step on the sliding
 rows (``gridjax.boundary.methods.fixed_point_step``), differentiated the same
 way (:func:`_backward_sliding`); curves derived from the mesh are rebuilt as
 the splines through the start's nodes, so they follow a boundary deformation.
+In 3D (:class:`gridjax.boundary.Surfaces`, "project") the sliding rows are the
+tangent step of :func:`gridjax.boundary.surfaces3d.plan3` -- zero exactly where
+the residual is normal to the node's surface(s) and the node lies on them, the
+constrained minimiser -- and planes derived from the mesh are the
+least-squares planes through the start's face nodes
+(:func:`gridjax.boundary.surfaces3d.surfaces_through3`): exact for a
+deformation that keeps each face planar.
 Under ``jax.grad`` only: the boundary set-up is NumPy, so ``jax.jit`` refuses.
 
 If the forward solve did not converge, or the adjoint linear solve does not
@@ -68,10 +75,11 @@ def fixed_point_residual(x, prob, spec):
     return jnp.where(prob.movable[:, None], g, 0.0)
 
 
-def _transposed_solve(Gx, x, g, mov, M, symmetric):
+def _transposed_solve(Gx, x, g, mov, M, symmetric, vjp_x=None):
     """lambda with (dG/dx)^T lambda = g on the rows ``mov`` (identity on the
     others, which keeps the operator non-singular), preconditioned by ``M``;
-    (lambda, relative true residual).
+    (lambda, relative true residual).  ``vjp_x``: the transposed linear map
+    of G at x, if the caller has it already (then ``Gx`` is not used).
 
     CG when dG/dx is symmetric, else GMRES(200) (at 41^2 with a steep front
     GMRES(60) stalls near 1e-9, measured with the frozen metric, c_a = 0.3,
@@ -80,7 +88,8 @@ def _transposed_solve(Gx, x, g, mov, M, symmetric):
     call site of a textbook solver (measured in that module's docstring).
     """
     g = jnp.where(mov, g, 0.0)
-    _, vjp_x = jax.vjp(Gx, x)
+    if vjp_x is None:
+        _, vjp_x = jax.vjp(Gx, x)
     A = lambda v: jnp.where(mov, vjp_x(v)[0], v)  # noqa: E731
     n = x.size
     if symmetric:
@@ -145,8 +154,12 @@ def _with(mesh, points, surface):
 
 
 def _snapped(bspec, bdata, points):
-    """Every segment node moved onto its curve (traceable: ``boundary.snap``)."""
+    """Every segment node moved onto its curve (traceable: ``boundary.snap``);
+    in 3D every sliding node onto its surfaces."""
     from ..boundary.measures import _snap_points
+    from ..boundary.surfaces3d import BSpec3, onto_surfaces
+    if isinstance(bspec, BSpec3):
+        return onto_surfaces(bspec, bdata, points)
     y = points
     for (K, _), d in zip(bspec.kernels, bdata["segs"]):
         y = y.at[d["all"]].set(_snap_points(K, d["curve"], y[d["all"]]))
@@ -166,12 +179,17 @@ def _backward_sliding(work, functional, keep, bspec, bdata, derived, slide, x, c
     the functional; the sliding nodes' start positions do not matter.
     """
     from ..boundary.methods import curves_through, fixed_point_step, keep_simplices
+    from ..boundary.surfaces3d import BSpec3, surfaces_through3
     from .block_jacobi import solve_blocks
     mov_n = np.asarray(work.movable)
     mov, sl, inner = mov_n[:, None], slide[:, None], (mov_n & ~slide)[:, None]
+    three_d = isinstance(bspec, BSpec3)
 
     def parts(pts, th):
-        bs, bd = curves_through(bspec, bdata, derived, pts)
+        if three_d:
+            bs, bd = bspec, surfaces_through3(bspec, bdata, derived, pts)
+        else:
+            bs, bd = curves_through(bspec, bdata, derived, pts)
         y = _snapped(bs, bd, pts)
         prob, spec = asm.build(work.with_points(y), th)
         if keep is not None:
@@ -182,30 +200,33 @@ def _backward_sliding(work, functional, keep, bspec, bdata, derived, slide, x, c
         bs, bd, y, prob, spec = parts(pts, th)
         z = jnp.where(mov, z, y)
         R = fixed_point_residual(z, prob, spec)
-        if bspec.method == "project":
-            # "project" steps by -B^-1 R with R's normal part non-zero: B matters
+        if bspec.method == "project" and not three_d:
+            # 2D "project" steps by -B^-1 R with R's normal part non-zero: B matters
             _, _, B = asm.energy_residual_blocks(z, prob, spec, asm.nodal_metric(z, prob, spec))
         else:
-            # the steps of "parametric", "constrained" and "oned" are B-scaled
-            # versions of residuals that vanish at the fixed point, so the
-            # derivative of B drops out there (exact, and much cheaper to compile)
-            zs = jax.lax.stop_gradient(z)
-            _, _, B = asm.energy_residual_blocks(zs, prob, spec, asm.nodal_metric(zs, prob, spec))
-            B = jax.lax.stop_gradient(B)
+            # the steps of "parametric", "constrained", "oned" and 3D "project"
+            # (the tangent step P (P B P + N)^-1 P R) are B-scaled versions of
+            # residuals that vanish at the fixed point, so the derivative of B
+            # drops out there: the blocks at x* are a constant (exact; one block
+            # assembly less in the program, ~1/4 of a 3D adjoint's compile time)
+            B = B0
         U = fixed_point_step(bs, bd, z, R, B, solve_blocks(B, R), prob, spec)
         return jnp.where(sl, U, jnp.where(mov, R, 0.0))
 
     _, _, _, prob, spec = parts(points, functional)
-    _, _, B = asm.energy_residual_blocks(x, prob, spec, asm.nodal_metric(x, prob, spec))
-    M = lambda v: jnp.where(inner, _block_solve(B, v), jnp.where(sl, -v, v))  # noqa: E731
-    lam, rel = _transposed_solve(lambda z: G(z, points, functional), x, g, mov, M, False)
-
-    def H(pts, th):
-        # the residual, and the output's fixed rows (the snapped start nodes)
-        return G(x, pts, th), jnp.where(mov, 0.0, parts(pts, th)[2])
-
-    _, vjp = jax.vjp(H, points, functional)
-    pbar, thbar = vjp((-lam, g))
+    _, _, B0 = asm.energy_residual_blocks(x, prob, spec, asm.nodal_metric(x, prob, spec))
+    M = lambda v: jnp.where(inner, _block_solve(B0, v), jnp.where(sl, -v, v))  # noqa: E731
+    # one linearisation of G in (x, start, functional): the Krylov loop applies
+    # its x part (the others are dead code there), the cotangents of the start
+    # and the functional come from the same program -- two separate vjps would
+    # trace and compile the second-derivative program twice
+    _, vjp_all = jax.vjp(G, x, points, functional)
+    lam, rel = _transposed_solve(None, x, g, mov, M, False, vjp_x=lambda v: vjp_all(v)[:1])
+    _, pbar, thbar = vjp_all(-lam)
+    # the output's fixed rows are the snapped start nodes
+    _, vjp_fixed = jax.vjp(lambda pts: jnp.where(mov, 0.0, parts(pts, functional)[2]),
+                           points)
+    pbar = pbar + vjp_fixed(g)[0]
     ok = conv & (rel < ADJOINT_RTOL)
     nan = jnp.where(ok, 1.0, jnp.nan)
     return pbar * nan, jax.tree_util.tree_map(lambda a: a * nan, thbar), ok, rel
@@ -215,13 +236,18 @@ def _sliding_backward(start, functional, boundary, x, conv, g):
     """Set up the boundary on the (concrete) start as the forward solve did, then
     :func:`_backward_sliding`."""
     from ..boundary.methods import boundary_problem, sliding_mask, through_nodes
+    from ..boundary.surfaces3d import derived_planes3
     work, _, _, (bspec, bdata), bnd, keep = boundary_problem(boundary, start, functional)
     keep = None if keep is None else tuple(int(k) for k in keep)
     slide = jnp.asarray(sliding_mask(bnd, start.n_nodes))
-    # curves derived from this start (a method name) follow its nodes; the
-    # curves of a given Boundary are constants, as in the forward solve
-    derived = through_nodes(bnd) if isinstance(boundary, str) or boundary.segments is None \
-        else (None,) * len(bnd.segments)
+    # curves (3D: planes) derived from this start follow its nodes; the curves
+    # and surfaces a user gave are constants, as in the forward solve
+    if start.dim == 3:
+        derived = derived_planes3(boundary, bnd, start.n_nodes)
+    elif isinstance(boundary, str) or boundary.segments is None:
+        derived = through_nodes(bnd)
+    else:
+        derived = (None,) * len(bnd.segments)
     return _backward_sliding(work, functional, keep, bspec, bdata, derived, slide,
                              x, conv, g, jnp.asarray(start.points))
 
@@ -241,9 +267,6 @@ def optimize_differentiable(mesh, functional, solver, *, run, run_traced, tol, m
     # one fixed energy (Hessian symmetric) unless a frozen metric moves with x
     symmetric = ((functional.control is None or functional.metric == "consistent")
                  and not (surface is not None and surface.metric == "nodal"))
-    if sliding and getattr(mesh, "dim", 2) == 3:
-        raise GridError("gradients through gj.optimize with a sliding 3D boundary "
-                        "(gridjax.boundary.Surfaces) are not supported yet: use boundary='fixed'")
     if sliding and is_traced(surface):
         raise GridError("gradients with respect to a surface's parameters with a sliding "
                         "boundary are not supported: use boundary='fixed'")
