@@ -1,7 +1,8 @@
 """Solvers on hexahedral grids (7.2, 9.7, 10.9): untangling every 3D block and
 random tangles, the two-metric functional of 10.9 against its continuous
-value, adaptation to a planar layer (a spherical front does not cluster the
-nodes at 9^3-17^3: see the issue note).  One small shape (6^3) is shared by
+value, adaptation to a planar layer and to a spherical front (where (7.2)
+alone stretches the cells along the front and a size term on the control
+surface doubles the density, slow).  One small shape (6^3) is shared by
 the untangling tests; 17^3 runs are marked slow."""
 import jax
 import jax.numpy as jnp
@@ -166,3 +167,65 @@ def test_planar_layer_clusters_nodes_like_the_2d_grid(n, ratio):
     gap = x3[n // 2 + 1] - x3[n // 2 - 1]
     assert gap / 2 < ratio / (n - 1)
     np.testing.assert_allclose(x3, x2, atol=0.03)
+
+
+# -- a spherical front -----------------------------------------------------------
+
+SPHERE_C, SPHERE_R, SPHERE_D = np.array([0.5, 0.5, 0.5]), 0.3, 0.1
+
+
+def _sphere_front(x):
+    """tanh((|x - c| - R) / delta); the 1e-12 keeps its derivative finite at c."""
+    r = jnp.sqrt(jnp.sum((x - SPHERE_C) ** 2, axis=-1) + 1e-12)
+    return jnp.tanh((r - SPHERE_R) / SPHERE_D)
+
+
+def _shape_size_on_surface(J, gbar, detJ, p):
+    """e^+ (9.7) of the cell on the control surface plus w times a size term
+    that wants its surface volume v = det J sqrt(det gbar) equal to T: the
+    surface volume equidistributed, so the physical volume is T / sqrt(det
+    gbar) -- small where |grad f| is large, in every direction."""
+    v = detJ * jnp.sqrt(jnp.linalg.det(gbar))
+    shape = jnp.trace(J.T @ gbar @ J) / (3.0 * v ** (2.0 / 3.0))
+    return shape + p["w"] * 0.5 * (v / p["T"] + p["T"] / v)
+
+
+def _front_volumes(mesh):
+    """(cell volumes, distance of the cell centres from the front) of a
+    structured hex grid (volume: the triple product at the first corner)."""
+    g = np.asarray(mesh.grid())
+    s = g.shape
+    cen = 0.125 * sum(g[i:s[0] - 1 + i, j:s[1] - 1 + j, k:s[2] - 1 + k]
+                      for i in (0, 1) for j in (0, 1) for k in (0, 1))
+    e = [g[1:, :-1, :-1], g[:-1, 1:, :-1], g[:-1, :-1, 1:]]
+    e = [a - g[:-1, :-1, :-1] for a in e]
+    vol = np.abs(np.einsum("...i,...i", e[0], np.cross(e[1], e[2])))
+    return vol, np.abs(np.linalg.norm(cen - SPHERE_C, axis=-1) - SPHERE_R)
+
+
+@pytest.mark.slow   # 9^3: ~1800 block-Jacobi iterations, ~150 s on 2 cores
+def test_spherical_front_doubles_the_node_density_with_a_size_term():
+    """Adaptation to the spherical front tanh((|x - c| - R)/delta), R = 0.3,
+    delta = 0.1, at 9^3.  The book's adaptive harmonic functional (7.2)
+    clusters the nodes along the normal of a front but stretches the cells
+    along it (in the surface metric the tangential weight is sqrt(1 + |grad
+    f|^2)): at a sphere the cells within delta of the front come out larger
+    than the uniform ones (measured 0.4-0.6 of the uniform density, frozen or
+    consistent metric) -- asserted.  Equidistributing the cells' volume on the
+    control surface (a size term, through the public density protocol) gives
+    the density there x2 or more (measured 2.2 within delta, 2.4 within
+    delta/2), unfolded, converged."""
+    m = gj.domains.structured("cube", shape=(9, 9, 9))
+    v0, _ = _front_volumes(m)
+    book = gj.adapt(m, _sphere_front, c_a=0.5, scale=False)
+    v, dist = _front_volumes(book.mesh)
+    assert book.converged and v0.mean() / v[dist < SPHERE_D].mean() < 1.0
+    # T: 1.5 h^3, the uniform corner tetrahedra's det J times 1.5 -- about the
+    # mean surface volume (the graph of f is larger than the cube)
+    T = 1.5 / (9 - 1) ** 3
+    fn = gj.functionals.custom(_shape_size_on_surface, params={"w": 10.0, "T": T})
+    res = gj.adapt(m, _sphere_front, c_a=1.0, functional=fn, scale=False, max_iter=20000)
+    assert res.converged and gj.is_unfolded(res.mesh)
+    v, dist = _front_volumes(res.mesh)
+    assert v0.mean() / v[dist < SPHERE_D].mean() >= 2.0
+    assert v0.mean() / v[dist < SPHERE_D / 2].mean() >= 2.0
