@@ -75,11 +75,11 @@ def fixed_point_residual(x, prob, spec):
     return jnp.where(prob.movable[:, None], g, 0.0)
 
 
-def _transposed_solve(Gx, x, g, mov, M, symmetric, vjp_x=None):
+def _transposed_solve(vjp_x, g, mov, M, symmetric):
     """lambda with (dG/dx)^T lambda = g on the rows ``mov`` (identity on the
     others, which keeps the operator non-singular), preconditioned by ``M``;
-    (lambda, relative true residual).  ``vjp_x``: the transposed linear map
-    of G at x, if the caller has it already (then ``Gx`` is not used).
+    (lambda, relative true residual).  ``vjp_x``: the transposed linear map of
+    G at x (``jax.vjp``'s, returning a 1-tuple).
 
     CG when dG/dx is symmetric, else GMRES(200) (at 41^2 with a steep front
     GMRES(60) stalls near 1e-9, measured with the frozen metric, c_a = 0.3,
@@ -88,10 +88,8 @@ def _transposed_solve(Gx, x, g, mov, M, symmetric, vjp_x=None):
     call site of a textbook solver (measured in that module's docstring).
     """
     g = jnp.where(mov, g, 0.0)
-    if vjp_x is None:
-        _, vjp_x = jax.vjp(Gx, x)
     A = lambda v: jnp.where(mov, vjp_x(v)[0], v)  # noqa: E731
-    n = x.size
+    n = g.size
     if symmetric:
         lam, rel = krylov.cg(A, g, M, tol=1e-13, maxiter=10 * n)
     else:
@@ -107,8 +105,8 @@ def _adjoint_solve(x, prob, spec, g, symmetric):
     metric = asm.nodal_metric(x, prob, spec)
     _, _, B = asm.energy_residual_blocks(x, prob, spec, metric)
     M = lambda v: jnp.where(mov, _block_solve(B, v), v)  # noqa: E731
-    return _transposed_solve(lambda y: fixed_point_residual(y, prob, spec), x, g, mov, M,
-                             symmetric)
+    _, vjp_x = jax.vjp(lambda y: fixed_point_residual(y, prob, spec), x)
+    return _transposed_solve(vjp_x, g, mov, M, symmetric)
 
 
 @partial(jax.jit, static_argnames=("symmetric",))
@@ -185,12 +183,16 @@ def _backward_sliding(work, functional, keep, bspec, bdata, derived, slide, x, c
     mov, sl, inner = mov_n[:, None], slide[:, None], (mov_n & ~slide)[:, None]
     three_d = isinstance(bspec, BSpec3)
 
-    def parts(pts, th):
+    def boundary_of(pts):
+        """(bspec, bdata, start snapped onto them) as functions of the start."""
         if three_d:
             bs, bd = bspec, surfaces_through3(bspec, bdata, derived, pts)
         else:
             bs, bd = curves_through(bspec, bdata, derived, pts)
-        y = _snapped(bs, bd, pts)
+        return bs, bd, _snapped(bs, bd, pts)
+
+    def parts(pts, th):
+        bs, bd, y = boundary_of(pts)
         prob, spec = asm.build(work.with_points(y), th)
         if keep is not None:
             prob = keep_simplices(prob, np.asarray(keep))
@@ -221,11 +223,10 @@ def _backward_sliding(work, functional, keep, bspec, bdata, derived, slide, x, c
     # and the functional come from the same program -- two separate vjps would
     # trace and compile the second-derivative program twice
     _, vjp_all = jax.vjp(G, x, points, functional)
-    lam, rel = _transposed_solve(None, x, g, mov, M, False, vjp_x=lambda v: vjp_all(v)[:1])
+    lam, rel = _transposed_solve(lambda v: vjp_all(v)[:1], g, mov, M, False)
     _, pbar, thbar = vjp_all(-lam)
     # the output's fixed rows are the snapped start nodes
-    _, vjp_fixed = jax.vjp(lambda pts: jnp.where(mov, 0.0, parts(pts, functional)[2]),
-                           points)
+    _, vjp_fixed = jax.vjp(lambda pts: jnp.where(mov, 0.0, boundary_of(pts)[2]), points)
     pbar = pbar + vjp_fixed(g)[0]
     ok = conv & (rel < ADJOINT_RTOL)
     nan = jnp.where(ok, 1.0, jnp.nan)
