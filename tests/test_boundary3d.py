@@ -163,8 +163,7 @@ def _stretched_loss(start, boundary):
     start in z, (x, y, z) -> (x, y, (1 + s) z): the top face's derived plane
     moves with s, the bottom z = 0 and the side planes do not."""
     def loss(s):
-        p = start.points * jnp.array([1.0, 1.0, 1.0]) + s * start.points[:, 2:] \
-            * jnp.array([0.0, 0.0, 1.0])
+        p = start.points + s * start.points[:, 2:] * jnp.array([0.0, 0.0, 1.0])
         r = gj.optimize(start.with_points(p), boundary=boundary, tol=1e-12)
         x = r.mesh.points
         return jnp.sum(x[:, 0] ** 2 * (1 + x[:, 2]) + x[:, 1] ** 3)

@@ -191,15 +191,11 @@ def _shape_size_on_surface(J, gbar, detJ, p):
 
 
 def _front_volumes(mesh):
-    """(cell volumes, distance of the cell centres from the front) of a
-    structured hex grid (volume: the triple product at the first corner)."""
-    g = np.asarray(mesh.grid())
-    s = g.shape
-    cen = 0.125 * sum(g[i:s[0] - 1 + i, j:s[1] - 1 + j, k:s[2] - 1 + k]
-                      for i in (0, 1) for j in (0, 1) for k in (0, 1))
-    e = [g[1:, :-1, :-1], g[:-1, 1:, :-1], g[:-1, :-1, 1:]]
-    e = [a - g[:-1, :-1, :-1] for a in e]
-    vol = np.abs(np.einsum("...i,...i", e[0], np.cross(e[1], e[2])))
+    """(cell volumes, distance of the cell centres from the front): the volume
+    as the mean of the 24 tetrahedra's (7.5) six-fold volumes."""
+    from gridjax.hexahedra import signed_volumes
+    cen = np.asarray(mesh.points)[np.asarray(mesh.cells)].mean(1)
+    vol = signed_volumes(mesh.points, mesh.cells).mean(1)
     return vol, np.abs(np.linalg.norm(cen - SPHERE_C, axis=-1) - SPHERE_R)
 
 
