@@ -92,6 +92,12 @@ class MeshFileNotFoundError(FileNotFoundError, MeshFileError):
     :class:`MeshFileError`); :mod:`gridjax.io`."""
 
 
+class MeshWriteError(OSError, MeshFileError):
+    """The operating system refused to write a mesh file (permissions, a full
+    disk, a name too long, ...); an ``OSError`` with its ``errno`` and a
+    :class:`MeshFileError` whose message names the user's path; :mod:`gridjax.io`."""
+
+
 class UnknownNameError(GridError, KeyError):
     """No built-in domain, region file or water body of that name;
     :mod:`gridjax.domains`."""

@@ -108,17 +108,19 @@ import os
 import re
 import shutil
 import tempfile
+import time
 import warnings
 
 import numpy as np
 
 from .errors import (EmptyMeshError, GridError, MeshFileError, MeshFileNotFoundError,  # noqa: F401
-                     NonFiniteError, ShapeError, UnsupportedMeshError)
+                     MeshWriteError, NonFiniteError, ShapeError, UnsupportedMeshError)
 from .io_groups import PhysicalGroups  # noqa: F401
 from .mesh import HexMesh, Mesh, MixedMesh, QuadMesh, TetMesh, TriMesh, boundary_edges
 
 __all__ = ["write", "read", "to_meshio", "from_meshio", "standard_cell_data", "PhysicalGroups",
-           "MeshFileError", "MeshFileNotFoundError", "UnsupportedMeshError", "FORMATS"]
+           "MeshFileError", "MeshFileNotFoundError", "MeshWriteError", "UnsupportedMeshError",
+           "FORMATS"]
 
 
 _RESERVED = ("fixed", "i", "j")
@@ -330,20 +332,70 @@ def _fsync(path, directory=False):
         os.close(fd)
 
 
+#: temporary folders of :func:`_atomic`: ``.gridjax-<pid>-<random>.tmp`` (short,
+#: whatever the file name's length; the pid says whether its writer still runs)
+_TMP_PREFIX, _TMP_SUFFIX = ".gridjax-", ".tmp"
+#: a leftover folder of a process on another host (same pid space unknown) is
+#: removed once it is this old
+_STALE_SECONDS = 24 * 3600
+
+
+def _stale_temporaries(directory):
+    """Temporary folders of :func:`_atomic` in ``directory`` whose writer is gone
+    (killed mid-write, e.g. by SIGKILL): its pid no longer runs, or the folder is
+    older than a day."""
+    now = time.time()
+    try:
+        names = os.listdir(directory)
+    except OSError:
+        return []
+    out = []
+    for name in names:
+        if not (name.startswith(_TMP_PREFIX) and name.endswith(_TMP_SUFFIX)):
+            continue
+        full = os.path.join(directory, name)
+        pid = name[len(_TMP_PREFIX):].split("-", 1)[0]
+        try:
+            old = now - os.lstat(full).st_mtime > _STALE_SECONDS
+        except OSError:
+            continue
+        alive = True
+        if pid.isdigit() and int(pid) != os.getpid():
+            try:
+                os.kill(int(pid), 0)
+            except ProcessLookupError:
+                alive = False
+            except OSError:          # exists, owned by someone else
+                pass
+        if old or not alive:
+            out.append(full)
+    return out
+
+
 def _atomic(path, fmt, write_into):
     """Call ``write_into(tmp)`` for a path ``tmp`` in a fresh temporary directory
     next to ``path`` (with the same file name, so that side files such as XDMF's
     ``.h5`` get their final names), then move the side files and finally the file
     itself onto their targets with ``os.replace``.  The temporary directory is
-    removed whatever happens."""
-    path = os.path.abspath(os.fspath(path))
+    removed whatever happens, and leftovers of writers that were killed are
+    removed on the next write into the same directory.  Operating-system errors
+    become :class:`MeshWriteError` naming ``path`` (not the temporary one)."""
+    user_path = os.fspath(path)
+    path = os.path.abspath(user_path)
     if fmt != "xdmf":
         path = os.path.realpath(path)
     directory, base = os.path.split(path)
     if not os.path.isdir(directory):
-        raise FileNotFoundError(errno.ENOENT, "no such directory to write the mesh into",
-                                directory)
-    tmpdir = tempfile.mkdtemp(prefix=f".{base}.", suffix=".gridjax-tmp", dir=directory)
+        raise MeshFileNotFoundError(errno.ENOENT, "no such directory to write the mesh into",
+                                    directory)
+    for stale in _stale_temporaries(directory):
+        shutil.rmtree(stale, ignore_errors=True)
+    try:
+        tmpdir = tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}{os.getpid()}-", suffix=_TMP_SUFFIX,
+                                  dir=directory)
+    except OSError as e:
+        raise MeshWriteError(e.errno, f"{user_path}: cannot write the mesh: cannot create a "
+                             f"temporary folder in {directory} ({e.strerror})") from e
     try:
         tmp = os.path.join(tmpdir, base)
         write_into(tmp)
@@ -360,6 +412,11 @@ def _atomic(path, fmt, write_into):
         for f in side + [base]:            # the main file last
             os.replace(os.path.join(tmpdir, f), os.path.join(directory, f))
         _fsync(directory, directory=True)
+    except OSError as e:
+        if isinstance(e, GridError):
+            raise
+        raise MeshWriteError(e.errno, f"{user_path}: cannot write the mesh "
+                             f"({e.strerror or e})") from e
     finally:
         shutil.rmtree(tmpdir, ignore_errors=True)
 

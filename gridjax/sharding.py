@@ -21,6 +21,7 @@ from jax.sharding import Mesh as DeviceMesh
 from jax.sharding import NamedSharding, PartitionSpec
 
 from .assemble import Problem
+from .errors import GridError
 
 
 def to_host(a) -> np.ndarray:
@@ -65,9 +66,29 @@ def pad_problem(x, prob: Problem, k: int):
     return xp, out, n
 
 
+def check_devices(devices) -> list:
+    """``devices`` as a list of distinct ``jax.Device`` objects (all of
+    ``jax.devices()`` for None); anything else is a :class:`GridError`."""
+    if devices is None:
+        return list(jax.devices())
+    if isinstance(devices, (str, bytes)) or not hasattr(devices, "__iter__"):
+        raise GridError(f"devices must be a sequence of jax devices (e.g. jax.devices()), "
+                        f"got {type(devices).__name__} {devices!r}")
+    devices = list(devices)
+    for k, dev in enumerate(devices):
+        if not isinstance(dev, jax.Device):
+            raise GridError(f"devices[{k}] is {type(dev).__name__} {dev!r}, not a jax device; "
+                            "pass devices from jax.devices() (or jax.local_devices())")
+    if not devices:
+        raise GridError("devices is empty; pass e.g. jax.devices()")
+    if len(set(devices)) < len(devices):
+        raise GridError(f"devices lists a device twice: {devices}")
+    return devices
+
+
 def shard(x, prob: Problem, devices=None):
     """Pad and place x and the problem arrays row-sharded over ``devices``."""
-    devices = jax.devices() if devices is None else list(devices)
+    devices = check_devices(devices)
     k = len(devices)
     xp, pp, n = pad_problem(np.asarray(x), prob, k)
     mesh = DeviceMesh(np.array(devices), ("shard",))

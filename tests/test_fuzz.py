@@ -1,6 +1,7 @@
 """Malformed input to the public entry points: only GridError, no hang, inputs untouched."""
 import warnings
 
+import jax
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -186,6 +187,12 @@ CLASS_4_AND_8 = {
     "patience 0": (lambda: gj.untangle(BASE, patience=0), "patience"),
     "shape (2.5, 5)": (lambda: gj.domains.structured("square", (2.5, 5)), "integers"),
     "ragged cells": (lambda: gj.QuadMesh(BASE.points, [[0, 1, 5, 4], [1, 2, 6]]), "cell 1"),
+    # devices= must be jax devices (a string was an AttributeError deep in sharding)
+    "devices 'cpu'": (lambda: gj.optimize(BASE, devices="cpu"), "sequence of jax devices"),
+    "devices [0, 1]": (lambda: gj.optimize(BASE, devices=[0, 1], solver="newton"),
+                       r"devices\[0\] is int"),
+    "devices empty": (lambda: gj.optimize(BASE, devices=[]), "empty"),
+    "devices twice": (lambda: gj.optimize(BASE, devices=jax.devices()[:1] * 2), "twice"),
 }
 
 

@@ -256,6 +256,48 @@ def test_failed_write_leaves_the_old_file(tmp_path, monkeypatch, exc, caught):
     assert os.listdir(tmp_path) == ["keep.vtu"]
 
 
+def test_long_names_os_errors_and_leftovers_of_killed_writers(tmp_path, monkeypatch):
+    """Issue 11 item 7: a legal 250-byte file name is written (the temporary
+    folder's name does not grow with it); an OS error names the user's path,
+    not the temporary one, as a MeshWriteError (a GridError and an OSError with
+    its errno); the folder a writer killed by SIGKILL left behind (its pid no
+    longer runs) is removed by the next write into that directory, one of a
+    running writer is not."""
+    mesh = wavy()
+    long = tmp_path / ("m" * 246 + ".vtu")                 # 250 bytes: legal
+    gio.write(long, mesh)
+    assert np.array_equal(gio.read(long).points, mesh.points)
+    assert sorted(os.listdir(tmp_path)) == [long.name]
+    too_long = tmp_path / ("m" * 256 + ".vtu")
+    with pytest.raises(gio.MeshWriteError) as info:
+        gio.write(too_long, mesh)
+    err = info.value
+    assert isinstance(err, GridError) and isinstance(err, OSError)
+    assert err.errno == errno.ENAMETOOLONG and str(too_long) in str(err)
+    assert ".gridjax-" not in str(err) and sorted(os.listdir(tmp_path)) == [long.name]
+    wmap = meshio._helpers._writer_map
+    monkeypatch.setitem(wmap, "vtu", _broken(wmap["vtu"], OSError(errno.EIO, "I/O error")))
+    with pytest.raises(gio.MeshWriteError, match="keep.vtu: cannot write the mesh .I/O error") \
+            as info:
+        gio.write(tmp_path / "keep.vtu", mesh)
+    assert info.value.errno == errno.EIO
+    monkeypatch.undo()
+    # a writer killed mid-write: a child process that exited leaves its folder
+    import subprocess
+    child = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                           capture_output=True, text=True, check=True)
+    dead = tmp_path / f".gridjax-{int(child.stdout)}-abc.tmp"
+    alive = tmp_path / f".gridjax-{os.getppid()}-def.tmp"   # a running process
+    for folder in (dead, alive):
+        folder.mkdir()
+        (folder / "half.vtu").write_text("<VTKFile")
+    gio.write(tmp_path / "next.vtu", mesh)
+    assert not dead.exists() and alive.exists()
+    os.utime(alive, (0, 0))                  # ... unless it is older than a day
+    gio.write(tmp_path / "next.vtu", mesh)
+    assert sorted(os.listdir(tmp_path)) == sorted([long.name, "next.vtu"])
+
+
 def test_failed_gmsh_write_and_symlink(tmp_path, monkeypatch):
     old = wavy()
     target = tmp_path / "real.msh"
@@ -606,7 +648,7 @@ def test_paths_and_extensions(tmp_path):
     with pytest.raises(MeshFileError, match="unknown mesh file format.*file_format="):
         gio.write(tmp_path / "w.foo", wavy())
     assert not (tmp_path / "w.foo").exists()
-    with pytest.raises(FileNotFoundError, match="no such directory"):
+    with pytest.raises(gio.MeshFileNotFoundError, match="no such directory"):
         gio.write(tmp_path / "missing" / "m.vtu", wavy())
     # the format can be named when the extension does not tell
     gio.write(tmp_path / "mesh.dat", wavy(), file_format="vtu")

@@ -203,6 +203,9 @@ def optimize_block_jacobi(mesh, functional, *, tol=1e-8, max_iter=50_000,
     if checkpoint is not None and (isinstance(checkpoint_every, bool) or not isinstance(
             checkpoint_every, (int, np.integer)) or checkpoint_every < 1):
         raise GridError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
+    if devices is not None:
+        from ..sharding import check_devices
+        devices = check_devices(devices)
     from ..boundary import prepare_boundary as _prepare_boundary
     work, prob, spec, bargs = _prepare_boundary(boundary, mesh, functional)
     check_unfolded_start(work, prob)

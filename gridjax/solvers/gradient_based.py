@@ -368,6 +368,9 @@ def optimize_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progress=None,
     ``devices``: shard nodes and simplices over these devices (gridjax.sharding).
     """
     from . import sparse_newton
+    if devices is not None:
+        from ..sharding import check_devices
+        devices = check_devices(devices)
     if linear_solver == "auto":
         on_cpu = jax.default_backend() == "cpu" and (devices is None or len(devices) <= 1)
         large = int(np.sum(mesh.movable)) >= sparse_newton.MIN_NODES
