@@ -78,7 +78,17 @@ def adaptive_functional(control, c_a=0.3, *, functional="harmonic", target=None,
 
 def _host_values(host, mesh, k):
     """Call the host solver on ``mesh`` and validate its nodal values."""
-    f = np.asarray(host(mesh), dtype=np.float64)
+    try:
+        out = host(mesh)
+    except GridError:
+        raise
+    except Exception as e:  # noqa: BLE001 - a user's solver fails in many ways
+        raise GridError(f"host evaluation {k} failed ({type(e).__name__}: {e})") from e
+    try:
+        f = np.asarray(out, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ShapeError(f"host evaluation {k} returned {type(out).__name__}, not nodal "
+                         f"values convertible to real numbers ({e})") from None
     n = mesh.n_nodes
     if f.ndim not in (1, 2) or f.shape[0] != n:
         raise ShapeError(f"host evaluation {k} returned shape {f.shape}; expected "

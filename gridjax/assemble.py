@@ -134,6 +134,11 @@ def build(mesh, functional: Functional) -> tuple[Problem, Spec]:
                 surface_nodal=surface is not None and surface.metric == "nodal")
     if surface is not None:
         prob = prob._replace(surface=surface)
+    if not traced:
+        # a user's density of the wrong form fails here, named, not inside the solver
+        from .functionals.densities import check_density
+        check_density(spec.density, mesh.points.shape[1], has_control or surface is not None,
+                      functional.params)
     return prob, spec
 
 

@@ -190,6 +190,10 @@ def host_jacobians(x, nodes) -> np.ndarray:
 
 
 def _jacobians_np(mesh: Mesh):
+    if not isinstance(mesh, Mesh):
+        from .errors import GridError
+        raise GridError(f"the discrete Jacobians (3.9) need a gridjax Mesh, "
+                        f"got {type(mesh).__name__}")
     s = simplices(mesh)
     return s, host_jacobians(mesh.points, s.nodes)
 

@@ -200,6 +200,17 @@ def _unknown_extension(path, ext):
         "pass file_format= to choose one")
 
 
+def _fspath(path, what) -> str:
+    """``path`` as a str (a str, bytes or os.PathLike); anything else is a
+    MeshFileError naming the type."""
+    try:
+        p = os.fspath(path)
+    except TypeError:
+        raise MeshFileError(f"{what} needs a file path (str or pathlib.Path), "
+                            f"got {type(path).__name__} {path!r}") from None
+    return os.fsdecode(p)
+
+
 def _format(path, file_format, *, reading=False):
     """The meshio writer (or, ``reading``, reader) name for ``path``."""
     if file_format is not None:
@@ -571,16 +582,19 @@ def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None
     untouched if writing fails.  Raises :class:`ShapeError` for bad data,
     :class:`UnsupportedMeshError` for what the format cannot hold (tetrahedra,
     hexahedra or data in OBJ), :class:`MeshFileError` for an unknown format, a field the
-    format cannot store or any other failure of the meshio writer; errors of the
-    file system (``OSError``: disk full, permissions) and ``KeyboardInterrupt``
-    propagate unchanged (and leave the old file in place, too).
+    format cannot store or any other failure of the meshio writer,
+    :class:`MeshFileNotFoundError` for a folder that does not exist, and
+    :class:`MeshWriteError` (an ``OSError`` with its ``errno``, naming ``path``)
+    for an error of the file system (disk full, permissions, a name over 255
+    bytes); ``KeyboardInterrupt`` propagates unchanged.  Each leaves the old
+    file in place.
     """
     meshio = _meshio()
     if not isinstance(mesh, Mesh):
         raise ShapeError(f"write expects a gridjax Mesh, got {type(mesh).__name__}")
     if mesh.cell_type not in _MESH_TYPES:
         raise UnsupportedMeshError(f"cannot write cell type {mesh.cell_type!r}")
-    spath = os.fspath(path)
+    spath = _fspath(path, "write")
     fmt = _format(spath, file_format)
     fam = _family(fmt)
     pdata, cdata = _user_data(mesh, point_data, cell_data, quality)
@@ -935,7 +949,7 @@ def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=
         for XDMF without h5py (``pip install gridjax[io]``).
     """
     meshio = _meshio()
-    path = os.fspath(path)
+    path = _fspath(path, "read")
     if not os.path.exists(path):
         raise MeshFileNotFoundError(errno.ENOENT, "no such mesh file", path)
     if os.path.isdir(path):

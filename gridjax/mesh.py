@@ -118,6 +118,10 @@ def points_to_grid3(points, shape) -> np.ndarray:
     return points.reshape(kstar, jstar, istar, points.shape[-1]).transpose(2, 1, 0, 3)
 
 
+#: node (and simplex) ids are int32 in the solvers (gridjax.assemble)
+MAX_NODES = 2 ** 31
+
+
 def _check_shape(shape, dim: int = 2):
     """(i*, j*) -- or (i*, j*, k*) for ``dim=3`` -- as a tuple of ints >= 2."""
     import numbers
@@ -136,6 +140,9 @@ def _check_shape(shape, dim: int = 2):
     sizes = tuple(int(s) for s in sizes)
     if min(sizes) < 2:
         raise ShapeError(f"structured shape needs {', '.join(names)} >= 2, got {sizes}")
+    if int(np.prod(sizes, dtype=object)) >= MAX_NODES:
+        raise ShapeError(f"structured shape {sizes} has {int(np.prod(sizes, dtype=object)):.3g} "
+                         f"nodes; node ids are int32, so a mesh holds fewer than 2**31")
     return sizes
 
 
@@ -521,6 +528,8 @@ class TriMesh(Mesh):
     @classmethod
     def from_quads(cls, mesh: QuadMesh) -> "TriMesh":
         """Split each quad along its diagonal 0-2 (keeps the fixed mask)."""
+        if not isinstance(mesh, QuadMesh):
+            raise ShapeError(f"TriMesh.from_quads needs a QuadMesh, got {type(mesh).__name__}")
         c = mesh.cells
         tris = np.concatenate([c[:, [0, 1, 2]], c[:, [0, 2, 3]]])
         return cls(mesh.points, tris, fixed=mesh.fixed, reorient=False)

@@ -136,6 +136,14 @@ def test_checkpoint_guards(mesh, tmp_path):
         gj.optimize(mesh, F, checkpoint=tmp_path / "bad.npz", resume=True, **KW)
     with pytest.raises(gj.GridError, match="checkpoint_every"):
         gj.optimize(mesh, F, checkpoint=path, checkpoint_every=0, **KW)
+    # the file system's refusals name the checkpoint, not the temporary file
+    with pytest.raises(errors.CheckpointError, match="is a folder"):
+        gj.optimize(mesh, F, max_iter=32, checkpoint=tmp_path, checkpoint_every=16, **KW)
+    long = tmp_path / ("c" * 256 + ".npz")
+    with pytest.raises(errors.CheckpointError, match="cannot write it") as info:
+        gj.optimize(mesh, F, max_iter=32, checkpoint=long, checkpoint_every=16, **KW)
+    assert str(long) in str(info.value) and ".gridjax-ckpt" not in str(info.value)
+    assert not any(p.name.startswith(".gridjax-ckpt") for p in tmp_path.iterdir())
 
 
 def test_newton_and_untangle_ctrl_c(mesh):

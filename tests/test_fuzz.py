@@ -2,6 +2,7 @@
 import warnings
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -193,6 +194,25 @@ CLASS_4_AND_8 = {
                        r"devices\[0\] is int"),
     "devices empty": (lambda: gj.optimize(BASE, devices=[]), "empty"),
     "devices twice": (lambda: gj.optimize(BASE, devices=jax.devices()[:1] * 2), "twice"),
+    "cg_steps -1": (lambda: gj.optimize(BASE, solver="newton", cg_steps=-1), "cg_steps"),
+    "cg_steps 1.5": (lambda: gj.optimize(BASE, solver="newton", cg_steps=1.5), "cg_steps"),
+    "host returns a string": (lambda: gj.adapt(BASE, host=lambda m: "x", max_iter=2),
+                              "host evaluation 0 returned str"),
+    "host raises": (lambda: gj.adapt(BASE, host=lambda m: 1 / 0, max_iter=2),
+                    "host evaluation 0 failed .ZeroDivisionError"),
+    "density returns a vector": (lambda: gj.optimize(BASE, gj.functionals.custom(
+        lambda J, g, D: J[0]), max_iter=2), r"one real number per simplex.*\(2,\)"),
+    "density fails": (lambda: gj.optimize(BASE, gj.functionals.custom(
+        lambda J, g, D: J @ np.ones(3)), max_iter=2), "failed on one 2x2 Jacobian"),
+    "density param a string": (lambda: gj.optimize(BASE, gj.functionals.custom(
+        lambda J, g, D, p: p["w"] * jnp.sum(J * J) / D, params={"w": "x"}), max_iter=2),
+        r"parameter \['w'\]"),
+    "is_unfolded of an int": (lambda: gj.is_unfolded(3), "need a gridjax Mesh"),
+    "from_quads of a TriMesh": (lambda: gj.TriMesh.from_quads(3), "needs a QuadMesh"),
+    "shape of 1e12 nodes": (lambda: gj.domains.structured("square", (10 ** 6, 10 ** 6)),
+                            "int32"),
+    "write to None": (lambda: gj.io.write(None, BASE), "needs a file path"),
+    "read an int": (lambda: gj.io.read(3), "needs a file path"),
 }
 
 

@@ -29,6 +29,7 @@ import inspect
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .. import small
 
@@ -158,6 +159,44 @@ def takes_params(density) -> bool:
     ps = [p for p in sig.parameters.values()
           if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
     return len(ps) >= 4 or any(p.kind is p.VAR_POSITIONAL for p in sig.parameters.values())
+
+
+def check_density(density, d: int, has_gbar: bool, params=None) -> None:
+    """A ShapeError, naming the density, unless ``params`` are numbers (a pytree of
+    real arrays) and ``density`` maps one simplex's (d, d) J (and gbar), a
+    scalar detJ (and the params) to one real number -- checked abstractly
+    (``jax.eval_shape``), before the solver is compiled."""
+    from ..errors import GridError, ShapeError
+    name = getattr(density, "__name__", repr(density))
+    if params is not None:
+        for path, leaf in jax.tree_util.tree_flatten_with_path(params)[0]:
+            kind = getattr(getattr(leaf, "dtype", None), "kind", None)
+            if kind is None:
+                try:
+                    kind = np.asarray(leaf).dtype.kind
+                except Exception:  # noqa: BLE001
+                    kind = "O"
+            if kind not in "biuf":
+                raise ShapeError(f"parameter {jax.tree_util.keystr(path) or 'params'} of "
+                                 f"density {name!r} must be real numbers, got "
+                                 f"{type(leaf).__name__} {leaf!r}")
+    if getattr(density, "entrywise", False):     # the library's own densities
+        return
+    sd = jax.ShapeDtypeStruct
+    extra = () if params is None else (params,)
+    try:
+        out = jax.eval_shape(lambda J, G, D, *p: density(J, G, D, *p), sd((d, d), np.float64),
+                             sd((d, d), np.float64) if has_gbar else None,
+                             sd((), np.float64), *extra)
+    except GridError:
+        raise
+    except Exception as e:  # noqa: BLE001 - a user's function fails in many ways
+        raise ShapeError(f"density {name!r} failed on one {d}x{d} Jacobian "
+                         f"({type(e).__name__}: {e})") from None
+    shape, dtype = getattr(out, "shape", None), getattr(out, "dtype", None)
+    if shape != () or dtype is None or not jnp.issubdtype(dtype, jnp.floating):
+        raise ShapeError(f"density {name!r} must return one real number per simplex, "
+                         f"got {dtype} of shape {shape} for a {d}x{d} Jacobian")
 
 
 def batched(density, J, gbar, denom, params=None):

@@ -74,6 +74,9 @@ def save(path, *, points, tau, eps, iteration, history: dict, stage, fingerprint
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise CheckpointError(f"checkpoint {path}: the folder {folder} does not exist")
+    if os.path.isdir(path):
+        raise CheckpointError(f"checkpoint {path} is a folder; give a file name, "
+                              "e.g. run.npz")
     arrays = {"points": np.asarray(points, dtype=np.float64),
               "tau": np.asarray(tau, dtype=np.float64),
               "eps": np.asarray(eps, dtype=np.float64),
@@ -85,18 +88,25 @@ def save(path, *, points, tau, eps, iteration, history: dict, stage, fingerprint
               "description": np.asarray(json.dumps(description, sort_keys=True))}
     for k, v in history.items():
         arrays["history__" + k] = np.asarray(v)
-    fd, tmp = tempfile.mkstemp(prefix=".gridjax-ckpt-", suffix=".npz", dir=folder)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".gridjax-ckpt-", suffix=".npz", dir=folder)
+    except OSError as e:
+        raise CheckpointError(f"checkpoint {path}: cannot write into {folder} "
+                              f"({e.strerror})") from e
     try:
         with os.fdopen(fd, "wb") as fh:
             np.savez(fh, **arrays)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         try:
             os.unlink(tmp)
         except OSError:
             pass
+        if isinstance(e, OSError):   # the file system's refusal, named by the user's path
+            raise CheckpointError(f"checkpoint {path}: cannot write it "
+                                  f"({e.strerror or e})") from e
         raise
 
 
