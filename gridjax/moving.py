@@ -156,6 +156,9 @@ def track_boundary(mesh: Mesh, boundaries, functional=None, **options):
     """Follow a sequence of boundary positions (an iterable of what
     :func:`move_boundary` takes); returns the list of :class:`MoveResult`, one per
     time step, each grid warm-started from the previous one."""
+    if isinstance(boundaries, (str, bytes)) or not hasattr(boundaries, "__iter__"):
+        raise ShapeError(f"track_boundary needs an iterable of boundary positions (one "
+                         f"per time step), got {type(boundaries).__name__}")
     out, cur = [], mesh
     for b in boundaries:
         r = move_boundary(cur, b, functional, **options)

@@ -436,7 +436,7 @@ def plot_history(history: dict, path, *, title=None, dpi=120):
     """Plot solver history against the iteration number into a PNG.
 
     ``history`` is a dict of 1D arrays (e.g. ``OptimizeResult.history`` or
-    :attr:`gridjax.fd.FDResult.history`); the series energy, residual, min J,
+    :attr:`gridjax.fd.FDResult.history`) or a result holding one; the series energy, residual, min J,
     tau, eps (the untangling regularisation) and folded are plotted when
     present (missing keys are skipped; ``min_jacobian`` and ``min_J`` both name
     min J).
@@ -445,18 +445,25 @@ def plot_history(history: dict, path, *, title=None, dpi=120):
     (symmetric log above 100).  Non-finite entries are left out.  An
     ``iteration`` entry, when present, gives the x values.  Returns ``path``.
     """
+    if isinstance(getattr(history, "history", None), dict):   # a solver's result
+        history = history.history
     if not isinstance(history, dict):
-        raise ShapeError(f"history must be a dict of arrays, got {type(history).__name__}")
+        raise ShapeError(f"history must be a dict of arrays (or a result with .history), "
+                         f"got {type(history).__name__}")
     series = []
     for label, keys, scale in _SERIES:
         for key in keys:
             if key in history and history[key] is not None:
-                y = np.asarray(history[key], dtype=np.float64).reshape(-1)
+                try:
+                    y = np.asarray(history[key], dtype=np.float64).reshape(-1)
+                except (TypeError, ValueError):
+                    raise ShapeError(f"history[{key!r}] must be numbers, got "
+                                     f"{type(history[key]).__name__}") from None
                 if y.size and np.isfinite(y).any():
                     series.append((label, y, scale))
                 break
     if not series:
-        raise ValueError("plot_history: none of the keys energy, residual, min_J, tau, "
+        raise ShapeError("plot_history: none of the keys energy, residual, min_J, tau, "
                          f"folded holds data (got keys {sorted(history)})")
     xs_all = history.get("iteration")
     fig = _new_figure((7, 1.9 * len(series) + 0.6))

@@ -213,6 +213,7 @@ CLASS_4_AND_8 = {
                             "int32"),
     "write to None": (lambda: gj.io.write(None, BASE), "needs a file path"),
     "read an int": (lambda: gj.io.read(3), "needs a file path"),
+    "track_boundary of an int": (lambda: gj.moving.track_boundary(BASE, 5), "iterable"),
 }
 
 

@@ -6,6 +6,7 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+import gridjax as gj  # noqa: E402
 from gridjax import cells  # noqa: E402
 from gridjax.errors import EmptyMeshError, GridError, ShapeError  # noqa: E402
 from gridjax.mesh import QuadMesh, TetMesh, TriMesh  # noqa: E402
@@ -241,8 +242,16 @@ def test_plot_history(tmp_path):
     p2 = tmp_path / "h2.png"
     gplot.plot_history({"residual": full["residual"], "other": [1, 2]}, p2)
     assert _is_png(p2)
-    with pytest.raises(ValueError):
+    with pytest.raises(ShapeError, match="none of the keys"):
         gplot.plot_history({"nothing": [1.0]}, tmp_path / "h3.png")
+    with pytest.raises(ShapeError, match=r"history\['energy'\] must be numbers"):
+        gplot.plot_history({"energy": "x"}, tmp_path / "h4.png")
+
+
+def test_plot_history_of_a_result(tmp_path):
+    res = gj.optimize(wavy(), max_iter=3)
+    p = tmp_path / "r.png"
+    assert gplot.plot_history(res, p) == p and _is_png(p)
 
 
 def test_plot_history_of_fd_result(tmp_path):
