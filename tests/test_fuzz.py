@@ -214,6 +214,18 @@ CLASS_4_AND_8 = {
     "write to None": (lambda: gj.io.write(None, BASE), "needs a file path"),
     "read an int": (lambda: gj.io.read(3), "needs a file path"),
     "track_boundary of an int": (lambda: gj.moving.track_boundary(BASE, 5), "iterable"),
+    # boundary curves are checked when made (they were accepted, then failed --
+    # or raised a raw ValueError -- when a solver first used them)
+    "Line of strings": (lambda: gj.boundary.Line("a", "b"), "Line point a must be a point"),
+    "Line in 3D": (lambda: gj.boundary.Line((0, 0, 0), (1, 0, 0)), "finite point"),
+    "Line of one point": (lambda: gj.boundary.Line((1, 2), (1, 2)), "two distinct points"),
+    "Circle radius nan": (lambda: gj.boundary.Circle((0, 0), float("nan")), "finite"),
+    "Circle radius -1": (lambda: gj.boundary.Circle((0, 0), -1), "positive"),
+    "Implicit of an int": (lambda: gj.boundary.Implicit(3), "JAX function"),
+    "Parametric t0 = t1": (lambda: gj.boundary.Parametric(lambda t: t, 1.0, 1.0), "t0 < t1"),
+    "Boundary tau a string": (lambda: gj.boundary.Boundary(tau="x"), "tau must be a number"),
+    "Boundary segments of curves": (lambda: gj.optimize(BASE, boundary=gj.boundary.Boundary(
+        [gj.boundary.Line((0, 0), (1, 0))])), "segment 0 must be a Segment"),
 }
 
 

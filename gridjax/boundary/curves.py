@@ -97,6 +97,32 @@ class _ExplicitK:
 # user-facing curves
 # ---------------------------------------------------------------------------
 
+def _point(v, what):
+    """A finite 2D point as a float array, or a BoundaryError naming ``what``."""
+    try:
+        a = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise BoundaryError(f"{what} must be a point (x, y), got {v!r}") from None
+    if a.shape != (2,) or not np.isfinite(a).all():
+        raise BoundaryError(f"{what} must be a finite point (x, y), got {v!r}")
+    return a
+
+
+def _number(v, what):
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise BoundaryError(f"{what} must be a number, got {v!r}") from None
+    if not np.isfinite(x):
+        raise BoundaryError(f"{what} must be finite, got {v!r}")
+    return x
+
+
+def _callable(f, what):
+    if not callable(f):
+        raise BoundaryError(f"{what} must be a JAX function, got {type(f).__name__}")
+
+
 class Curve:
     """Base of the boundary descriptions; see the subclasses."""
 
@@ -120,12 +146,15 @@ class Line(Curve):
     a: Any
     b: Any
 
+    def __post_init__(self):
+        self.arrays()         # checked when made, not when a solver first uses it
+
     def kernel(self):
         return _LineK()
 
     def arrays(self):
-        a, b = np.asarray(self.a, float), np.asarray(self.b, float)
-        if a.shape != (2,) or b.shape != (2,) or not np.hypot(*(b - a)) > 0:
+        a, b = _point(self.a, "Line point a"), _point(self.b, "Line point b")
+        if not np.hypot(*(b - a)) > 0:
             raise BoundaryError(f"Line needs two distinct points, got {a} and {b}")
         return {"a": jnp.asarray(a), "b": jnp.asarray(b),
                 "t_lo": jnp.asarray(-1e3), "t_hi": jnp.asarray(1e3)}
@@ -137,14 +166,18 @@ class Circle(Curve):
     center: Any
     radius: float
 
+    def __post_init__(self):
+        self.arrays()
+
     def kernel(self):
         return _CircleK(periodic=True)
 
     def arrays(self):
-        if not float(self.radius) > 0:
+        r = _number(self.radius, "Circle radius")
+        if not r > 0:
             raise BoundaryError(f"Circle radius must be positive, got {self.radius}")
-        return {"c": jnp.asarray(np.asarray(self.center, float)),
-                "r": jnp.asarray(float(self.radius)),
+        return {"c": jnp.asarray(_point(self.center, "Circle center")),
+                "r": jnp.asarray(r),
                 "t_lo": jnp.asarray(-np.pi), "t_hi": jnp.asarray(np.pi)}
 
 
@@ -152,6 +185,9 @@ class Circle(Curve):
 class Implicit(Curve):
     """The curve G(x, y) = 0 of a JAX function G (vectorised over arrays x, y)."""
     G: Callable
+
+    def __post_init__(self):
+        _callable(self.G, "Implicit G")
 
     def kernel(self):
         return _ImplicitK(self.G)
@@ -164,6 +200,12 @@ class Explicit(Curve):
     where |g'(x)| <= 1 (nearly parallel to the x axis), else x = gt(y)."""
     g: Callable | None = None
     gt: Callable | None = None
+
+    def __post_init__(self):
+        for name in ("g", "gt"):
+            if getattr(self, name) is not None:
+                _callable(getattr(self, name), f"Explicit {name}")
+        self.kernel()
 
     def kernel(self):
         if self.g is None and self.gt is None:
@@ -178,6 +220,12 @@ class Parametric(Curve):
     t0: float = 0.0
     t1: float = 1.0
     periodic: bool = False
+
+    def __post_init__(self):
+        _callable(self.fn, "Parametric fn")
+        t0, t1 = _number(self.t0, "Parametric t0"), _number(self.t1, "Parametric t1")
+        if not t1 > t0:
+            raise BoundaryError(f"Parametric needs t0 < t1, got t0={t0}, t1={t1}")
 
     def kernel(self):
         return _ParamK(self.fn, bool(self.periodic))

@@ -65,6 +65,13 @@ class Segment:
         return self.nodes if self.closed else self.nodes[1:-1]
 
 
+def _real(v, name):
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        raise GridError(f"Boundary {name} must be a number, got {v!r}") from None
+
+
 @dataclass(frozen=True, eq=False)
 class Boundary:
     """Boundary segments and the redistribution method (see the module docstring).
@@ -98,11 +105,22 @@ class Boundary:
             raise UnknownMethodError(f"unknown boundary method {self.method!r}; "
                                      f"known: {', '.join(METHODS)}")
         if self.segments is not None:
-            segs = tuple(s if isinstance(s, Segment) else Segment(*s) for s in self.segments)
-            object.__setattr__(self, "segments", segs)
-        if self.tau is not None and not 0 < float(self.tau) <= 1:
+            if isinstance(self.segments, (str, bytes, Segment)) or \
+                    not hasattr(self.segments, "__iter__"):
+                raise GridError("Boundary segments must be a list of Segment (or (nodes, "
+                                f"curve) pairs), got {type(self.segments).__name__}")
+            segs = []
+            for k, sg in enumerate(self.segments):
+                if not isinstance(sg, Segment):
+                    if not isinstance(sg, (tuple, list)) or not 2 <= len(sg) <= 4:
+                        raise GridError(f"Boundary segment {k} must be a Segment or a "
+                                        f"(nodes, curve) pair, got {type(sg).__name__}")
+                    sg = Segment(*sg)
+                segs.append(sg)
+            object.__setattr__(self, "segments", tuple(segs))
+        if self.tau is not None and not 0 < _real(self.tau, "tau") <= 1:
             raise GridError(f"Boundary tau must be in (0, 1], got {self.tau}")
-        if self.c_a is not None and not float(self.c_a) >= 0:
+        if self.c_a is not None and not _real(self.c_a, "c_a") >= 0:
             raise GridError(f"Boundary c_a must be >= 0, got {self.c_a}")
         if self.parabola not in ("nodes", "osculating"):
             raise GridError(f"Boundary parabola must be 'nodes' or 'osculating', got "
