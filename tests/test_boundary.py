@@ -1,6 +1,7 @@
 """Boundary node redistribution (the book's Appendix): fixed, project, oned,
 constrained, parametric.  Numbers asserted here were measured with our
 discretisation (see the comments where they differ from the book's claims)."""
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -297,6 +298,31 @@ def test_nearly_conformal_rectangle():
     ar = np.hypot(*ex[:, :-1].T) / np.hypot(*ey[:-1, :].T)
     np.testing.assert_allclose(ar, 2.0 * (J - 1) / (I - 1), rtol=1e-9)
     assert bd.modulus(res.mesh) == pytest.approx(2.0, rel=1e-9)
+
+
+def _outer_arc(t):
+    """The arc r = 2, 0 <= theta <= pi/2 as x(t), t in [0, 1] (theta = pi t / 2)."""
+    th = 0.5 * jnp.pi * t
+    return 2.0 * jnp.stack([jnp.cos(th), jnp.sin(th)], axis=-1)
+
+
+def test_parametric_curve_gives_the_grid_of_the_same_circle():
+    """A Parametric curve x(t) is a boundary like the analytic ones: the outer
+    arc given as x(t) = 2 (cos pi t/2, sin pi t/2) -- another parameter than
+    the Circle's angle -- gives the Circle's optimum (the minimiser does not
+    depend on how the curve is parametrised), every node on r = 2."""
+    m = _skewed_annulus(9)
+    circ = _mixed_annulus(m).with_method("parametric")
+    segs = list(circ.segments)
+    segs[1] = bd.Segment(segs[1].nodes, bd.Parametric(_outer_arc, 0.0, 1.0))
+    par = bd.Boundary(segs, "parametric")
+    a = gj.optimize(m, gj.functionals.harmonic(), boundary=circ, tol=1e-10, max_iter=4000)
+    b = gj.optimize(m, gj.functionals.harmonic(), boundary=par, tol=1e-10, max_iter=4000)
+    assert a.converged and b.converged and gj.is_unfolded(b.mesh)
+    assert np.abs(a.mesh.points - b.mesh.points).max() < 1e-8
+    outer = segs[1].nodes
+    assert np.abs(np.hypot(*b.mesh.points[outer].T) - 2.0).max() < 1e-12
+    assert np.abs(b.mesh.points[outer] - m.points[outer]).max() > 1e-3   # they slid
 
 
 def test_nearly_conformal_quarter_annulus_is_log_polar():
