@@ -72,3 +72,21 @@ def test_sloshing_period_within_two_percent():
     assert folded == 0
     assert abs(fine) < 0.02
     assert abs(fine) < 0.55 * abs(coarse)
+
+
+@pytest.mark.parametrize("kw,says", [(dict(length=-1.0), "length must be a positive"),
+                                     (dict(depth=float("nan")), "depth must be a positive"),
+                                     (dict(mode=1.5), "mode must be an integer"),
+                                     (dict(amplitude=0.6), "amplitude")])
+def test_bad_tank_parameters_are_named(kw, says):
+    with pytest.raises(gj.GridError, match=says):
+        F.sloshing_tank(**{**dict(shape=(5, 5)), **kw})
+
+
+def test_bad_time_steps_are_named():
+    tank, state = F.sloshing_tank(shape=(5, 5))
+    for kw, says in ((dict(tau=0.0, steps=1), "tau must be a positive"),
+                     (dict(tau=float("nan"), steps=1), "tau must be a positive"),
+                     (dict(tau=0.01, steps=1.5), "steps must be an integer")):
+        with pytest.raises(gj.GridError, match=says):
+            F.run(tank, state, **kw)

@@ -91,6 +91,11 @@ def sloshing_tank(length=1.0, depth=0.5, amplitude=0.005, shape=(41, 21), mode=1
     ni, nj = shape
     if ni < 3 or nj < 3:
         raise ShapeError(f"shape must be at least (3, 3), got {shape}")
+    for name, v in (("length", length), ("depth", depth)):
+        if not (isinstance(v, (int, float, np.number)) and np.isfinite(v) and v > 0):
+            raise GridError(f"the tank's {name} must be a positive number, got {v!r}")
+    if isinstance(mode, bool) or not isinstance(mode, (int, np.integer)) or mode < 1:
+        raise GridError(f"mode must be an integer >= 1, got {mode!r}")
     if not (0 < abs(amplitude) < depth):
         raise GridError(f"need 0 < |amplitude| < depth, got {amplitude}, {depth}")
     x = np.linspace(0.0, length, ni)
@@ -226,6 +231,10 @@ def step(tank: Tank, state: TankState, tau: float, **grid_options) -> TankState:
 def run(tank: Tank, state: TankState, tau: float, steps: int, *, probe=0):
     """``steps`` steps; returns (final state, times, surface elevation at the
     surface node ``probe`` (0: on the left wall), seconds)."""
+    if not (isinstance(tau, (int, float, np.number)) and np.isfinite(tau) and tau > 0):
+        raise GridError(f"the time step tau must be a positive number, got {tau!r}")
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+        raise GridError(f"steps must be an integer >= 0, got {steps!r}")
     t0 = time.perf_counter()
     top, _ = _top_edges(state.mesh)
     ts, eta = [state.time], [state.mesh.points[top[probe], 1]]
