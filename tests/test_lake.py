@@ -225,7 +225,14 @@ def test_bad_input_names_the_problem(channel_depth):
         L.circulation(mesh, lambda x, y: x - 5.0)
     with pytest.raises(L.LakeError, match="max_steps"):
         L.circulation(mesh, channel_depth, max_steps=0)
+    with pytest.raises(L.LakeError, match="wind must be"):      # was a raw ValueError
+        L.circulation(mesh, channel_depth, wind="west")
     assert issubclass(L.LakeError, gj.GridError)
+    from gridjax.apps.bathymetry import Bathymetry
+    with pytest.raises(gj.GridError, match="real numbers"):
+        Bathymetry(0.0, 0.0, 1.0, "deep")
+    with pytest.raises(gj.GridError, match="step must be a number"):
+        Bathymetry(0.0, 0.0, "1 m", np.ones((3, 3)))
 
 
 # ------------------------------------------------------------ a real lake

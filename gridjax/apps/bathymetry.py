@@ -43,12 +43,20 @@ class Raster:
         return ~np.isfinite(d), "is not finite"
 
     def __post_init__(self):
-        d = np.array(self.depth, dtype=np.float64)
+        try:
+            d = np.array(self.depth, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ShapeError(f"the raster values must be real numbers, got "
+                             f"{type(self.depth).__name__}") from None
         if d.ndim != 2 or min(d.shape) < 2:
             raise ShapeError(f"depth must be a 2D raster of at least 2 x 2 values, "
                              f"got shape {d.shape}")
         for name in ("x0", "y0", "step"):
-            v = float(getattr(self, name))
+            try:
+                v = float(getattr(self, name))
+            except (TypeError, ValueError):
+                raise ShapeError(f"bathymetry {name} must be a number, got "
+                                 f"{getattr(self, name)!r}") from None
             if not np.isfinite(v):
                 raise NonFiniteError(f"bathymetry {name} is not finite: {v}")
         if not float(self.step) > 0:

@@ -165,7 +165,10 @@ def _wind_at(wind, x, y):
         W = wind(x, y)
         Wx, Wy = (jnp.broadcast_to(jnp.asarray(w, jnp.float64), jnp.shape(x)) for w in W)
     else:
-        w = np.asarray(wind, np.float64)
+        try:
+            w = np.asarray(wind, np.float64)
+        except (TypeError, ValueError):
+            w = np.full(0, np.nan)
         if w.shape != (2,) or not np.isfinite(w).all():
             raise LakeError(f"wind must be (W_x, W_y) in m/s or a callable of (x, y), "
                             f"got {wind!r}")
