@@ -305,3 +305,23 @@ def test_untangle_barrier_stage_solver_auto():
     fn = gj.functionals.adaptive(control=lambda p: jnp.sin(3 * p[:, :1]), c_a=0.5)
     ad = gj.untangle(m, fn)
     assert "cg_steps" not in ad.history and gj.is_unfolded(ad.mesh)
+
+
+def test_a_fold_among_fixed_nodes_only_is_reported():
+    """A corner triangle whose three vertices are all fixed cannot be unfolded by
+    moving the interior; the functional drops it (end of 4.5) and the solver
+    converges, but the grid keeps the fold: a MeshWarning names the cell and node
+    (seen on presa_valledebravo at 81^2: a domain corner at a reflex vertex)."""
+    m = gj.domains.structured("square", (5, 5))
+    p = m.points.copy()
+    p[0] = [0.15, 0.15]                # the corner node pulled inside: reflex there
+    m = m.with_points(p)
+    assert gj.count_folded(m) == 1 and gj.is_unfolded(m, active_only=True)
+    with pytest.warns(gj.errors.MeshWarning, match=r"cell 0 .*at node 0; 1 such"):
+        res = gj.optimize(m)
+    assert res.converged and gj.is_unfolded(res.mesh, active_only=True)
+    assert gj.count_folded(res.mesh) == 1
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", gj.errors.MeshWarning)   # none on a good grid
+        gj.optimize(gj.domains.structured("square", (5, 5)))

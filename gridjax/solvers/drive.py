@@ -79,6 +79,47 @@ def check_unfolded_start(mesh, prob):
             f"J = {J[bad[0]]:.3g} <= 0, {bad.size} folded simplices in all; a barrier "
             f"solver needs an unfolded start -- run gridjax.untangle(mesh) first")
     check_scale(J, mesh.dim)
+    warn_fixed_folds(mesh)
+
+
+def warn_fixed_folds(mesh):
+    """MeshWarning if a simplex with only fixed vertices is folded.
+
+    The functional drops such simplices (no node of theirs can move, end of 4.5),
+    so the solvers run and converge, but the grid keeps the fold and
+    ``gj.is_unfolded`` (every simplex) says False: a corner triangle at a
+    boundary node where the fixed boundary turns the wrong way for the grid
+    (e.g. a domain corner chosen at a reflex vertex of a jagged contour)."""
+    import warnings
+    from ..cells import host_jacobians, simplices
+    from ..errors import MeshWarning
+    simp = simplices(mesh)
+    idle = np.flatnonzero(~simp.active(mesh.fixed))
+    if not idle.size:
+        return
+    J = host_jacobians(mesh.points, simp.nodes[idle])
+    bad = idle[J <= 0]
+    if bad.size:
+        s = int(bad[0])
+        warnings.warn(MeshWarning(
+            f"cell {int(simp.cell[s])} has a folded corner simplex whose vertices are all "
+            f"fixed (at node {int(simp.nodes[s, 0])}; {bad.size} such in all): no move of "
+            f"the interior can unfold it, so the result keeps it (gj.is_unfolded is False, "
+            f"is_unfolded(active_only=True) True). The fixed boundary turns the wrong way "
+            f"there: pick other corners (from_contour(corners=...)), more boundary nodes, "
+            f"or let the boundary slide (boundary=...)"), stacklevel=_user_stacklevel())
+
+
+def _user_stacklevel() -> int:
+    """warnings' stacklevel of the first caller outside the gridjax package (the
+    entry points call the solvers at different depths)."""
+    import os
+    import sys
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    f, level = sys._getframe(1), 1
+    while f is not None and os.path.abspath(f.f_code.co_filename).startswith(root + os.sep):
+        f, level = f.f_back, level + 1
+    return level
 
 
 def iterate(x, prob, spec, *, max_iter, tol, accept="energy", mode="barrier",
