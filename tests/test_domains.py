@@ -381,3 +381,31 @@ def test_from_contour_smooth_contour_quarters():
     lengths = np.array([s.length for s in dom.sides])
     np.testing.assert_allclose(lengths / lengths.sum(), 0.25, atol=0.02)
     assert gj.is_unfolded(dom.tfi((21, 21)))
+
+
+def _fixed_only_folds(mesh):
+    """Folded simplices whose vertices are all fixed (no interior move unfolds them)."""
+    return gj.count_folded(mesh) - gj.count_folded(mesh, active_only=True)
+
+
+@pytest.mark.parametrize("shape", [(41, 41), (81, 81)])
+def test_auto_corners_leave_no_fold_among_fixed_nodes(shape):
+    """from_contour's corners turn left at the scale of the boundary spacing, so
+    no corner triangle of three fixed boundary nodes starts folded: before,
+    presa_valledebravo's and gulf_mexico's corners turned right at 81^2 spacing,
+    and untangle 'converged' with a fold that gj.is_unfolded reported."""
+    for name in D.water_bodies():
+        m = D.from_contour(D.water_body(name), name=name).tfi(shape)
+        assert _fixed_only_folds(m) == 0, name
+
+
+@pytest.mark.slow   # ~4 min: 15 outlines, two sizes
+@pytest.mark.parametrize("shape", [(41, 41), (81, 81)])
+def test_every_water_body_grids_unfolded(shape):
+    """Issue 11: every shipped water body, from_contour -> TFI -> untangle (which
+    optimises after unfolding), ends unfolded by every simplex (measured: all 15
+    at 41^2 and 81^2, converged)."""
+    for name in D.water_bodies():
+        m = D.from_contour(D.water_body(name), name=name).tfi(shape)
+        res = gj.untangle(m)
+        assert res.converged and gj.is_unfolded(res.mesh), name

@@ -111,8 +111,11 @@ def _auto_corners(ring, n_candidates=12, n_refine=60):
     balance = (r_13 + r_24)/2 * min(1, min_k f_k / 0.05), where f_k are the arc-length
     fractions of the four sides and r_13, r_24 the short/long ratios of opposite
     sides, and aspect = the short/long ratio of f_1 + f_3 and f_2 + f_4.  Of the
-    ``n_refine`` best subsets, the one whose 21x21 TFI grid has the fewest folded
-    corner triangles wins (ties: the higher score).
+    ``n_refine`` best subsets, the one with the fewest corners that turn right at
+    a fine scale (1/1280 ... 1/320 of the perimeter, ~1-4 boundary node spacings
+    of an 81^2 grid: there the corner triangle of three fixed nodes is folded and
+    no interior move unfolds it), then the fewest folded corner triangles of its
+    21x21 TFI grid, wins (ties: the higher score).
     """
     n = len(ring)
     closed = np.vstack([ring, ring[:1]])
@@ -136,6 +139,9 @@ def _auto_corners(ring, n_candidates=12, n_refine=60):
     peaks = peaks[np.argsort(-theta[peaks])][:n_candidates]
     even = np.unique(np.searchsorted(s, np.linspace(0, per, 16, endpoint=False)) % n)
     cand = np.unique(np.concatenate([peaks, even]))
+    # the turning at the scale of fine grids' boundary spacing (see the docstring;
+    # presa_valledebravo's corner at 81^2 turned right there)
+    fine = np.min([_turning(ring, per / k)[0] for k in (1280, 640, 320)], axis=0)
     if len(cand) < 4:
         cand = np.unique(np.linspace(0, n, 4, endpoint=False).astype(int))
     combos = np.array(list(itertools.combinations(cand, 4)))
@@ -158,7 +164,7 @@ def _auto_corners(ring, n_candidates=12, n_refine=60):
         except Exception:  # noqa: BLE001 (a degenerate candidate side)
             continue
         folded = int((corner_jacobians_grid(grid) <= 0).sum())
-        key = (folded, -score[k])
+        key = (int((fine[list(ids)] <= 0).sum()), folded, -score[k])
         if best_key is None or key < best_key:
             best, best_key = ids, key
     if best is None:
