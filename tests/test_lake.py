@@ -286,8 +286,7 @@ def test_real_lake_adapted_grid_against_a_fine_reference():
 
 
 #: outlines the recipe cannot grid today, and the error each raises (see README)
-KNOWN_FAILURES = {"BahiadeBanderas": gj.errors.BoundaryError,
-                  "presa_valledebravo": gj.fem.NonConvexCellError}
+KNOWN_FAILURES = {"BahiadeBanderas": gj.errors.BoundaryError}
 
 
 @pytest.mark.slow
@@ -295,8 +294,10 @@ KNOWN_FAILURES = {"BahiadeBanderas": gj.errors.BoundaryError,
 def test_every_water_body_reaches_a_steady_state(name):
     """Every shipped outline, 25 x 25: unfolded grids, a steady circulation on the
     adapted grid, the shore closer to orthogonal than on the uniform-parameter
-    grid; the two outlines the recipe cannot grid fail with a GridError that says
-    why."""
+    grid; the outline the recipe cannot grid fails with a GridError that says
+    why (presa_valledebravo failed too, with a non-convex cell at a domain
+    corner that turned right at the grid's scale, until from_contour preferred
+    corners that turn left there)."""
     contour, depth = L.water_body(name, size=20e3)
     opts = dict(wind=(10.0, 0.0), latitude=46.0, dt=6 * 3600.0)
     if name in KNOWN_FAILURES:
