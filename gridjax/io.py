@@ -383,6 +383,11 @@ def _stale_temporaries(directory):
     return out
 
 
+def _write_error(e: OSError, message: str) -> MeshWriteError:
+    """A MeshWriteError with ``e``'s errno (when it has one) and ``message``."""
+    return MeshWriteError(message) if e.errno is None else MeshWriteError(e.errno, message)
+
+
 def _atomic(path, fmt, write_into):
     """Call ``write_into(tmp)`` for a path ``tmp`` in a fresh temporary directory
     next to ``path`` (with the same file name, so that side files such as XDMF's
@@ -405,8 +410,8 @@ def _atomic(path, fmt, write_into):
         tmpdir = tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}{os.getpid()}-", suffix=_TMP_SUFFIX,
                                   dir=directory)
     except OSError as e:
-        raise MeshWriteError(e.errno, f"{user_path}: cannot write the mesh: cannot create a "
-                             f"temporary folder in {directory} ({e.strerror})") from e
+        raise _write_error(e, f"{user_path}: cannot write the mesh: cannot create a "
+                           f"temporary folder in {directory} ({e.strerror or e})") from e
     try:
         tmp = os.path.join(tmpdir, base)
         write_into(tmp)
@@ -426,8 +431,7 @@ def _atomic(path, fmt, write_into):
     except OSError as e:
         if isinstance(e, GridError):
             raise
-        raise MeshWriteError(e.errno, f"{user_path}: cannot write the mesh "
-                             f"({e.strerror or e})") from e
+        raise _write_error(e, f"{user_path}: cannot write the mesh ({e.strerror or e})") from e
     finally:
         shutil.rmtree(tmpdir, ignore_errors=True)
 
