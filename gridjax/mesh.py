@@ -140,9 +140,10 @@ def _check_shape(shape, dim: int = 2):
     sizes = tuple(int(s) for s in sizes)
     if min(sizes) < 2:
         raise ShapeError(f"structured shape needs {', '.join(names)} >= 2, got {sizes}")
-    if int(np.prod(sizes, dtype=object)) >= MAX_NODES:
-        raise ShapeError(f"structured shape {sizes} has {int(np.prod(sizes, dtype=object)):.3g} "
-                         f"nodes; node ids are int32, so a mesh holds fewer than 2**31")
+    n_nodes = int(np.prod(sizes, dtype=object))       # exact: no int64 overflow
+    if n_nodes >= MAX_NODES:
+        raise ShapeError(f"structured shape {sizes} has {n_nodes:.3g} nodes; node ids "
+                         f"are int32, so a mesh holds fewer than 2**31")
     return sizes
 
 

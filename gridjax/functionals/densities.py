@@ -170,12 +170,10 @@ def check_density(density, d: int, has_gbar: bool, params=None) -> None:
     name = getattr(density, "__name__", repr(density))
     if params is not None:
         for path, leaf in jax.tree_util.tree_flatten_with_path(params)[0]:
-            kind = getattr(getattr(leaf, "dtype", None), "kind", None)
-            if kind is None:
-                try:
-                    kind = np.asarray(leaf).dtype.kind
-                except Exception:  # noqa: BLE001
-                    kind = "O"
+            try:
+                kind = np.asarray(leaf).dtype.kind        # concrete here (build checks)
+            except Exception:  # noqa: BLE001 - any object that is not an array
+                kind = "O"
             if kind not in "biuf":
                 raise ShapeError(f"parameter {jax.tree_util.keystr(path) or 'params'} of "
                                  f"density {name!r} must be real numbers, got "
