@@ -61,6 +61,9 @@ from benchmarks import numpy_block_jacobi as nbj  # noqa: E402
 DEFAULT_JSON = ROOT / "benchmarks" / "results" / "block_jacobi.json"
 RTOL_KERNEL = 1e-10      # autodiff vs closed form, relative
 ATOL_ITERATE = 1e-9      # NumPy vs library iterates (unit square coordinates)
+#: the step cap is a difference quotient of residuals over 1e-7 of a cell, so
+#: the two implementations' rounding of R (~1e-16) shows in tau at ~1e-9
+ATOL_TAU = 1e-8
 
 #: sizes (nodes per side) and iterations per timed chunk for each mode
 MODES = {
@@ -308,7 +311,7 @@ def bench_numpy(cfg, rec, repeat):
     taus_g = history_column(out[6], "tau", it)
     taus_n = np.array([h["tau"] for h in hist])
     dtau = float(np.max(np.abs(taus_g - taus_n)))
-    rec.check("numpy_tau_sequence_maxabs", lab, dtau, 1e-12, dtau <= 1e-12)
+    rec.check("numpy_tau_sequence_maxabs", lab, dtau, ATOL_TAU, dtau <= ATOL_TAU)
     ts = interleaved({"gridjax": lambda: block(run(x0, C)),
                       "numpy": lambda: nbj.iterate(mesh.points, p, C, cap=cap),
                       "gridjax_setup": lambda: block(run(x0, 0)),

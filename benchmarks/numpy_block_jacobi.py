@@ -113,43 +113,6 @@ def energy_residual_blocks(x, p):
     return E, R, B
 
 
-def hessian_vector(x, v, p):
-    """H v for the harmonic energy, rows of fixed nodes zero (like jvp of the
-    masked autodiff gradient in the library)."""
-    n = p.n
-    u1, v1, u3, v3 = _edges(x, p)
-    # edge a = (u1, v1) to vertex 1, b = (u3, v3) to vertex 2; their variations
-    vx, vy = v[:, 0], v[:, 1]
-    dax = vx[p.i1] - vx[p.i0]
-    day = vy[p.i1] - vy[p.i0]
-    dbx = vx[p.i2] - vx[p.i0]
-    dby = vy[p.i2] - vy[p.i0]
-    V = u1 * v3 - u3 * v1
-    iV = 1.0 / np.where(V > 0, V, 1.0)
-    wz = np.where(V > 0, p.w, 0.0)
-    F = (u1 * u1 + u3 * u3 + v1 * v1 + v3 * v3) * iV
-    dU = 2.0 * (u1 * dax + v1 * day + u3 * dbx + v3 * dby)
-    dV = dax * v3 + u1 * dby - dbx * v1 - u3 * day
-    dF = (dU - F * dV) * iV
-    # grad_a V = (v3, -u3), grad_b V = (-v1, u1); grad F = (grad U - F grad V) / V
-    gax = (2.0 * u1 - F * v3) * iV
-    gay = (2.0 * v1 + F * u3) * iV
-    gbx = (2.0 * u3 + F * v1) * iV
-    gby = (2.0 * v3 - F * u1) * iV
-    # d(grad F) = (d grad U - dF grad V - F d grad V) / V - grad F dV / V
-    hax = wz * ((2.0 * dax - dF * v3 - F * dby) * iV - gax * dV * iV)
-    hay = wz * ((2.0 * day + dF * u3 + F * dbx) * iV - gay * dV * iV)
-    hbx = wz * ((2.0 * dbx + dF * v1 + F * day) * iV - gbx * dV * iV)
-    hby = wz * ((2.0 * dby - dF * u1 - F * dax) * iV - gby * dV * iV)
-    out = np.empty((n, 2))
-    out[:, 0] = (np.bincount(p.i1, hax, n) + np.bincount(p.i2, hbx, n)
-                 - np.bincount(p.i0, hax + hbx, n))
-    out[:, 1] = (np.bincount(p.i1, hay, n) + np.bincount(p.i2, hby, n)
-                 - np.bincount(p.i0, hay + hby, n))
-    out[p.fixed] = 0.0
-    return out
-
-
 def _block_solve(B, r):
     det = B[:, 0, 0] * B[:, 1, 1] - B[:, 0, 1] * B[:, 1, 0]
     det = np.where(det == 0, 1.0, det)
@@ -157,14 +120,18 @@ def _block_solve(B, r):
                      (r[:, 1] * B[:, 0, 0] - r[:, 0] * B[:, 1, 0]) / det], axis=1)
 
 
-def spectral_radius(x, delta, B, p, steps=POWER_STEPS):
-    """lambda_max(B^{-1} H) by power iteration from delta (as the library)."""
+def spectral_radius(x, delta, B, R, p, steps=POWER_STEPS):
+    """lambda_max(B^{-1} H) by power iteration from delta, H v the difference of
+    residuals at x + h v and x with h moving the fastest node 1e-7 of the mean
+    cell size (as the library's ``power_update``)."""
     v = delta / max(np.sqrt((delta * delta).sum()), 1e-300)
     lam = 0.0
     for _ in range(steps):
-        w = _block_solve(B, hessian_vector(x, v, p))
-        nv = np.sqrt((v * v).sum())
-        lam = (v * w).sum() / (nv * nv if nv > 0 else 1.0)
+        vmax = np.abs(v).max()
+        h = 1e-7 * p.h / (vmax if vmax > 0 else 1.0)
+        w = _block_solve(B, (energy_residual_blocks(x + h * v, p)[1] - R) / h)
+        nv = (v * v).sum()
+        lam = (v * w).sum() / (nv if nv > 0 else 1.0)
         nw = np.sqrt((w * w).sum())
         v = w / (nw if nw > 0 else 1.0)
     return float(lam)
@@ -173,7 +140,7 @@ def spectral_radius(x, delta, B, p, steps=POWER_STEPS):
 def tau_cap(x, p, tau_max=1.0):
     """clip(1.8 / lambda_max(B^{-1} H), 1e-3, tau_max) at x."""
     _, R, B = energy_residual_blocks(x, p)
-    lam = spectral_radius(x, solve_blocks(B, R), B, p)
+    lam = spectral_radius(x, solve_blocks(B, R), B, R, p)
     return float(np.clip(1.8 / (lam if lam > 0 else 1.0), 1e-3, tau_max))
 
 

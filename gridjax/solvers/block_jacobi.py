@@ -16,7 +16,8 @@ amplifies the mode of B^{-1} H with eigenvalue lambda_max when tau lambda_max > 
 see it while smooth modes still decrease the energy, nor once the energy change
 is below rounding, so the residual creeps up for thousands of iterations until a
 halving kills it.  Each chunk therefore estimates lambda_max by a few power
-iterations with autodiff Hessian-vector products and caps
+iterations (Hessian-vector products as differences of the autodiff
+residual, see :func:`power_update`) and caps
 tau_cap = min(tau_max, 1.8 / lambda_max).
 
 One jitted kernel runs ``chunk`` iterations in a ``lax.while_loop`` and returns
@@ -40,34 +41,34 @@ COLUMNS = ("energy", "residual", "max_residual", "min_jacobian", "tau", "folded"
 POWER_STEPS = 8
 
 
-def jacobi_spectral_radius(x, delta, prob, spec, metric, B, mode, eps):
-    """Estimate lambda_max(B^{-1} H) by power iteration from the current step.
+def power_offset(v, prob):
+    """The difference step h of :func:`power_update`: the node that moves most
+    moves 1e-7 of the mean cell size (rounding error ~1e-9, truncation ~1e-7
+    of H v: far below what a step cap needs; barrier-safe unless a cell is
+    1e-7 of the mean size)."""
+    vmax = jnp.max(jnp.abs(v))
+    return 1e-7 * prob.h / jnp.where(vmax > 0, vmax, 1.0)
 
-    H v is an autodiff Hessian-vector product.  Starting from delta, the power
-    iteration locks onto the mode that makes a fixed-tau Jacobi sweep grow when
-    tau lambda_max > 2 -- the slow period-2 oscillation seen on bent domains.
+
+def power_update(v, R, R0, B0, h):
+    """One power-iteration step for lambda_max(B^{-1} H) at a grid x with blocks
+    B0 and residual R0: w = B0^{-1} H v with H v = (R(x + h v) - R0) / h the
+    difference of the autodiff residual evaluated at x + h v (``R``).
+
+    Returns (w / |w|, the Rayleigh quotient v.w / v.v).  Starting from the step
+    delta, the iteration locks onto the mode that makes a fixed-tau Jacobi sweep
+    grow when tau lambda_max > 2 -- the slow period-2 oscillation seen on bent
+    domains.  The product is a difference of residuals rather than an autodiff
+    Hessian-vector product so that :func:`run_chunk` evaluates the energy, R and
+    B at one place in its program: a separate gradient or forward-over-reverse
+    program for the estimate was ~45% of the block-Jacobi compile time
+    (measured on a 21^2 quad grid).
     """
-    mov = prob.movable[:, None]
-
-    def grad(y):
-        g = jax.grad(asm.energy)(y, prob, spec, metric, mode, eps)
-        return jnp.where(mov, g, 0.0)
-
-    def apply(v):
-        hv = jax.jvp(grad, (x,), (v,))[1]
-        return _block_solve(B, hv)
-
-    def body(_, c):
-        v, lam = c
-        w = apply(v)
-        nv = jnp.sqrt(jnp.sum(v * v))
-        lam = jnp.sum(v * w) / jnp.where(nv > 0, nv * nv, 1.0)
-        nw = jnp.sqrt(jnp.sum(w * w))
-        return w / jnp.where(nw > 0, nw, 1.0), lam
-
-    v0 = delta / jnp.maximum(jnp.sqrt(jnp.sum(delta * delta)), 1e-300)
-    _, lam = jax.lax.fori_loop(0, POWER_STEPS, body, (v0, jnp.zeros((), x.dtype)))
-    return lam
+    w = _block_solve(B0, (R - R0) / h)
+    nv = jnp.sum(v * v)
+    lam = jnp.sum(v * w) / jnp.where(nv > 0, nv, 1.0)
+    nw = jnp.sqrt(jnp.sum(w * w))
+    return w / jnp.where(nw > 0, nw, 1.0), lam
 
 
 def _block_solve(B, r):
@@ -135,26 +136,51 @@ def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
     hist0 = jnp.full((chunk, len(COLUMNS)), jnp.nan)
 
     def cond(s):
-        it, x, tau, eps, hist, conv, stall, bst, tau_cap = s
+        it, stall, conv = s[0], s[6], s[5]
         return (it < jnp.minimum(n_iter, chunk)) & ~conv & ~stall
 
     def body(s):
-        it, x, tau, eps, hist, conv, stall, bst, tau_cap = s
+        it, x, tau, eps, hist, conv, stall, bst, tau_cap, pw, v, lam, R0, B0 = s
         if eps_rule == "book":
             eps = _book_eps(simplex_jacobians(x, prob.nodes), alpha, eps1)
         metric = asm.nodal_metric(x, prob, spec)
-        E, R, B, J = asm.energy_residual_blocks(x, prob, spec, metric, mode, eps,
+        if mode == "book":
+            E, R, B, J = asm.energy_residual_blocks(x, prob, spec, metric, mode, eps,
+                                                    with_jacobians=True)
+            return step(s, eps, metric, E, R, B, J)
+        # Each chunk first caps tau so that tau lambda_max(B^-1 H) <= 1.8 (a
+        # fixed-tau Jacobi sweep is stable for tau lambda_max < 2, see the
+        # module docstring) by POWER_STEPS power steps at the chunk's start grid
+        # x: pw = 0 evaluates there (R0, B0, the start vector delta), pw = 1..
+        # POWER_STEPS at x + h v.  They go through the same, single evaluation
+        # of the energy, R and B below: a second copy of the block assembly or
+        # of its derivatives in the program would add ~45-100% compile time.
+        power = pw <= POWER_STEPS
+        h = power_offset(v, prob)
+        y = jnp.where(power & (pw > 0), x + h * v, x)
+        E, R, B, J = asm.energy_residual_blocks(y, prob, spec, metric, mode, eps,
                                                 with_jacobians=True)
+
+        def power_step(_):
+            d0 = solve_blocks(B, R)
+            v0 = d0 / jnp.maximum(jnp.sqrt(jnp.sum(d0 * d0)), 1e-300)
+            w, lam_new = power_update(v, R, R0, B0, h)
+            start = pw == 0
+            v_new, lam_new = jnp.where(start, v0, w), jnp.where(start, 0.0, lam_new)
+            R0_new, B0_new = jnp.where(start, R, R0), jnp.where(start, B, B0)
+            last = jnp.where(jnp.isfinite(lam_new), lam_new, jnp.inf)   # NaN: smallest cap
+            cap = jnp.clip(1.8 / jnp.where(last > 0, last, 1.0), 1e-3, tau_max)
+            cap = jnp.where(pw == POWER_STEPS, cap, tau_cap)
+            return (it, x, tau, eps, hist, conv, stall, bst, cap, pw + 1, v_new,
+                    lam_new, R0_new, B0_new)
+
+        return jax.lax.cond(power, power_step,
+                            lambda _: step(s, eps, metric, E, R, B, J), None)
+
+    def step(s, eps, metric, E, R, B, J):
+        """One block-Jacobi iteration at x with its energy, residual and blocks."""
+        it, x, tau, _, hist, conv, stall, bst, tau_cap, pw, v, lam, R0, B0 = s
         delta = solve_blocks(B, R)
-        if mode != "book":
-            # once per chunk, from the first iteration's blocks (a second copy of
-            # the block assembly before the loop would double the compile time):
-            # cap tau so that tau lambda_max(B^-1 H) <= 1.8 -- a fixed-tau Jacobi
-            # sweep is stable for tau lambda_max < 2 (see module docstring)
-            def cap():
-                lam = jacobi_spectral_radius(x, delta, prob, spec, metric, B, mode, eps)
-                return jnp.clip(1.8 / jnp.where(lam > 0, lam, 1.0), 1e-3, tau_max)
-            tau_cap = jax.lax.cond(it == 0, cap, lambda: tau_cap)
         t0 = jnp.minimum(tau_cap, 2.0 * tau)
         if bspec is not None:
             bplan = _bnd.plan(bspec, bdata, bst, x, R, B, delta, prob, spec, t0)
@@ -219,9 +245,13 @@ def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
         hist = hist.at[it].set(row)
         stall = (~ok & ~conv) | bad
         tau_next = jnp.where(t > 0, t, tau)
-        return it + 1, x_new, tau_next, eps, hist, conv, stall, bst_new, tau_cap
+        return (it + 1, x_new, tau_next, eps, hist, conv, stall, bst_new, tau_cap, pw, v,
+                lam, R0, B0)
 
-    it, x, tau, eps, hist, conv, stall, _, _ = jax.lax.while_loop(
+    n, d = x.shape
+    zero = jnp.zeros((), x.dtype)
+    it, x, tau, eps, hist, conv, stall = jax.lax.while_loop(
         cond, body, (jnp.array(0), x, tau, eps, hist0, jnp.array(False), jnp.array(False),
-                     bstate0, jnp.asarray(tau_max, x.dtype)))
+                     bstate0, jnp.asarray(tau_max, x.dtype), jnp.array(0), jnp.zeros_like(x),
+                     zero, jnp.zeros_like(x), jnp.zeros((n, d, d), x.dtype)))[:7]
     return x, tau, eps, it, conv, stall, hist
