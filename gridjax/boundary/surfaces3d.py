@@ -31,6 +31,7 @@ block bounded by planes runs the same program) and the per-iteration step
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, Callable
 
 import jax
@@ -462,9 +463,25 @@ def onto_surfaces(bspec: BSpec3, bdata, x):
     return x
 
 
+@partial(jax.jit, static_argnums=0)
+def _onto_jit(kernels, arrs, q):
+    return _onto(kernels, arrs, q)
+
+
 def snap3(bspec: BSpec3, bdata, points) -> np.ndarray:
-    """The sliding nodes put onto their surfaces (NumPy)."""
-    return np.asarray(onto_surfaces(bspec, bdata, jnp.asarray(points)))
+    """The sliding nodes put onto their surfaces (NumPy; one jitted program per
+    group of surfaces, not ~40 eager ones per new shape)."""
+    x = np.array(points, dtype=np.float64)
+    for key, d in zip(bspec.groups, bdata["segs"]):
+        ids = np.asarray(d["ids"])
+        x[ids] = np.asarray(_onto_jit(key, d["slots"], x[ids]))
+    return x
+
+
+@partial(jax.jit, static_argnums=0)
+def _edge_normals(key, slots, p):
+    """grad G of both surfaces of an edge group at its nodes p."""
+    return _value_grad(key[0], slots[0], p)[1], _value_grad(key[1], slots[1], p)[1]
 
 
 # ---------------------------------------------------------------------------
@@ -538,13 +555,11 @@ def surfaces_through3(bspec: BSpec3, bdata, derived, points):
 
 def check_edges(bspec: BSpec3, bdata, points):
     """BoundaryError naming the first node on two surfaces that meet tangentially."""
-    x = jnp.asarray(points)
+    x = np.asarray(points, dtype=np.float64)
     for key, d in zip(bspec.groups, bdata["segs"]):
         if len(key) != 2:
             continue
-        p = x[d["ids"]]
-        a1 = _value_grad(key[0], d["slots"][0], p)[1]
-        a2 = _value_grad(key[1], d["slots"][1], p)[1]
+        a1, a2 = (np.asarray(a) for a in _edge_normals(key, d["slots"], x[np.asarray(d["ids"])]))
         t = np.linalg.norm(np.cross(a1, a2), axis=1)
         bad = ~(t > 1e-8 * np.linalg.norm(a1, axis=1) * np.linalg.norm(a2, axis=1))
         if bad.any():
