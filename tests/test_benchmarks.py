@@ -211,7 +211,7 @@ def test_compile_benchmark_quick_runs(tmp_path):
     path = tmp_path / "compile.json"
     assert bench_compile.main(["--quick", "--json", str(path)]) == 0
     data = json.loads(path.read_text())
-    assert all(c["ok"] for c in data["checks"]) and len(data["checks"]) == 5
+    assert all(c["ok"] for c in data["checks"]) and len(data["checks"]) == 7
     ratios = {r["name"]: r["value"] for r in data["ratios"]}
     for dim in ("2d", "3d"):
         assert ratios[f"{dim}_compile_classic_over_fusion"] > 0
