@@ -106,13 +106,11 @@ import gc
 import io as _io
 import os
 import re
-import shutil
-import tempfile
-import time
 import warnings
 
 import numpy as np
 
+from .atomic import atomic_write
 from .errors import (EmptyMeshError, GridError, MeshFileError, MeshFileNotFoundError,  # noqa: F401
                      MeshWriteError, NonFiniteError, ShapeError, UnsupportedMeshError)
 from .io_groups import PhysicalGroups  # noqa: F401
@@ -330,110 +328,34 @@ def _vtu_ascii_exact(path, points, pdata, cdata):
     tree.write(path, encoding="utf-8", xml_declaration=True)
 
 
-def _fsync(path, directory=False):
-    try:
-        fd = os.open(path, os.O_RDONLY | (getattr(os, "O_DIRECTORY", 0) if directory else 0))
-    except OSError:  # pragma: no cover - platform dependent
-        return
-    try:
-        os.fsync(fd)
-    except OSError:  # pragma: no cover
-        pass
-    finally:
-        os.close(fd)
-
-
-#: temporary folders of :func:`_atomic`: ``.gridjax-<pid>-<random>.tmp`` (short,
-#: whatever the file name's length; the pid says whether its writer still runs)
-_TMP_PREFIX, _TMP_SUFFIX = ".gridjax-", ".tmp"
-#: a leftover folder of a process on another host (same pid space unknown) is
-#: removed once it is this old
-_STALE_SECONDS = 24 * 3600
-
-
-def _stale_temporaries(directory):
-    """Temporary folders of :func:`_atomic` in ``directory`` whose writer is gone
-    (killed mid-write, e.g. by SIGKILL): its pid no longer runs, or the folder is
-    older than a day."""
-    now = time.time()
-    try:
-        names = os.listdir(directory)
-    except OSError:
-        return []
-    out = []
-    for name in names:
-        if not (name.startswith(_TMP_PREFIX) and name.endswith(_TMP_SUFFIX)):
-            continue
-        full = os.path.join(directory, name)
-        pid = name[len(_TMP_PREFIX):].split("-", 1)[0]
-        try:
-            old = now - os.lstat(full).st_mtime > _STALE_SECONDS
-        except OSError:
-            continue
-        alive = True
-        if pid.isdigit() and int(pid) != os.getpid():
-            try:
-                os.kill(int(pid), 0)
-            except ProcessLookupError:
-                alive = False
-            except OSError:          # exists, owned by someone else
-                pass
-        if old or not alive:
-            out.append(full)
-    return out
-
-
 def _write_error(e: OSError, message: str) -> MeshWriteError:
     """A MeshWriteError with ``e``'s errno (when it has one) and ``message``."""
     return MeshWriteError(message) if e.errno is None else MeshWriteError(e.errno, message)
 
 
 def _atomic(path, fmt, write_into):
-    """Call ``write_into(tmp)`` for a path ``tmp`` in a fresh temporary directory
-    next to ``path`` (with the same file name, so that side files such as XDMF's
-    ``.h5`` get their final names), then move the side files and finally the file
-    itself onto their targets with ``os.replace``.  The temporary directory is
-    removed whatever happens, and leftovers of writers that were killed are
-    removed on the next write into the same directory.  Operating-system errors
-    become :class:`MeshWriteError` naming ``path`` (not the temporary one)."""
+    """``write_into(tmp)`` then an atomic replacement of ``path``
+    (:func:`gridjax.atomic.atomic_write`; XDMF's link is not followed, its ``.h5``
+    side file is named relative to it); operating-system errors become
+    :class:`MeshWriteError` naming ``path`` (not the temporary one)."""
     user_path = os.fspath(path)
-    path = os.path.abspath(user_path)
-    if fmt != "xdmf":
-        path = os.path.realpath(path)
-    directory, base = os.path.split(path)
-    if not os.path.isdir(directory):
-        raise MeshFileNotFoundError(errno.ENOENT, "no such directory to write the mesh into",
-                                    directory)
-    for stale in _stale_temporaries(directory):
-        shutil.rmtree(stale, ignore_errors=True)
-    try:
-        tmpdir = tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}{os.getpid()}-", suffix=_TMP_SUFFIX,
-                                  dir=directory)
-    except OSError as e:
-        raise _write_error(e, f"{user_path}: cannot write the mesh: cannot create a "
-                           f"temporary folder in {directory} ({e.strerror or e})") from e
-    try:
-        tmp = os.path.join(tmpdir, base)
+
+    def write(tmp):
         write_into(tmp)
         if fmt == "xdmf":
             gc.collect()        # meshio never closes its h5py.File; make sure it is
         if not os.path.isfile(tmp):  # pragma: no cover - a writer that wrote elsewhere
-            raise MeshFileError(f"{path}: the meshio writer produced no file")
-        side = sorted(f for f in os.listdir(tmpdir) if f != base)
-        if os.path.exists(path):
-            with contextlib.suppress(OSError):
-                shutil.copymode(path, tmp)
-        for f in side + [base]:
-            _fsync(os.path.join(tmpdir, f))
-        for f in side + [base]:            # the main file last
-            os.replace(os.path.join(tmpdir, f), os.path.join(directory, f))
-        _fsync(directory, directory=True)
-    except OSError as e:
-        if isinstance(e, GridError):
-            raise
-        raise _write_error(e, f"{user_path}: cannot write the mesh ({e.strerror or e})") from e
-    finally:
-        shutil.rmtree(tmpdir, ignore_errors=True)
+            raise MeshFileError(f"{user_path}: the meshio writer produced no file")
+
+    atomic_write(
+        path, write, follow_links=fmt != "xdmf",
+        missing_folder=lambda folder: MeshFileNotFoundError(
+            errno.ENOENT, "no such directory to write the mesh into", folder),
+        cannot_create=lambda e, folder: _write_error(
+            e, f"{user_path}: cannot write the mesh: cannot create a temporary folder in "
+               f"{folder} ({e.strerror or e})"),
+        cannot_write=lambda e: _write_error(
+            e, f"{user_path}: cannot write the mesh ({e.strerror or e})"))
 
 
 def _user_data(mesh, point_data, cell_data, quality):

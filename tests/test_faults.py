@@ -142,8 +142,18 @@ def test_checkpoint_guards(mesh, tmp_path):
     long = tmp_path / ("c" * 256 + ".npz")
     with pytest.raises(errors.CheckpointError, match="cannot write it") as info:
         gj.optimize(mesh, F, max_iter=32, checkpoint=long, checkpoint_every=16, **KW)
-    assert str(long) in str(info.value) and ".gridjax-ckpt" not in str(info.value)
-    assert not any(p.name.startswith(".gridjax-ckpt") for p in tmp_path.iterdir())
+    assert str(long) in str(info.value) and ".gridjax-" not in str(info.value)
+    assert not any(p.name.startswith(".gridjax-") for p in tmp_path.iterdir())
+    # the folder a killed writer (a pid that no longer runs) left behind goes
+    # with the next checkpoint written there, as for mesh files (gridjax.atomic)
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    child.wait()
+    stale = tmp_path / f".gridjax-{child.pid}-x1y2.tmp"
+    stale.mkdir()
+    (stale / "run.npz").write_bytes(b"half a checkpoint")
+    gj.optimize(mesh, F, max_iter=32, checkpoint=path, checkpoint_every=16, **KW)
+    assert not stale.exists() and sorted(p.name for p in tmp_path.iterdir()) == [
+        "bad.npz", "run.npz"]
 
 
 def test_newton_and_untangle_ctrl_c(mesh):

@@ -48,6 +48,7 @@ LAYERS = {
     "gridjax.errors": 0,
     "gridjax.small": 0,
     "gridjax._xla": 0,
+    "gridjax.atomic": 0,
     "gridjax.hexahedra": 0,
     "gridjax.mesh": 1,
     "gridjax.cells": 2,

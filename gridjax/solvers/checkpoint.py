@@ -1,8 +1,8 @@
 """Checkpoints of long block-Jacobi runs: save every k iterations, resume bit-identically.
 
-A checkpoint is one ``.npz`` file written atomically (a temporary file in the
-same folder, flushed and fsync-ed, then ``os.replace``), so an interrupted
-write leaves the previous checkpoint intact.  It holds the state at a *chunk
+A checkpoint is one ``.npz`` file written atomically (:mod:`gridjax.atomic`, as
+the mesh files: a temporary folder next to it, fsync-ed, then ``os.replace``),
+so an interrupted write leaves the previous checkpoint intact.  It holds the state at a *chunk
 boundary* -- points, tau, eps, the iteration count, the history so far, the
 stage -- and a hash of the input mesh, the functional and the options that
 change the arithmetic.  Resuming restarts the chunk loop at that boundary with
@@ -15,11 +15,11 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 import zipfile
 
 import numpy as np
 
+from ..atomic import atomic_write
 from ..errors import CheckpointError
 
 FORMAT = 1
@@ -69,11 +69,10 @@ def fingerprint(mesh, functional, options: dict) -> tuple[str, dict]:
 
 def save(path, *, points, tau, eps, iteration, history: dict, stage, fingerprint_hex,
          description, done=False):
-    """Write the checkpoint atomically (temp file in the same folder + rename)."""
+    """Write the checkpoint atomically (:func:`gridjax.atomic.atomic_write`: a
+    reader, or a run resumed after a crash, sees the previous checkpoint or
+    this one)."""
     path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise CheckpointError(f"checkpoint {path}: the folder {folder} does not exist")
     if os.path.isdir(path):
         raise CheckpointError(f"checkpoint {path} is a folder; give a file name, "
                               "e.g. run.npz")
@@ -88,26 +87,19 @@ def save(path, *, points, tau, eps, iteration, history: dict, stage, fingerprint
               "description": np.asarray(json.dumps(description, sort_keys=True))}
     for k, v in history.items():
         arrays["history__" + k] = np.asarray(v)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=".gridjax-ckpt-", suffix=".npz", dir=folder)
-    except OSError as e:
-        raise CheckpointError(f"checkpoint {path}: cannot write into {folder} "
-                              f"({e.strerror})") from e
-    try:
-        with os.fdopen(fd, "wb") as fh:
+
+    def write(tmp):
+        with open(tmp, "wb") as fh:
             np.savez(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException as e:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        if isinstance(e, OSError):   # the file system's refusal, named by the user's path
-            raise CheckpointError(f"checkpoint {path}: cannot write it "
-                                  f"({e.strerror or e})") from e
-        raise
+
+    atomic_write(
+        path, write, follow_links=False,
+        missing_folder=lambda f: CheckpointError(f"checkpoint {path}: the folder {f} "
+                                                 "does not exist"),
+        cannot_create=lambda e, f: CheckpointError(f"checkpoint {path}: cannot write into "
+                                                   f"{f} ({e.strerror or e})"),
+        cannot_write=lambda e: CheckpointError(f"checkpoint {path}: cannot write it "
+                                               f"({e.strerror or e})"))
 
 
 def load(path, fingerprint_hex=None, description=None) -> dict:
