@@ -128,6 +128,38 @@ def test_rho_is_power_of_e_plus_and_one_on_target():
     assert k2 == pytest.approx(9 * ep * em, rel=1e-13)
 
 
+@pytest.mark.parametrize("d", [2, 3])
+def test_shape_size_density_is_e_plus_and_a_size_term_of_the_surface_volume(d):
+    """densities.shape_size = e^+ (9.7; 9.3 in 2D) + w (v/T + T/v)/2 with
+    v = det J sqrt(det gbar), computed here independently with numpy; its
+    minimum 1 + w is a scaled rotation whose surface volume is T, and the
+    size term alone (w large) is minimal at v = T whatever the shape."""
+    rng = np.random.default_rng(d)
+    J = rng.standard_normal((d, d)) + 3 * np.eye(d)
+    grad = rng.standard_normal(d)
+    gbar = np.eye(d) + 0.7 ** 2 * np.outer(grad, grad)            # 5.13 with c = 0.7
+    v = np.linalg.det(J) * np.sqrt(np.linalg.det(gbar))
+    e_plus = np.trace(J.T @ gbar @ J) / (d * v ** (2 / d))
+    p = {"w": 3.0, "T": 0.8}
+    got = float(densities.shape_size(jnp.asarray(J), jnp.asarray(gbar), np.linalg.det(J), p))
+    assert got == pytest.approx(e_plus + 3.0 * 0.5 * (v / 0.8 + 0.8 / v), rel=1e-13)
+    assert float(densities.energy_density(jnp.asarray(J), jnp.asarray(gbar),
+                                          np.linalg.det(J))) == pytest.approx(e_plus, rel=1e-13)
+    Q, _ = np.linalg.qr(rng.standard_normal((d, d)))
+    Q[:, 0] *= np.sign(np.linalg.det(Q))                           # a rotation
+    Q = Q * 0.8 ** (1 / d)                                         # det Q = T
+    assert float(densities.shape_size(jnp.asarray(Q), None, np.linalg.det(Q), p)) == \
+        pytest.approx(4.0, rel=1e-13)
+    size = lambda s: float(densities.shape_size(jnp.asarray(s * J), None,  # noqa: E731
+                                                s ** d * np.linalg.det(J), {"w": 1e6, "T": 0.8}))
+    s_best = (0.8 / np.linalg.det(J)) ** (1 / d)
+    assert size(s_best) < min(size(0.99 * s_best), size(1.01 * s_best))
+    with pytest.raises(gj.GridError, match="volume"):
+        gj.functionals.shape_size(_sphere_front, volume=0.0)
+    with pytest.raises(gj.GridError, match="w must"):
+        gj.functionals.shape_size(_sphere_front, volume=1.0, w=-1.0)
+
+
 def test_rho_discrete_converges_to_continuous_at_second_order():
     exact, finer = _continuous(16, 24)
     assert exact == pytest.approx(finer, rel=1e-11)
@@ -180,16 +212,6 @@ def _sphere_front(x):
     return jnp.tanh((r - SPHERE_R) / SPHERE_D)
 
 
-def _shape_size_on_surface(J, gbar, detJ, p):
-    """e^+ (9.7) of the cell on the control surface plus w times a size term
-    that wants its surface volume v = det J sqrt(det gbar) equal to T: the
-    surface volume equidistributed, so the physical volume is T / sqrt(det
-    gbar) -- small where |grad f| is large, in every direction."""
-    v = detJ * jnp.sqrt(jnp.linalg.det(gbar))
-    shape = jnp.trace(J.T @ gbar @ J) / (3.0 * v ** (2.0 / 3.0))
-    return shape + p["w"] * 0.5 * (v / p["T"] + p["T"] / v)
-
-
 def _front_volumes(mesh):
     """(cell volumes, distance of the cell centres from the front): the volume
     as the mean of the 24 tetrahedra's (7.5) six-fold volumes."""
@@ -199,7 +221,39 @@ def _front_volumes(mesh):
     return vol, np.abs(np.linalg.norm(cen - SPHERE_C, axis=-1) - SPHERE_R)
 
 
-@pytest.mark.slow   # 9^3: ~1800 block-Jacobi iterations, ~150 s on 2 cores
+def _circle_front(x):
+    r = jnp.sqrt(jnp.sum((x - SPHERE_C[:2]) ** 2, axis=-1) + 1e-12)
+    return jnp.tanh((r - SPHERE_R) / SPHERE_D)
+
+
+def test_circular_front_doubles_the_cell_density_with_shape_size():
+    """The 2D case of the spherical front below, at 17^2 (the default run):
+    gj.functionals.shape_size (e^+ plus a size term on the graph of f, volume
+    1.5 h^2, w = 10) makes the quads within delta of the circle
+    tanh((|x - c| - R)/delta) on average 1/2 the uniform area or less
+    (measured 1/2.05), unfolded and converged, where the book's adaptive
+    harmonic functional (5.18) at the same c_a = 1 leaves them at the uniform
+    size (measured 1/1.03): it moves nodes along the normal only."""
+    m = gj.domains.structured("square", shape=(17, 17))
+
+    def mean_area_near_front(mesh):
+        q = np.asarray(mesh.points)[np.asarray(mesh.cells)]
+        d1, d2 = q[:, 2] - q[:, 0], q[:, 3] - q[:, 1]
+        area = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+        dist = np.abs(np.linalg.norm(q.mean(1) - SPHERE_C[:2], axis=1) - SPHERE_R)
+        return area[dist < SPHERE_D].mean(), area.mean()
+
+    fn = gj.functionals.shape_size(_circle_front, volume=1.5 / 16 ** 2, w=10.0)
+    res = gj.adapt(m, _circle_front, c_a=1.0, functional=fn, scale=False, max_iter=20000)
+    assert res.converged and gj.is_unfolded(res.mesh)
+    near, _ = mean_area_near_front(res.mesh)
+    uniform = mean_area_near_front(m)[1]
+    assert uniform / near >= 2.0, uniform / near
+    book = gj.adapt(m, _circle_front, c_a=1.0, scale=False)
+    assert book.converged and uniform / mean_area_near_front(book.mesh)[0] < 1.2
+
+
+@pytest.mark.slow   # 9^3: ~1800 block-Jacobi iterations, 48 s alone on 2 cores
 def test_spherical_front_doubles_the_node_density_with_a_size_term():
     """Adaptation to the spherical front tanh((|x - c| - R)/delta), R = 0.3,
     delta = 0.1, at 9^3.  The book's adaptive harmonic functional (7.2)
@@ -208,9 +262,10 @@ def test_spherical_front_doubles_the_node_density_with_a_size_term():
     f|^2)): at a sphere the cells within delta of the front come out larger
     than the uniform ones (measured 0.4-0.6 of the uniform density, frozen or
     consistent metric) -- asserted.  Equidistributing the cells' volume on the
-    control surface (a size term, through the public density protocol) gives
+    control surface (gj.functionals.shape_size: e^+ plus a size term) gives
     the density there x2 or more (measured 2.2 within delta, 2.4 within
-    delta/2), unfolded, converged."""
+    delta/2, with the same density written through gj.functionals.custom),
+    unfolded, converged.  The default run has the 2D case below."""
     m = gj.domains.structured("cube", shape=(9, 9, 9))
     v0, _ = _front_volumes(m)
     book = gj.adapt(m, _sphere_front, c_a=0.5, scale=False)
@@ -218,8 +273,7 @@ def test_spherical_front_doubles_the_node_density_with_a_size_term():
     assert book.converged and v0.mean() / v[dist < SPHERE_D].mean() < 1.0
     # T: 1.5 h^3, the uniform corner tetrahedra's det J times 1.5 -- about the
     # mean surface volume (the graph of f is larger than the cube)
-    T = 1.5 / (9 - 1) ** 3
-    fn = gj.functionals.custom(_shape_size_on_surface, params={"w": 10.0, "T": T})
+    fn = gj.functionals.shape_size(_sphere_front, volume=1.5 / (9 - 1) ** 3, w=10.0)
     res = gj.adapt(m, _sphere_front, c_a=1.0, functional=fn, scale=False, max_iter=20000)
     assert res.converged and gj.is_unfolded(res.mesh)
     v, dist = _front_volumes(res.mesh)

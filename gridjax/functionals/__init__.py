@@ -9,6 +9,8 @@ the target shapes (9.3)-(9.5).  It knows nothing of solvers; the assembly
 * :func:`adaptive` -- adaptive-harmonic (5.18)/(5.19), f scaled by c_a;
 * :func:`energy_density` -- energy density of the deformation from target
   shapes (9.3), (9.5), (10.5), optionally on the graph surface of f (9.5);
+* :func:`shape_size` -- e^+ plus a size term on the control's graph surface:
+  refinement in every direction (a spherical front in 3D);
 * :func:`custom` -- any density written to the protocol of :mod:`.densities`.
 
 A :class:`Functional` is a JAX pytree: its numbers (``c_a``, ``target``, nodal
@@ -18,7 +20,8 @@ code (density, control callable, flags) is static.
 """
 from . import densities, metric  # noqa: F401
 from .functional import (METRIC_MODES, REFERENCE, Functional, adaptive,  # noqa: F401
-                         custom, energy_density, harmonic, target_references)
+                         custom, energy_density, harmonic, shape_size,
+                         target_references)
 from . import orthogonal  # noqa: E402  (9.4: targets for orthogonality near the boundary)
 from .orthogonal import boundary_orthogonal, orthogonal_targets  # noqa: E402
 
@@ -26,7 +29,8 @@ from .orthogonal import boundary_orthogonal, orthogonal_targets  # noqa: E402
 # functionals: it is defined in gridjax/orthogonalize.py and resolved by name on
 # first use (``__getattr__`` below and in .orthogonal; tests/test_layers.py).
 
-__all__ = ["Functional", "harmonic", "adaptive", "energy_density", "custom", "densities",
+__all__ = ["Functional", "harmonic", "adaptive", "energy_density", "shape_size", "custom",
+           "densities",
            "metric", "target_references", "REFERENCE", "orthogonal",
            "boundary_orthogonal", "orthogonal_targets", "orthogonalize"]
 

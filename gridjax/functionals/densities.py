@@ -150,6 +150,29 @@ def energy_rho(J, gbar, detJ):
     return tr ** (d / 2.0) / vol
 
 
+@entrywise
+def shape_size(J, gbar, detJ, params):
+    """Shape plus size on the control surface: e^+ + w (v / T + T / v) / 2.
+
+    e^+ = tr(g) / (d v^{2/d}) is the energy density of 9.3/9.7 (1 iff the simplex
+    has its target shape, g = J^T gbar J) and v = det J sqrt(det gbar) the
+    simplex's volume on the graph surface of the control relative to its
+    reference; the size term is >= 1, equal to 1 iff v = T (params ``{"w": w,
+    "T": T}``).  Equidistributing the volume on the control surface makes the
+    physical volume T / sqrt(det gbar): small where |grad f| is large *in every
+    direction*.  The book's adaptive harmonic functional (7.2) clusters nodes
+    only along the normal of a front and, at a curved front in 3D, stretches
+    the cells along it (tangential weight sqrt(1 + |grad f|^2)); this term is
+    our completion, not the book's (issue 15: a spherical front reaches x2 the
+    uniform node density only with it).  A barrier like e^+: +inf as v -> 0.
+    """
+    J, gbar = _lists(J, gbar)
+    d = len(J)
+    vol = detJ * _sqrt_det(gbar)
+    shape = small.trace(metric_tensor(J, gbar)) / (d * (vol if d == 2 else vol ** (2.0 / d)))
+    return shape + params["w"] * 0.5 * (vol / params["T"] + params["T"] / vol)
+
+
 def takes_params(density) -> bool:
     """Whether ``density`` has the fourth argument ``params``."""
     try:

@@ -16,6 +16,7 @@ from .densities import energy_density as _energy_density_fn
 from .densities import energy_minus as _energy_minus_fn
 from .densities import energy_rho as _energy_rho_fn
 from .densities import harmonic as _harmonic_fn
+from .densities import shape_size as _shape_size_fn
 
 
 METRIC_MODES = ("frozen", "consistent")
@@ -243,6 +244,36 @@ def energy_density(target=None, *, control=None, c_a: float = 0.3,
                       c_a=c_a, scale=scale, target=target,
                       metric=metric if control is not None else "frozen",
                       control_params=control_params)
+
+
+def shape_size(control, volume, *, w: float = 10.0, c_a: float = 1.0, scale: bool = False,
+               metric: str = "frozen", control_params=None, target=None) -> Functional:
+    """Adaptation that refines in every direction: the energy density e^+ (9.7)
+    on the graph surface of ``control`` plus ``w`` times a size term that wants
+    every simplex's volume on that surface, v = det J sqrt(det gbar), equal to
+    ``volume`` (:func:`gridjax.functionals.densities.shape_size`).
+
+    ``volume`` is in the units of det J: with the default references (the unit
+    square's / cube's corner simplices) and a structured grid of spacing h it
+    is the wanted cell volume on the surface; about the mean of the start's
+    surface volumes keeps the grid's node count where it was, e.g. 1.5 h^3 for
+    the spherical front of tests/test_hex_solvers.py (the graph of f is larger
+    than the cube).  ``w``, ``volume`` and ``c_a`` are data: new values do not
+    recompile.  ``scale=False`` by default (9.5's scaling of f would rescale
+    the surface volumes that ``volume`` refers to).
+    """
+    if control is None:
+        raise ShapeError("shape_size() needs a control function or nodal values")
+    for name, v in (("volume", volume), ("w", w)):
+        a = np.asarray(v)
+        if a.shape != () or not np.issubdtype(a.dtype, np.number) or not np.isfinite(a) \
+                or (name == "volume" and not a > 0) or (name == "w" and a < 0):
+            raise ShapeError(f"shape_size(): {name} must be a finite "
+                             f"{'positive' if name == 'volume' else 'non-negative'} number, "
+                             f"got {v!r}")
+    return Functional("shape_size", _shape_size_fn, control=control, c_a=c_a, scale=scale,
+                      metric=metric, control_params=control_params, target=target,
+                      params={"w": np.float64(w), "T": np.float64(volume)})
 
 
 def custom(density, *, name: str | None = None, params=None, control=None,
