@@ -1,4 +1,5 @@
 import os
+import sys
 
 from gridjax._xla import prefer_fast_compile
 
@@ -39,6 +40,17 @@ def pytest_configure(config):
     jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
     jax.config.update("jax_persistent_cache_min_compile_time_secs",
                       float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
+
+
+@pytest.fixture(autouse=True)
+def _close_pyplot_figures():
+    """gridjax.plot draws through pyplot (so figures show in notebooks); a
+    test's figures are closed after it, not kept for the worker's lifetime
+    (matplotlib warns past 20 open figures)."""
+    yield
+    plt = sys.modules.get("matplotlib.pyplot")
+    if plt is not None:
+        plt.close("all")
 
 
 def unit_grid(istar, jstar):
