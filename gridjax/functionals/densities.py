@@ -167,10 +167,9 @@ def shape_size(J, gbar, detJ, params):
     uniform node density only with it).  A barrier like e^+: +inf as v -> 0.
     """
     J, gbar = _lists(J, gbar)
-    d = len(J)
     vol = detJ * _sqrt_det(gbar)
-    shape = small.trace(metric_tensor(J, gbar)) / (d * (vol if d == 2 else vol ** (2.0 / d)))
-    return shape + params["w"] * 0.5 * (vol / params["T"] + params["T"] / vol)
+    return (energy_density(J, gbar, detJ)
+            + params["w"] * 0.5 * (vol / params["T"] + params["T"] / vol))
 
 
 def takes_params(density) -> bool:

@@ -140,14 +140,10 @@ def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
         return (it < jnp.minimum(n_iter, chunk)) & ~conv & ~stall
 
     def body(s):
-        it, x, tau, eps, hist, conv, stall, bst, tau_cap, pw, v, lam, R0, B0 = s
+        it, x, tau, eps, hist, conv, stall, bst, tau_cap, pw, v, R0, B0 = s
         if eps_rule == "book":
             eps = _book_eps(simplex_jacobians(x, prob.nodes), alpha, eps1)
         metric = asm.nodal_metric(x, prob, spec)
-        if mode == "book":
-            E, R, B, J = asm.energy_residual_blocks(x, prob, spec, metric, mode, eps,
-                                                    with_jacobians=True)
-            return step(s, eps, metric, E, R, B, J)
         # Each chunk first caps tau so that tau lambda_max(B^-1 H) <= 1.8 (a
         # fixed-tau Jacobi sweep is stable for tau lambda_max < 2, see the
         # module docstring) by POWER_STEPS power steps at the chunk's start grid
@@ -155,31 +151,34 @@ def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
         # POWER_STEPS at x + h v.  They go through the same, single evaluation
         # of the energy, R and B below: a second copy of the block assembly or
         # of its derivatives in the program would add ~45-100% compile time.
-        power = pw <= POWER_STEPS
+        # The book's untangling takes no cap (mode "book"): every pass is a step.
+        power = (pw <= POWER_STEPS) & (mode != "book")
         h = power_offset(v, prob)
         y = jnp.where(power & (pw > 0), x + h * v, x)
         E, R, B, J = asm.energy_residual_blocks(y, prob, spec, metric, mode, eps,
                                                 with_jacobians=True)
+        if mode == "book":
+            return step(s, eps, metric, E, R, B, J)
 
         def power_step(_):
             d0 = solve_blocks(B, R)
             v0 = d0 / jnp.maximum(jnp.sqrt(jnp.sum(d0 * d0)), 1e-300)
-            w, lam_new = power_update(v, R, R0, B0, h)
+            w, lam = power_update(v, R, R0, B0, h)
             start = pw == 0
-            v_new, lam_new = jnp.where(start, v0, w), jnp.where(start, 0.0, lam_new)
+            v_new = jnp.where(start, v0, w)
             R0_new, B0_new = jnp.where(start, R, R0), jnp.where(start, B, B0)
-            last = jnp.where(jnp.isfinite(lam_new), lam_new, jnp.inf)   # NaN: smallest cap
-            cap = jnp.clip(1.8 / jnp.where(last > 0, last, 1.0), 1e-3, tau_max)
-            cap = jnp.where(pw == POWER_STEPS, cap, tau_cap)
+            lam = jnp.where(jnp.isfinite(lam), lam, jnp.inf)   # NaN: the smallest cap
+            cap = jnp.clip(1.8 / jnp.where(lam > 0, lam, 1.0), 1e-3, tau_max)
+            cap = jnp.where(pw == POWER_STEPS, cap, tau_cap)   # the last step's estimate
             return (it, x, tau, eps, hist, conv, stall, bst, cap, pw + 1, v_new,
-                    lam_new, R0_new, B0_new)
+                    R0_new, B0_new)
 
         return jax.lax.cond(power, power_step,
                             lambda _: step(s, eps, metric, E, R, B, J), None)
 
     def step(s, eps, metric, E, R, B, J):
         """One block-Jacobi iteration at x with its energy, residual and blocks."""
-        it, x, tau, _, hist, conv, stall, bst, tau_cap, pw, v, lam, R0, B0 = s
+        it, x, tau, _, hist, conv, stall, bst, tau_cap, pw, v, R0, B0 = s
         delta = solve_blocks(B, R)
         t0 = jnp.minimum(tau_cap, 2.0 * tau)
         if bspec is not None:
@@ -246,12 +245,11 @@ def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
         stall = (~ok & ~conv) | bad
         tau_next = jnp.where(t > 0, t, tau)
         return (it + 1, x_new, tau_next, eps, hist, conv, stall, bst_new, tau_cap, pw, v,
-                lam, R0, B0)
+                R0, B0)
 
     n, d = x.shape
-    zero = jnp.zeros((), x.dtype)
     it, x, tau, eps, hist, conv, stall = jax.lax.while_loop(
         cond, body, (jnp.array(0), x, tau, eps, hist0, jnp.array(False), jnp.array(False),
                      bstate0, jnp.asarray(tau_max, x.dtype), jnp.array(0), jnp.zeros_like(x),
-                     zero, jnp.zeros_like(x), jnp.zeros((n, d, d), x.dtype)))[:7]
+                     jnp.zeros_like(x), jnp.zeros((n, d, d), x.dtype)))[:7]
     return x, tau, eps, it, conv, stall, hist
