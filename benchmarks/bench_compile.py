@@ -68,12 +68,19 @@ def worker(quick: bool) -> dict:
             acc[EVENTS[event]] += duration
     jax.monitoring.register_event_duration_secs_listener(on)
 
-    def measured(fn):
+    def first_and_warm(size, fn):
+        """fn() on a new shape (compile + run) and again (warm): (its result,
+        the record: size, wall seconds of both calls, compile seconds by kind)."""
         before = dict(acc)
         t0 = time.perf_counter()
-        out = fn()
-        wall = time.perf_counter() - t0
-        return out, wall, {k: acc[k] - before[k] for k in acc}
+        res = fn()
+        first = time.perf_counter() - t0
+        c = {k: acc[k] - before[k] for k in acc}
+        t0 = time.perf_counter()
+        fn()
+        warm = time.perf_counter() - t0
+        return res, {"size": size, "first_s": first, "warm_s": warm, **c,
+                     "compile_s": sum(c.values())}
 
     out = {}
     n2 = 13 if quick else 21
@@ -81,12 +88,10 @@ def worker(quick: bool) -> dict:
 
     def two_d():
         u = gj.untangle(swan)
-        return u, gj.optimize(u.mesh, solver="newton", tol=1e-8)
-    (u, r), wall, c = measured(two_d)
-    _, warm, _ = measured(two_d)
-    out["2d"] = {"size": f"{n2}x{n2}", "first_s": wall, "warm_s": warm, **c,
-                 "compile_s": sum(c.values()), "unfolded": bool(gj.is_unfolded(r.mesh)),
-                 "converged": bool(r.converged), "energy": float(r.energy)}
+        return gj.optimize(u.mesh, solver="newton", tol=1e-8)
+    r, out["2d"] = first_and_warm(f"{n2}x{n2}", two_d)
+    out["2d"].update(unfolded=bool(gj.is_unfolded(r.mesh)), converged=bool(r.converged),
+                     energy=float(r.energy))
 
     n3 = 5 if quick else 9
     g = np.stack(np.meshgrid(*3 * [np.linspace(0, 1, n3)], indexing="ij"), -1)
@@ -95,21 +100,16 @@ def worker(quick: bool) -> dict:
     rng = np.random.default_rng(0)
     p[cube.movable] += 0.1 / (n3 - 1) * rng.uniform(-1, 1, (int(cube.movable.sum()), 3))
     start = cube.with_points(p)
-    solve3 = lambda: gj.optimize(start, solver="newton", tol=1e-10)  # noqa: E731
-    r3, wall, c = measured(solve3)
-    _, warm, _ = measured(solve3)
-    out["3d"] = {"size": f"{n3}^3", "first_s": wall, "warm_s": warm, **c,
-                 "compile_s": sum(c.values()), "converged": bool(r3.converged),
-                 "uniform_error": float(np.abs(np.asarray(r3.mesh.points) - cube.points).max())}
+    r3, out["3d"] = first_and_warm(f"{n3}^3",
+                                   lambda: gj.optimize(start, solver="newton", tol=1e-10))
+    out["3d"].update(converged=bool(r3.converged), uniform_error=float(
+        np.abs(np.asarray(r3.mesh.points) - cube.points).max()))
 
     square = perturbed_square(n2, seed=0)
     for case, mesh, size in (("2d bj", square, f"{n2}x{n2}"), ("3d bj", start, f"{n3}^3")):
-        solve = lambda mesh=mesh: gj.optimize(mesh, solver="block_jacobi")  # noqa: E731
-        r, wall, c = measured(solve)
-        _, warm, _ = measured(solve)
-        out[case] = {"size": size, "first_s": wall, "warm_s": warm, **c,
-                     "compile_s": sum(c.values()), "converged": bool(r.converged),
-                     "iterations": int(r.iterations)}
+        r, out[case] = first_and_warm(
+            size, lambda mesh=mesh: gj.optimize(mesh, solver="block_jacobi"))
+        out[case].update(converged=bool(r.converged), iterations=int(r.iterations))
     out["gridjax_file"] = str(Path(gj.__file__).resolve())
     return out
 

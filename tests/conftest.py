@@ -53,6 +53,15 @@ def _close_pyplot_figures():
         plt.close("all")
 
 
+def exited_pid() -> int:
+    """The pid of a child process that has exited: the pid in the temporary
+    folder a killed writer leaves behind (gridjax.atomic)."""
+    import subprocess
+    child = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                           capture_output=True, text=True, check=True)
+    return int(child.stdout)
+
+
 def unit_grid(istar, jstar):
     return np.stack(np.meshgrid(np.linspace(0, 1, istar), np.linspace(0, 1, jstar),
                                 indexing="ij"), -1)

@@ -10,6 +10,7 @@ import pytest
 import gridjax as gj
 from gridjax import errors
 from gridjax.solvers import checkpoint as ck
+from conftest import exited_pid
 
 KW = dict(tol=1e-12, chunk=16)
 
@@ -146,9 +147,7 @@ def test_checkpoint_guards(mesh, tmp_path):
     assert not any(p.name.startswith(".gridjax-") for p in tmp_path.iterdir())
     # the folder a killed writer (a pid that no longer runs) left behind goes
     # with the next checkpoint written there, as for mesh files (gridjax.atomic)
-    child = subprocess.Popen([sys.executable, "-c", "pass"])
-    child.wait()
-    stale = tmp_path / f".gridjax-{child.pid}-x1y2.tmp"
+    stale = tmp_path / f".gridjax-{exited_pid()}-x1y2.tmp"
     stale.mkdir()
     (stale / "run.npz").write_bytes(b"half a checkpoint")
     gj.optimize(mesh, F, max_iter=32, checkpoint=path, checkpoint_every=16, **KW)

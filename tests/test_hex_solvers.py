@@ -237,10 +237,9 @@ def test_circular_front_doubles_the_cell_density_with_shape_size():
     m = gj.domains.structured("square", shape=(17, 17))
 
     def mean_area_near_front(mesh):
-        q = np.asarray(mesh.points)[np.asarray(mesh.cells)]
-        d1, d2 = q[:, 2] - q[:, 0], q[:, 3] - q[:, 1]
-        area = 0.5 * np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
-        dist = np.abs(np.linalg.norm(q.mean(1) - SPHERE_C[:2], axis=1) - SPHERE_R)
+        area = gj.quality.cell_areas(mesh)
+        centre = np.asarray(mesh.points)[np.asarray(mesh.cells)].mean(1)
+        dist = np.abs(np.linalg.norm(centre - SPHERE_C[:2], axis=1) - SPHERE_R)
         return area[dist < SPHERE_D].mean(), area.mean()
 
     fn = gj.functionals.shape_size(_circle_front, volume=1.5 / 16 ** 2, w=10.0)

@@ -18,6 +18,7 @@ from gridjax.errors import (CellIndexError, EmptyMeshError, GridError,  # noqa: 
                             MeshFileError, NonFiniteError, ShapeError,
                             UnsupportedMeshError)
 from gridjax.mesh import MixedMesh, QuadMesh, TetMesh, TriMesh  # noqa: E402
+from conftest import exited_pid  # noqa: E402
 
 meshio = pytest.importorskip("meshio")
 gio = pytest.importorskip("gridjax.io")
@@ -283,10 +284,7 @@ def test_long_names_os_errors_and_leftovers_of_killed_writers(tmp_path, monkeypa
     assert info.value.errno == errno.EIO
     monkeypatch.undo()
     # a writer killed mid-write: a child process that exited leaves its folder
-    import subprocess
-    child = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
-                           capture_output=True, text=True, check=True)
-    dead = tmp_path / f".gridjax-{int(child.stdout)}-abc.tmp"
+    dead = tmp_path / f".gridjax-{exited_pid()}-abc.tmp"
     alive = tmp_path / f".gridjax-{os.getppid()}-def.tmp"   # a running process
     for folder in (dead, alive):
         folder.mkdir()
