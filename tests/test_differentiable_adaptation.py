@@ -129,13 +129,19 @@ def test_frozen_scaling_makes_a_kink_at_s0(da, frozen):
 # -- slower variants --------------------------------------------------------------
 @pytest.mark.slow
 def test_consistent_metric(da):
-    """The true minimiser (CG adjoint): gradients to FD, and smooth at s = 0
-    (the scaling is evaluated once on the reference square)."""
+    """The true minimiser (CG adjoint): gradients to FD.  Its 9.5 scaling is
+    evaluated once on the start grid, whose top nodes -- the deformed boundary
+    -- leave u's range [.., 0] only for s > 0: the same kink at s = 0 as the
+    frozen metric's (measured -0.4438 / -0.4953).  Without the scaling the
+    optimum is smooth there."""
     p = da.make_problem(9, metric="consistent", control="analytic")
     c = da.fd_check(p, da.THETA, "int_u")
     assert np.all(c["rel_err"] < RTOL), c               # measured <= 4e-10
     assert gj.is_unfolded(p.mesh.with_points(c["points"]))
     left, right = da.one_sided(p, da.THETA[:2] + (0.0,), "int_u", 2)
+    assert abs(right - left) > 0.05 * abs(left), (left, right)
+    q = da.make_problem(9, metric="consistent", control="analytic", scale=False)
+    left, right = da.one_sided(q, da.THETA[:2] + (0.0,), "int_u", 2)
     assert abs(right - left) < 1e-3 * abs(left), (left, right)
 
 

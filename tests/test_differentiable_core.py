@@ -142,7 +142,15 @@ def test_grad_with_a_sliding_side_on_a_given_curve(method):
     res = gj.adapt(SQUARE.with_points(bumped(0.1)), control=front, c_a=0.3, tol=1e-12,
                    control_params={"w": 0.1}, boundary=b, max_iter=100_000)
     top = b.segments[0].sliding
-    assert np.abs(res.mesh.points[top, 0] - P0[top, 0]).max() > 1e-3
+    shift = np.abs(res.mesh.points[top, 0] - P0[top, 0]).max()
+    if method == "oned":
+        # "oned" places them by the 1D functional (2.9) along y = 1 alone, where
+        # the front is nearly flat (sqrt(1 + c^2 f_s^2) varies by ~3e-5): they
+        # move, but stay uniform to ~1e-6 (measured 1.7e-6); the 2D methods are
+        # pulled by the interior (> 1e-3)
+        assert 1e-8 < shift < 1e-5, shift
+    else:
+        assert shift > 1e-3, shift
     assert np.abs(res.mesh.points[top, 1] - 1.0).max() < 1e-12
 
 
