@@ -25,7 +25,7 @@ from .mesh import is_traced
 from .cells import simplices as _simplices
 from .functionals import Functional
 from . import small
-from .functionals.densities import batched as _batched
+from .functionals.densities import barrier as _barrier, batched as _batched
 from .functionals.metric import control_metric, graph_metric, scale_factors
 
 
@@ -238,7 +238,7 @@ def control_scale(f, x, scale=True):
 # -- denominators: barrier, or regularised while untangling (end of 4.5) -----
 def make_denom(mode: str, eps):
     if mode == "barrier":
-        return lambda D: D
+        return _barrier
     if mode == "book":
         # J~ = max(J, eps) in the values, dJ~/dx = dJ/dx in the derivatives:
         # the book replaces J_k by J~_k in R and its derivatives, keeping V_x.

@@ -52,6 +52,19 @@ def det(a):
             + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]))
 
 
+def det_magnitude(a):
+    """The sum of the absolute values of the terms of :func:`det` (|a00 a11| +
+    |a01 a10| in 2D): the scale of det's rounding error, which is below
+    ~3 eps64 times this however the products are ordered or fused."""
+    d = len(a)
+    if d == 1:
+        return jnp.abs(a[0][0])
+    if d == 2:
+        return jnp.abs(a[0][0] * a[1][1]) + jnp.abs(a[0][1] * a[1][0])
+    p = [[0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]]
+    return sum(jnp.abs(a[0][i] * a[1][j] * a[2][k]) for i, j, k in p)
+
+
 def adjugate(a):
     """adj(A) = det(A) A^{-1}, computed without division."""
     d = len(a)

@@ -1,4 +1,5 @@
 """The book's block-Jacobi barrier solver (4.14), untangling (4.5)."""
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -111,6 +112,37 @@ def test_barrier_property(name, n, seed, amp, accept):
 @given(n=st.integers(5, 14), **_PROPERTY)
 def test_barrier_property_any_size(name, n, seed, amp, accept):
     _barrier_property(name, n, seed, amp, accept)
+
+
+def test_a_density_unbounded_below_never_leaves_a_sliver_the_check_calls_folded():
+    """-|J|^2 / det J decreases without bound as a cell flattens, so every step
+    drives cells towards det J = 0.  The barrier counts a simplex as unfolded
+    only when det J exceeds its rounding error (densities.ROUNDING_MARGIN), so
+    no accepted step leaves a sliver whose sign XLA's and NumPy's arithmetic
+    disagree on (before: an accepted det J = 4.5e-19 that gj.is_unfolded, in
+    NumPy, computed as 0)."""
+    rng = np.random.default_rng(0)
+    g = unit_grid(5, 5)
+    g[1:-1, 1:-1] += 0.05 * rng.uniform(-1, 1, g[1:-1, 1:-1].shape)
+    m = gj.QuadMesh.structured(g)
+    res = gj.optimize(m, gj.functionals.custom(lambda J, g, d: -jnp.sum(J * J) / d),
+                      max_iter=60)
+    assert gj.min_jacobian(res.mesh) < 1e-12          # it did flatten cells
+    assert gj.is_unfolded(res.mesh), gj.min_jacobian(res.mesh)
+
+
+def test_barrier_margin_is_relative_to_the_rounding_of_det():
+    """A sliver whose det is below 16 eps of its terms has infinite energy; the
+    same sliver scaled by 1e-100 or 1e100 (det scales, so does the margin) as
+    well; a thin but honest triangle (det 1e-10 of its terms) is finite."""
+    from gridjax import assemble as asm
+    from gridjax.functionals.densities import barrier, batched, harmonic
+    for s in (1.0, 1e-50, 1e50):
+        for t, finite in ((1e-17, False), (1e-10, True)):
+            J = [[jnp.asarray(s), jnp.asarray(s)], [jnp.asarray(s * (1 - t)), jnp.asarray(s)]]
+            E = batched(harmonic, J, None, barrier)
+            assert bool(jnp.isfinite(E)) == finite, (s, t, E)
+    assert asm.make_denom("barrier", 0.0) is barrier
 
 
 @pytest.mark.parametrize("shape", [(21, 21), (41, 41)])

@@ -219,17 +219,37 @@ def check_density(density, d: int, has_gbar: bool, params=None) -> None:
                          f"got {dtype} of shape {shape} for a {d}x{d} Jacobian")
 
 
+#: det J must exceed this many units of its own rounding error (relative to
+#: :func:`gridjax.small.det_magnitude`) for the barrier to count a simplex as
+#: unfolded
+ROUNDING_MARGIN = 16 * np.finfo(np.float64).eps
+
+
+def barrier(D):
+    """The barrier denominator: det J itself (3.10).  :func:`batched` counts a
+    simplex as unfolded only when det J exceeds its rounding error
+    (:data:`ROUNDING_MARGIN`): a sliver whose sign depends on how the products
+    of det are ordered or fused (XLA's vs NumPy's) is folded for the solvers as
+    for ``gj.is_unfolded`` (seen with a density unbounded below: an accepted step
+    had det J = 4.5e-19, the NumPy check 0)."""
+    return D
+
+
 def batched(density, J, gbar, denom, params=None):
     """``density`` on every simplex, with the +inf barrier: (S,).
 
     ``J``, ``gbar``: nested lists whose entries are (S,) arrays (or scalars), as
-    the assembly builds them; ``denom(det J)`` the barrier denominator.  The
+    the assembly builds them; ``denom(det J)`` the barrier denominator
+    (:func:`barrier`, or a regularised one while untangling).  The
     density is vmapped over the simplex axis, so a density written for one
     (d, d) matrix runs as the unrolled entrywise code of :mod:`gridjax.small`.
     """
     detj = small.det(J)
     D = denom(detj)
-    ok = D > 0
+    if denom is barrier:
+        ok = D > ROUNDING_MARGIN * small.det_magnitude(J)
+    else:
+        ok = D > 0
     Ds = jnp.where(ok, D, 1.0)
     if getattr(density, "entrywise", False):
         val = density(J, gbar, Ds) if params is None else density(J, gbar, Ds, params)
