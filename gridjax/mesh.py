@@ -244,8 +244,12 @@ def boundary_edges(cells: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return f[cnt[inv.ravel()] == 1]
 
 
-def check_topology(mesh_name, pts, cells, facets, fixed, signed_measure):
+def check_topology(mesh_name, pts, cells, facets, fixed, signed_measure, f=None, owner=None):
     """Vectorised checks of a mesh's cells (numpy, no loop over cells).
+
+    ``facets`` (nf, kf): the local facets of every cell; or, for cells of
+    several kinds (a MixedMesh), ``f`` (F, kf) the facets of all cells and
+    ``owner`` (F,) the cell of each (then ``facets`` is not used).
 
     Errors: a facet (edge in 2D, face in 3D, node in 1D) shared by more than two
     cells (:class:`TopologyError`, naming it); two cells listing a shared facet in
@@ -257,9 +261,11 @@ def check_topology(mesh_name, pts, cells, facets, fixed, signed_measure):
     own -- but often a numbering slip), naming a node of the second piece.
     """
     m = cells.shape[0]
-    nf, kf = facets.shape
-    f = cells[:, facets].reshape(-1, kf)
-    owner = np.repeat(np.arange(m), nf)
+    if f is None:
+        nf, kf = facets.shape
+        f = cells[:, facets].reshape(-1, kf)
+        owner = np.repeat(np.arange(m), nf)
+    kf = f.shape[1]
     key = np.sort(f, axis=1)
     _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
     inv = inv.ravel()
@@ -274,7 +280,7 @@ def check_topology(mesh_name, pts, cells, facets, fixed, signed_measure):
                             "two cells per " + what)
     # orientation: the two cells of an interior facet must list it in opposite senses
     if kf == 1:
-        parity = np.tile(np.arange(nf) % 2, m)
+        parity = np.tile(np.arange(facets.shape[0]) % 2, m)
     elif kf == 4:
         # a quadrilateral face (hexahedra): rotations of a 4-cycle are odd
         # permutations, so compare the sense of the cycle instead -- after the
@@ -325,6 +331,7 @@ def check_topology(mesh_name, pts, cells, facets, fixed, signed_measure):
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import connected_components
         n = pts.shape[0]
+        cells = np.where(cells < 0, cells[:, 2:3], cells)   # a MixedMesh's triangles
         a = cells[:, :-1].ravel()
         b = cells[:, 1:].ravel()
         g = coo_matrix((np.ones(a.size), (a, b)), shape=(n, n))
@@ -674,12 +681,18 @@ class MixedMesh(Mesh):
         cells = self._as_mixed_cells(self.cells, pts.shape[0])
         if self.shape is not None:
             raise ShapeError("a MixedMesh is unstructured: shape must be None")
-        if self.reorient and not is_traced(pts):
+        trusted = not self.reorient or is_traced(pts)  # with_points, ...: checked cells
+        if not trusted:
             cells = self._orient(pts, cells)
         used = np.zeros(pts.shape[0], bool)
         c = cells.ravel()
         used[c[c >= 0]] = True
         fixed = _fixed_mask(self.fixed, lambda: self._boundary_edges(cells), used)
+        if not trusted:
+            # the checks of the other meshes, on the edges of both blocks
+            f, owner = self._edges_of(cells)
+            check_topology("MixedMesh", pts, cells, None, fixed, self._signed_measure,
+                           f=f, owner=owner)
         _freeze(self, pts, cells, fixed, None)
 
     # -- construction ------------------------------------------------------
@@ -761,11 +774,15 @@ class MixedMesh(Mesh):
 
     def edges(self):
         """(E, 2) directed edges of every cell and the cell (E,) each belongs to."""
-        nq = self.n_quads
-        e = np.concatenate([self.quads[:, _QUAD_EDGES].reshape(-1, 2),
-                            self.triangles[:, _TRI_EDGES].reshape(-1, 2)])
+        return self._edges_of(self.cells)
+
+    @staticmethod
+    def _edges_of(cells):
+        nq = int((cells[:, 3] >= 0).sum())
+        e = np.concatenate([cells[:nq][:, _QUAD_EDGES].reshape(-1, 2),
+                            cells[nq:, :3][:, _TRI_EDGES].reshape(-1, 2)])
         owner = np.concatenate([np.repeat(np.arange(nq), 4),
-                                np.repeat(np.arange(nq, self.n_cells), 3)])
+                                np.repeat(np.arange(nq, len(cells)), 3)])
         return e, owner
 
     @staticmethod

@@ -111,6 +111,36 @@ def test_bad_mixed_cells_name_the_cell():
         m.with_points(bad)
 
 
+def test_topology_and_orientation_checks_of_the_other_meshes():
+    """As for QuadMesh/TriMesh: an edge of three cells (a duplicated quad, a
+    triangle laid over a quad) is a TopologyError naming the edge and the cells;
+    one cell numbered against its neighbour (a quad or a triangle) is an
+    OrientationError naming it; the same when the mesh comes from a file."""
+    from gridjax.errors import OrientationError, TopologyError
+    m = square_mixed(5)
+    P, Q, T = m.points, m.quads, m.triangles
+    with pytest.raises(TopologyError, match=r"edge .* is used by 3 cells \(.*\b8\b"):
+        gj.MixedMesh.from_blocks(P, np.r_[Q, Q[1:2]], T)    # quad 1 again, as cell 8
+    with pytest.raises(TopologyError, match="is used by 3 cells"):
+        gj.MixedMesh.from_blocks(P, Q, np.r_[T, Q[1:2, :3]])
+    Qr = Q.copy()
+    Qr[3] = Qr[3][::-1]
+    with pytest.raises(OrientationError, match="cell 3 is numbered against"):
+        gj.MixedMesh.from_blocks(P, Qr, T)
+    Tr = T.copy()
+    Tr[2] = Tr[2][::-1]
+    with pytest.raises(OrientationError, match=f"cell {len(Q) + 2} is numbered against"):
+        gj.MixedMesh.from_blocks(P, Q, Tr)
+    meshio = pytest.importorskip("meshio")
+    import tempfile
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "bad.vtu")
+        meshio.write(path, meshio.Mesh(np.c_[P, np.zeros(len(P))],
+                                       [("quad", Qr), ("triangle", T)]))
+        with pytest.raises(OrientationError):
+            gj.io.read(path)
+
+
 def test_simplices_and_corner_jacobians():
     m = square_mixed(5)                               # 8 quads, 16 triangles, h = 1/4
     s = gj.simplices(m)
