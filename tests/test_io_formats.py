@@ -545,9 +545,10 @@ def test_foreign_mixed_file_reads_as_mixed_mesh_quads_first(tmp_path):
     quad = wavy()
     tri = TriMesh.from_quads(wavy())
     pts3 = np.c_[quad.points, np.zeros(quad.n_nodes)]
-    # blocks triangle, quad, triangle (as another tool may write them), with data
+    # blocks triangle, quad, triangle (as another tool may write them), with data; the
+    # triangles are halves of quads 16-19 and 3-4, next to the three quads 0-2
     blocks = [("triangle", tri.cells[-4:]), ("quad", quad.cells[:3]),
-              ("triangle", tri.cells[:2])]
+              ("triangle", tri.cells[3:5])]
     lab = [np.array([10., 11, 12, 13]), np.array([0., 1, 2]), np.array([20., 21])]
     for name, kw in (("mixed.vtu", {}), ("mixed.msh", {"file_format": "gmsh22",
                                                         "binary": True})):
@@ -560,7 +561,7 @@ def test_foreign_mixed_file_reads_as_mixed_mesh_quads_first(tmp_path):
         assert isinstance(back, MixedMesh) and (back.n_cells, back.n_quads) == (9, 3)
         assert np.array_equal(back.quads, quad.cells[:3])
         if name.endswith("vtu"):            # block order kept, quads moved first
-            assert np.array_equal(back.triangles, np.r_[tri.cells[-4:], tri.cells[:2]])
+            assert np.array_equal(back.triangles, np.r_[tri.cells[-4:], tri.cells[3:5]])
             assert np.array_equal(cd2["lab"], [0, 1, 2, 10, 11, 12, 13, 20, 21])
         else:                               # Gmsh 2.2: meshio groups by type
             assert np.array_equal(np.sort(cd2["lab"][3:]), [10, 11, 12, 13, 20, 21])

@@ -125,10 +125,12 @@ def test_bad_files(tmp_path):
     quad = wavy()
     pts3 = np.c_[quad.points, np.zeros(quad.n_nodes)]
     mixed = tmp_path / "mixed.vtu"
-    meshio.write(mixed, meshio.Mesh(pts3, [("quad", quad.cells), ("triangle", tri.cells)]))
+    left = np.arange(quad.n_cells) % 5 < 2      # quads in columns 0-1, triangles right
+    tris = np.r_[tri.cells[:20][~left], tri.cells[20:][~left]]
+    meshio.write(mixed, meshio.Mesh(pts3, [("quad", quad.cells[left]), ("triangle", tris)]))
     back = gio.read(mixed)                     # quads and triangles: a MixedMesh
-    assert back.cell_type == "mixed" and back.n_quads == quad.n_cells
-    assert np.array_equal(back.triangles, tri.cells)
+    assert back.cell_type == "mixed" and back.n_quads == left.sum()
+    assert np.array_equal(back.triangles, tris)
     empty = tmp_path / "empty.msh"
     meshio.write(empty, meshio.Mesh(pts3, []), file_format="gmsh22", binary=False)
     with pytest.raises(EmptyMeshError, match="no cells"):
