@@ -64,6 +64,9 @@ def adaptive_functional(control, c_a=0.3, *, functional="harmonic", target=None,
         return functional.replace(control=control, c_a=c_a, scale=scale, metric=metric,
                                   control_params=control_params,
                                   target=functional.target if target is None else target)
+    if not isinstance(functional, str):
+        raise GridError(f"functional must be one of {FUNCTIONALS} or a Functional, got "
+                        f"{type(functional).__name__}")
     if functional == "harmonic":
         if target is not None:
             raise GridError("target shapes need functional='energy_density' (9.5)")
@@ -139,6 +142,10 @@ def adapt(mesh: Mesh, control=None, c_a=0.3, *, host=None, host_every: int = 1,
     check_count("host_every", host_every)
     if not is_traced(c_a):       # a traced c_a (jax.grad/jit) is checked by its caller
         check_c_a(c_a)           # before the first host evaluation; its length in build
+    from .boundary import Boundary, Surfaces
+    if boundary is not None and not isinstance(boundary, (str, Boundary, Surfaces)):
+        raise GridError(f"boundary must be None, a method name or a gridjax.boundary "
+                        f"Boundary/Surfaces, got {type(boundary).__name__}")
     if boundary not in (None, "fixed"):
         options["boundary"] = boundary
     t0 = time.perf_counter()

@@ -120,6 +120,11 @@ class ParameterError(GridError):
     :mod:`gridjax.oned`."""
 
 
+class OptionError(GridError, TypeError):
+    """An unknown keyword option, or a call that does not fit the signature,
+    named (also a TypeError, as Python raises for such calls)."""
+
+
 class WeightError(GridError):
     """An equidistribution weight is negative or has no positive integral;
     :mod:`gridjax.oned`."""

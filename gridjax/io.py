@@ -238,6 +238,9 @@ def _gmsh_ascii(a):
 
 
 def _check_data(data, n, what, reserved=_RESERVED):
+    if data is not None and not hasattr(data, "items"):
+        raise ShapeError(f"{what} must be a dict name -> ({n},) or ({n}, k) array, got "
+                         f"{type(data).__name__}")
     out = {}
     for name, arr in (data or {}).items():
         if name in reserved:
@@ -1076,6 +1079,10 @@ def _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data,
         if f.shape != (n,):
             raise ShapeError(f"{path}: point data 'fixed' has shape {f.shape}, "
                              f"expected ({n},)")
+        bad = np.flatnonzero(~np.isin(f, (0, 1)))   # NaN, 0.5, 7: not a mask
+        if bad.size:
+            raise MeshFileError(f"{path}: point data 'fixed' must be 0 or 1, node "
+                                f"{int(bad[0])} has {f[bad[0]]!r}")
         mask = f != 0
     if fixed_groups is not None:
         base = mask

@@ -37,16 +37,36 @@ from .errors import (CellIndexError, EmptyMeshError, MeshWarning,
                      NonFiniteError, OrientationError, ShapeError, TopologyError)
 
 
+def _grid_indices(what, shape, cells, *idx):
+    """(shape, the 1-based indices ``idx`` as integer arrays), each index within
+    1 ... the number of nodes (``cells``: of cells) along its direction; a
+    ShapeError naming the first one outside (it was numbered as if inside)."""
+    shape = _check_shape(shape, len(idx))
+    ranges = [s - 1 for s in shape] if cells else shape
+    out = [shape]
+    for name, v, top in zip("ijk", idx, ranges):
+        a = np.asarray(v)
+        if a.dtype.kind not in "iu" and not (a.dtype.kind == "f" and np.all(a == np.round(a))
+                                             and np.isfinite(a).all()):
+            raise ShapeError(f"{what}: {name} must be integers, got {v!r:.60}")
+        a = a.astype(np.int64)
+        if ((a < 1) | (a > top)).any():
+            raise ShapeError(f"{what}: {name} = {v!r:.60} is outside 1 ... {top} (1-based, "
+                             f"shape {tuple(shape)})")
+        out.append(a)
+    return out
+
+
 def node_number(i, j, shape):
     """The book's 1-based node number n(i, j) = i + (j - 1) i* (3.4)."""
-    istar, _ = shape
-    return i + (np.asarray(j) - 1) * istar
+    shape, i, j = _grid_indices("node_number", shape, False, i, j)
+    return i + (j - 1) * shape[0]
 
 
 def cell_number(i, j, shape):
     """The book's 1-based cell number N(i, j) = i + (j - 1)(i* - 1) (3.4)."""
-    istar, _ = shape
-    return i + (np.asarray(j) - 1) * (istar - 1)
+    shape, i, j = _grid_indices("cell_number", shape, True, i, j)
+    return i + (j - 1) * (shape[0] - 1)
 
 
 def structured_cells(shape) -> np.ndarray:
@@ -79,14 +99,16 @@ def points_to_grid(points, shape) -> np.ndarray:
 def node_number3(i, j, k, shape):
     """1-based node number of a structured 3D grid, the book's n(i, j) extended
     with i fastest: n(i, j, k) = i + (j - 1) i* + (k - 1) i* j* (7.1.2)."""
+    shape, i, j, k = _grid_indices("node_number3", shape, False, i, j, k)
     istar, jstar, _ = shape
-    return i + (np.asarray(j) - 1) * istar + (np.asarray(k) - 1) * istar * jstar
+    return i + (j - 1) * istar + (k - 1) * istar * jstar
 
 
 def cell_number3(i, j, k, shape):
     """1-based cell number N(i, j, k) = i + (j - 1)(i* - 1) + (k - 1)(i* - 1)(j* - 1)."""
+    shape, i, j, k = _grid_indices("cell_number3", shape, True, i, j, k)
     istar, jstar, _ = shape
-    return i + (np.asarray(j) - 1) * (istar - 1) + (np.asarray(k) - 1) * (istar - 1) * (jstar - 1)
+    return i + (j - 1) * (istar - 1) + (k - 1) * (istar - 1) * (jstar - 1)
 
 
 def structured_hexahedra(shape) -> np.ndarray:
@@ -152,10 +174,18 @@ def _cell_array(cells):
     try:
         return np.asarray(cells)
     except ValueError:
-        lens = [len(c) for c in cells]
-        k = next(i for i, n in enumerate(lens) if n != lens[0])
-        raise ShapeError(f"cells must be a rectangular (m, k) array: cell 0 has {lens[0]} "
-                         f"vertices, cell {k} has {lens[k]}") from None
+        try:
+            lens = [len(c) for c in cells]
+        except TypeError:
+            lens = []
+        k = next((i for i, n in enumerate(lens) if n != lens[0]), None)
+        if k is not None:
+            raise ShapeError(f"cells must be a rectangular (m, k) array: cell 0 has "
+                             f"{lens[0]} vertices, cell {k} has {lens[k]}") from None
+        # equal lengths, yet no array: an entry is itself a sequence
+        bad = next((i for i, c in enumerate(cells) if any(np.ndim(v) for v in c)), 0)
+        raise ShapeError(f"cells must be a rectangular (m, k) array of node ids: cell {bad} "
+                         f"is {list(cells[bad])!r:.80}") from None
 
 
 def is_traced(*trees) -> bool:

@@ -211,10 +211,20 @@ def _write(path, mesh, groups=None):
     io.write(path, mesh, groups=groups)
 
 
+#: matplotlib's savefig formats (checked before the work, without importing it)
+PICTURE_FORMATS = ("png", "pdf", "svg", "svgz", "jpg", "jpeg", "eps", "ps", "tif", "tiff",
+                   "webp", "pgf", "raw", "rgba")
+
+
 def _check_out_file(path, what):
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise CommandLineError(f"{what} {path}: the folder {folder} does not exist")
+    if what in ("--png", "--map"):
+        ext = os.path.splitext(path)[1].lower().lstrip(".")
+        if ext not in PICTURE_FORMATS:
+            raise CommandLineError(f"{what} {path}: not a picture format (.{ext}); use one "
+                                   f"of {', '.join('.' + e for e in PICTURE_FORMATS[:6])}, ...")
 
 
 # -- the iterative commands --------------------------------------------------------

@@ -12,7 +12,7 @@ import itertools
 
 import numpy as np
 
-from ..errors import BoundaryError, ShapeError
+from ..errors import BoundaryError, ScaleError, ShapeError
 from .sides import SIDES, Polyline, _as_xy, _drop_repeats
 from .transfinite import Domain, boundary_nodes, coons, corner_jacobians_grid
 
@@ -48,7 +48,12 @@ def _signed_area(ring):
 
 def _clean_contour(points, rtol):
     """Validate a closed contour; returns (ring without the closing point, map
-    from input index to ring index, size, signed area)."""
+    from input index to ring index, size, signed area / size^2)."""
+    import numbers
+    if isinstance(rtol, (bool, np.bool_)) or not isinstance(rtol, numbers.Real) \
+            or not 0 <= rtol < 1:
+        raise ShapeError(f"rtol must be a number in [0, 1) (the closing gap relative to "
+                         f"the contour's size), got {rtol!r}")
     pts = _as_xy(points, "contour")
     n_in = len(pts)
     if n_in < 4:
@@ -57,6 +62,11 @@ def _clean_contour(points, rtol):
     scale = float(np.ptp(pts, axis=0).max())
     if not scale > 0:
         raise BoundaryError("contour is degenerate: all points coincide")
+    if not 1e-100 <= scale <= 1e100:
+        # squares of lengths (areas, Jacobians) leave float64 beyond this
+        raise ScaleError(f"the contour is {scale:.3g} wide: gridjax works with sizes in "
+                         "1e-100 ... 1e100; rescale the coordinates (e.g. by 1/size) and "
+                         "scale the grid back")
     gap = float(np.hypot(*(pts[-1] - pts[0])))
     if gap > rtol * scale:
         # an open contour (most GIS exports): closed implicitly by the edge from
@@ -73,8 +83,10 @@ def _clean_contour(points, rtol):
     imap = np.append(imap, 0)      # the closing point is the first
     if len(kept) < 4:
         raise BoundaryError(f"contour has only {len(kept)} distinct points; need at least 4")
-    area = _signed_area(kept)
-    if abs(area) <= 1e-12 * scale ** 2:
+    # relative to the centroid and the size: scale-free (1e-200 ... 1e200 wide
+    # contours; scale ** 2 overflows, areas far from the origin cancel)
+    area = _signed_area((kept - kept.mean(axis=0)) / scale)
+    if not abs(area) > 1e-12:
         raise BoundaryError("contour is degenerate: it encloses no area (collinear points?)")
     return kept, imap, scale, area
 

@@ -22,6 +22,20 @@ from .densities import shape_size as _shape_size_fn
 METRIC_MODES = ("frozen", "consistent")
 
 
+def real_array(what, a):
+    """``a`` as a float64 NumPy array, or a ShapeError naming ``what``: complex
+    values are refused (NumPy would keep only their real part), and so are
+    strings and other objects that are not numbers."""
+    arr = np.asarray(a)
+    if np.iscomplexobj(arr):
+        raise ShapeError(f"{what} must be real, got complex values ({arr.dtype})")
+    if arr.dtype.kind not in "biuf":
+        raise ShapeError(f"{what} must be real numbers, got {type(a).__name__} "
+                         f"{a!r:.60}" if arr.dtype.kind in "OSU" else
+                         f"{what} must be real numbers, got dtype {arr.dtype}")
+    return arr.astype(np.float64)
+
+
 def _control_shape(fn, xshape):
     """Shape of f(points) for points of shape ``xshape``, checked: (n,) or (n, q),
     real; a ShapeError naming what is wrong (the control is traced to compile
@@ -89,8 +103,20 @@ class Functional:
         if not callable(self.density):
             raise ShapeError(f"density must be a callable density(J, gbar, detJ), got "
                              f"{type(self.density).__name__}")
-        if self.metric not in METRIC_MODES:
+        if not isinstance(self.metric, str) or self.metric not in METRIC_MODES:
             raise ShapeError(f"metric must be one of {METRIC_MODES}, got {self.metric!r}")
+        if not isinstance(self.scale, (bool, np.bool_)):
+            raise ShapeError(f"scale must be True or False (the 9.5 scaling of f), got "
+                             f"{self.scale!r}")
+        object.__setattr__(self, "scale", bool(self.scale))
+        from ..mesh import is_traced
+        if self.control is not None and not callable(self.control) \
+                and not is_traced(self.control):
+            real_array("control values", self.control)   # early: before any solve
+        from ..mesh import Mesh
+        if self.target is not None and not isinstance(self.target, Mesh) \
+                and not is_traced(self.target):
+            real_array("target", self.target)
         if self.metric == "consistent" and not callable(self.control):
             raise ShapeError("metric='consistent' needs an analytic control: a JAX "
                              "callable of the points, not nodal values")
@@ -114,7 +140,7 @@ class Functional:
                 raise ShapeError(f"control values must have shape ({n_nodes},) or "
                                  f"({n_nodes}, q), got {self.control.shape}")
             return jnp.asarray(f, jnp.float64)
-        f = np.asarray(self.control, dtype=np.float64)
+        f = real_array("control values", self.control)
         if f.ndim == 1:
             f = f[:, None]
         if f.ndim != 2 or f.shape[0] != n_nodes:
@@ -325,7 +351,7 @@ def target_references(mesh, simp: Simplices, target):
             raise ShapeError("target mesh must have the same cells as the mesh")
         verts = xp.asarray(target.points)[target.cells]          # (m, k, d)
     else:
-        t = xp.asarray(target, dtype=np.float64)
+        t = xp.asarray(target, dtype=np.float64) if traced else real_array("target", target)
         if t.shape == (len(simp), d, d):
             return t
         if t.shape == (d, d):

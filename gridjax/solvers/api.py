@@ -48,8 +48,9 @@ def names() -> list[str]:
     return sorted(_SOLVERS)
 
 
-def _resolve(solver):
-    """(label, driver, traceable loop) of a solver name or an optimistix minimiser."""
+def resolve_solver(solver):
+    """(label, driver, traceable loop) of a solver name or an optimistix minimiser;
+    GridError for anything else."""
     if isinstance(solver, str) and solver in _SOLVERS:
         return solver, _SOLVERS[solver], _TRACED[solver]
     if not isinstance(solver, str):
@@ -60,6 +61,25 @@ def _resolve(solver):
             return label, run, chunked_traced(_optx_chunk, solver_name=solver)
     raise GridError(f"unknown solver {solver!r}; installed: {names()}, or an optimistix "
                     "minimiser instance (e.g. optimistix.BFGS(rtol=1e-8, atol=1e-8))")
+
+
+def resolve_functional(functional):
+    """``functional`` as a gridjax Functional: None is the harmonic one (4.12), a
+    name of the CLI's ("harmonic", "energy_density") its default; GridError for
+    anything else."""
+    from .. import functionals as F
+    functional = F.harmonic() if functional is None else functional
+    if isinstance(functional, str):
+        # the CLI's names, for a quick start: gj.optimize(mesh, "energy_density")
+        named = {"harmonic": F.harmonic, "energy_density": F.energy_density}
+        if functional not in named:
+            raise GridError(f"unknown functional {functional!r}; by name: "
+                            f"{', '.join(named)} (or a gridjax Functional)")
+        functional = named[functional]()
+    if not isinstance(functional, F.Functional):
+        raise GridError(f"functional must be a gridjax Functional (gj.functionals.harmonic(), "
+                        f"...), got {type(functional).__name__}")
+    return functional
 
 
 def optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
@@ -103,24 +123,23 @@ def run_optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
     curves, the book's Appendix, (A.1)-(A.5); on a 3D mesh "project" or a
     ``gridjax.boundary.Surfaces``: nodes slide on planes / G(x) = 0).
     """
-    from .. import functionals as F
     if not isinstance(mesh, Mesh):
         raise GridError(f"optimize needs a gridjax Mesh, got {type(mesh).__name__}")
-    solver, run, run_traced = _resolve(solver)
-    functional = F.harmonic() if functional is None else functional
-    if isinstance(functional, str):
-        # the CLI's names, for a quick start: gj.optimize(mesh, "energy_density")
-        named = {"harmonic": F.harmonic, "energy_density": F.energy_density}
-        if functional not in named:
-            raise GridError(f"unknown functional {functional!r}; by name: "
-                            f"{', '.join(named)} (or a gridjax Functional)")
-        functional = named[functional]()
-    if not isinstance(functional, F.Functional):
-        raise GridError(f"functional must be a gridjax Functional (gj.functionals.harmonic(), "
-                        f"...), got {type(functional).__name__}")
-    from .drive import check_movable, check_progress, check_run_options
+    solver, run, run_traced = resolve_solver(solver)
+    functional = resolve_functional(functional)
+    from .drive import (check_checkpoint_path, check_count, check_flag, check_movable,
+                        check_progress, check_run_options)
     check_run_options(tol, max_iter)
     check_progress(options.get("progress"))
+    # the options several solvers share, checked before any work (a bad
+    # checkpoint path would otherwise fail only at the end of the run)
+    for k in ("chunk", "cg_steps", "max_steps", "checkpoint_every"):
+        if k in options:
+            check_count(k, options[k])
+    if options.get("checkpoint") is not None:
+        check_checkpoint_path(options["checkpoint"])
+    if "resume" in options:
+        check_flag("resume", options["resume"])
     if options.get("boundary") in (None, "fixed"):
         check_movable(mesh)
     import inspect

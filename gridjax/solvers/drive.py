@@ -184,10 +184,41 @@ def check_progress(progress):
 
 
 def check_count(name, v, least=1):
-    """GridError unless ``v`` is an integer (not a bool) >= ``least``."""
+    """GridError unless ``v`` is an integer (not a bool) in ``least`` ... 2**62
+    (larger ones overflow the int64 of the compiled loops)."""
     import numbers
-    if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < least:
-        raise GridError(f"{name} must be an integer >= {least}, got {v!r}")
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral) \
+            or not least <= v < 2 ** 62:
+        raise GridError(f"{name} must be an integer in {least} ... 2**62, got {v!r}")
+
+
+def _finite_real(v) -> bool:
+    """A real number (not a bool) that is finite as a float64 (2**70 is; a
+    Fraction is; 10**400 is not)."""
+    import math
+    import numbers
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
+        return False
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:
+        return False
+
+
+def check_flag(name, v):
+    """GridError unless ``v`` is True or False (a truthy string is not)."""
+    if not isinstance(v, (bool, np.bool_)):
+        raise GridError(f"{name} must be True or False, got {v!r}")
+
+
+def check_checkpoint_path(path):
+    """GridError unless ``path`` is a file path (str or os.PathLike), before any
+    work is done (a folder or an unwritable place is a CheckpointError at the
+    first save)."""
+    import os
+    if not isinstance(path, (str, os.PathLike)) or not os.fspath(path):
+        raise GridError(f"checkpoint must be a file path (str or pathlib.Path), got "
+                        f"{path!r}")
 
 
 def check_movable(mesh):
@@ -200,15 +231,13 @@ def check_movable(mesh):
 def check_run_options(tol, max_iter, **named):
     """GridError naming a bad ``tol`` / ``max_iter`` (or other numeric option)."""
     import numbers
-    if isinstance(tol, bool) or not isinstance(tol, numbers.Real) or not np.isfinite(tol) \
-            or tol < 0:
+    if not _finite_real(tol) or tol < 0:
         raise GridError(f"tol must be a finite number >= 0, got {tol!r}")
-    if isinstance(max_iter, bool) or not isinstance(max_iter, numbers.Integral) \
+    if isinstance(max_iter, (bool, np.bool_)) or not isinstance(max_iter, numbers.Integral) \
             or not 0 <= max_iter < 2 ** 62:
         raise GridError(f"max_iter must be an integer in 0 ... 2**62, got {max_iter!r}")
     for k, v in named.items():
-        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not np.isfinite(v) \
-                or v <= 0:
+        if not _finite_real(v) or v <= 0:
             raise GridError(f"{k} must be a finite number > 0, got {v!r}")
 
 
@@ -237,13 +266,13 @@ def optimize_block_jacobi(mesh, functional, *, tol=1e-8, max_iter=50_000,
     if accept not in ("energy", "barrier"):
         raise GridError(f"accept must be 'energy' or 'barrier', got {accept!r}")
     check_run_options(tol, max_iter, tau_max=tau_max)
-    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
-        raise GridError(f"chunk must be an integer >= 1, got {chunk!r}")
+    check_count("chunk", chunk)
+    check_flag("resume", resume)
     if checkpoint is None and resume:
         raise GridError("resume=True needs checkpoint=PATH")
-    if checkpoint is not None and (isinstance(checkpoint_every, bool) or not isinstance(
-            checkpoint_every, (int, np.integer)) or checkpoint_every < 1):
-        raise GridError(f"checkpoint_every must be an integer >= 1, got {checkpoint_every!r}")
+    if checkpoint is not None:
+        check_checkpoint_path(checkpoint)
+        check_count("checkpoint_every", checkpoint_every)
     if devices is not None:
         from ..sharding import check_devices
         devices = check_devices(devices)
@@ -317,7 +346,7 @@ def optimize_block_jacobi(mesh, functional, *, tol=1e-8, max_iter=50_000,
         exc.result = result(x, n, hist, str(exc), "nonfinite")
         raise
     if saver is not None:
-        saver(x, tau, eps, n, rows(hist), final=conv or stall)
+        saver(x, tau, eps, n, rows(hist), final=conv or stall, force=True)   # "and at the end"
     msg, status = (("converged", "converged") if conv else
                    ("stalled: no step size decreases the energy", "stalled") if stall else
                    ("max_iter reached", "max_iter"))

@@ -25,7 +25,7 @@ import numpy as np
 
 from .. import assemble as asm
 from ..cells import host_jacobians
-from ..errors import GridError
+from ..errors import GridError, OptionError
 from ..mesh import Mesh
 from ..errors import NonFiniteEnergyError
 from .block_jacobi import COLUMNS, run_chunk
@@ -87,8 +87,12 @@ def _warns_at_max_iter(fn):
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
+        try:
+            b = sig.bind(*args, **kwargs)
+        except TypeError as e:           # e.g. a misspelt option: name it
+            raise OptionError(f"untangle: {e}; its options: "
+                              + ", ".join(k for k in sig.parameters if k != "mesh")) from None
         res = fn(*args, **kwargs)
-        b = sig.bind(*args, **kwargs)
         b.apply_defaults()
         warn_if_max_iter(res, "gj.untangle", b.arguments["tol"],
                          b.arguments["barrier_iter"], limit="barrier_iter")
@@ -120,22 +124,32 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
     """
     from .. import functionals as F
     from .api import run_optimize as _optimize
+    from .api import resolve_functional, resolve_solver
+    from .drive import (_finite_real, check_count, check_flag, check_movable, check_progress,
+                        check_run_options, check_scale)
     if not isinstance(mesh, Mesh):
         raise GridError(f"untangle needs a gridjax Mesh, got {type(mesh).__name__}")
-    if not 0.3 <= alpha <= 0.7:
-        raise GridError(f"alpha must be in [0.3, 0.7] (4.5), got {alpha}")
+    if not _finite_real(alpha) or not 0.3 <= alpha <= 0.7:
+        raise GridError(f"alpha must be a number in [0.3, 0.7] (4.5), got {alpha!r}")
+    if eps1 is not None and (not _finite_real(eps1) or eps1 <= 0):
+        raise GridError(f"eps1 must be a finite number > 0 (or None: 1e-3 of the mean "
+                        f"cell measure), got {eps1!r}")
+    if not _finite_real(theta) or not 0 < theta < 1:
+        raise GridError(f"theta must be a number in (0, 1) (the weight of the "
+                        f"Garanzha-Kaporin term), got {theta!r}")
     if method not in ("auto", "book", "gk"):
         raise GridError(f"method must be 'auto', 'book' or 'gk', got {method!r}")
-    from .drive import (check_count, check_movable, check_progress, check_run_options,
-                        check_scale)
+    check_flag("optimize", optimize)
     check_run_options(tol, max_iter)
     check_run_options(tol, barrier_iter)
     for name, v in (("patience", patience), ("gk_outer", gk_outer), ("gk_inner", gk_inner)):
         check_count(name, v)
     check_progress(progress)
+    if solver != "auto":
+        resolve_solver(solver)          # a bad name fails now, not after untangling
     check_movable(mesh)
     _check_boundary_polygon(mesh)
-    functional = F.harmonic() if functional is None else functional
+    functional = resolve_functional(functional)
     t0 = time.perf_counter()
     prob, spec = asm.build(mesh, functional)
     x = asm.device_array(mesh.points)
