@@ -235,6 +235,8 @@ def run_main(capsys, *args):
     (["smooth", "{folded}", "{out}"], "run 'gridjax untangle"),
     (["adapt", "{folded}", "{out}", "--control", "x"], "is folded"),
     (["quality", "{src}", "--measure", "beauty", "--map", "{dir}/m.png"], "--measure 'beauty'"),
+    (["quality", "{src}", "--png", "{dir}/out.txt"], "out.txt: not a picture format (.txt)"),
+    (["quality", "{src}", "--map", "{dir}/m.vtu"], "m.vtu: not a picture format (.vtu)"),
 ])
 def test_bad_input_exit_2_one_line(capsys, tmp_path, noisy, swan3, args, expect):
     (tmp_path / "corrupt.vtu").write_text("<VTKFile> not really")

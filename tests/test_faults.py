@@ -122,6 +122,22 @@ def test_checkpoint_resume_is_bit_identical(mesh, reference, tmp_path):
     same_history(res.history, reference.history)
 
 
+def test_a_run_stopped_by_max_iter_checkpoints_its_end(mesh, reference, tmp_path):
+    """"Saved ... at the end" holds for max_iter too (it was saved only every
+    checkpoint_every iterations, so a short run left nothing to resume): 48
+    iterations with checkpoint_every=1000, then resumed to 160, give the
+    uninterrupted run's grid bit for bit (48 is three whole 16-iteration chunks)."""
+    path = tmp_path / "short.npz"
+    part = gj.optimize(mesh, F, max_iter=48, checkpoint=path, checkpoint_every=1000, **KW)
+    assert part.status == "max_iter"
+    st = ck.load(path)
+    assert st["iteration"] == 48 and not st["done"]
+    assert np.array_equal(st["points"], part.mesh.points)
+    res = gj.optimize(mesh, F, max_iter=160, checkpoint=path, resume=True, **KW)
+    assert res.iterations == 160
+    assert np.array_equal(res.mesh.points, reference.mesh.points)
+
+
 def test_checkpoint_guards(mesh, tmp_path):
     path = tmp_path / "run.npz"
     gj.optimize(mesh, F, max_iter=32, checkpoint=path, checkpoint_every=16, **KW)

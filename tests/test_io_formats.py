@@ -781,3 +781,17 @@ def test_gmsh22_cell_data_fix_is_contained():
         assert mod.cell_data_from_raw is (orig if not _gmsh22_splits_wrongly(orig)
                                           else _split_by_blocks)
     assert mod.cell_data_from_raw is orig
+
+
+@pytest.mark.parametrize("value", [0.5, np.nan, 7.0, -3.2])
+def test_fixed_point_data_must_be_a_mask(tmp_path, value):
+    """A file's 'fixed' point data is a 0/1 mask; another value (it became True)
+    is a MeshFileError naming the node."""
+    m = wavy()
+    f = m.fixed.astype(np.float64)
+    f[3] = value
+    meshio.write(tmp_path / "m.vtu", meshio.Mesh(np.c_[m.points, np.zeros(m.n_nodes)],
+                                                [("quad", m.cells)], point_data={"fixed": f}))
+    with pytest.raises(MeshFileError, match="'fixed' must be 0 or 1, node 3"):
+        gio.read(tmp_path / "m.vtu")
+
