@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import hexahedra, small
+from .errors import ShapeError
 from .mesh import Mesh
 
 #: corner triangles of a quad in local numbering: (k, k+1, k-1)
@@ -85,11 +86,17 @@ class Simplices:
 
 def corner_triangles(cells: np.ndarray) -> np.ndarray:
     """(m, 4, 3) node ids of the corner triangles (k, k+1, k-1) of each quad."""
-    return np.asarray(cells)[:, QUAD_CORNERS]
+    c = np.asarray(cells)
+    if c.ndim != 2 or c.shape[1] != 4 or c.dtype.kind not in "iu":
+        raise ShapeError(f"corner_triangles needs (m, 4) integer quad cells, got "
+                         f"{c.dtype} of shape {c.shape}")
+    return c[:, QUAD_CORNERS]
 
 
 def simplices(mesh: Mesh) -> Simplices:
     """Decompose ``mesh`` into weighted simplices with their reference shapes."""
+    if not isinstance(mesh, Mesh):
+        raise ShapeError(f"simplices needs a gridjax Mesh, got {type(mesh).__name__}")
     cells = mesh.cells
     m = cells.shape[0]
     if mesh.cell_type == "mixed":

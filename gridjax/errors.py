@@ -4,6 +4,7 @@ Every error gridjax raises for bad input is a :class:`GridError`; the subclasses
 say which kind of input was wrong and the message names the offending cell or
 node, so a user can find it in their own data.
 """
+import numpy as np
 
 
 class GridError(ValueError):
@@ -158,3 +159,20 @@ class BathymetryError(GridError):
 class LakeError(GridError):
     """Bad input to the lake model of chapter 13 (time step, wind, latitude,
     depth at a node); :mod:`gridjax.apps.lake`."""
+
+
+def real_array(what, a):
+    """``a`` as a float64 NumPy array, or a ShapeError naming ``what``: complex
+    values are refused (NumPy would keep only their real part), and so are
+    strings and other objects that are not numbers."""
+    try:
+        arr = np.asarray(a)
+    except (ValueError, TypeError) as e:       # ragged nesting
+        raise ShapeError(f"{what} must be an array of real numbers ({e})") from None
+    if np.iscomplexobj(arr):
+        raise ShapeError(f"{what} must be real, got complex values ({arr.dtype})")
+    if arr.dtype.kind not in "biuf":
+        raise ShapeError(f"{what} must be real numbers, got {type(a).__name__} "
+                         f"{a!r:.60}" if arr.dtype.kind in "OSU" else
+                         f"{what} must be real numbers, got dtype {arr.dtype}")
+    return arr.astype(np.float64)

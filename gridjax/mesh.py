@@ -361,7 +361,8 @@ def check_topology(mesh_name, pts, cells, facets, fixed, signed_measure, f=None,
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import connected_components
         n = pts.shape[0]
-        cells = np.where(cells < 0, cells[:, 2:3], cells)   # a MixedMesh's triangles
+        if (cells < 0).any():                  # a MixedMesh's triangles: -1 -> a node
+            cells = np.where(cells < 0, cells[:, 2:3], cells)
         a = cells[:, :-1].ravel()
         b = cells[:, 1:].ravel()
         g = coo_matrix((np.ones(a.size), (a, b)), shape=(n, n))

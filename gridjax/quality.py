@@ -70,7 +70,7 @@ from __future__ import annotations
 import numpy as np
 
 from .cells import count_folded, folded_cells, min_jacobian
-from .errors import ShapeError, UnsupportedMeshError
+from .errors import ShapeError, UnsupportedMeshError, real_array
 from .mesh import Mesh
 
 __all__ = ["angles", "min_angle", "max_angle", "shape", "aspect_ratio", "skewness",
@@ -466,6 +466,9 @@ def measures(mesh: Mesh, which=None) -> dict:
         which = avail
     elif isinstance(which, str):
         which = [which]
+    elif not isinstance(which, (list, tuple)) or not all(isinstance(n, str) for n in which):
+        raise ShapeError(f"which must be a measure name or a list of names of {NAMES}, "
+                         f"got {which!r:.60}")
     if _is_3d(mesh):
         return _measures_3d(mesh, which)
     out = {}
@@ -482,7 +485,7 @@ def measures(mesh: Mesh, which=None) -> dict:
 def summarize(values) -> dict:
     """{"min", "mean", "max", "q05", "q50", "q95", "n"} of the finite values (Python
     floats; None when no value is finite); ``n_nonfinite`` counts the rest."""
-    v = np.asarray(values, dtype=np.float64).reshape(-1)
+    v = real_array("summarize: the values", values).reshape(-1)
     ok = np.isfinite(v)
     f = v[ok]
     if f.size == 0:
@@ -532,6 +535,12 @@ def report(mesh: Mesh) -> dict:
 
 def format_report(rep: dict) -> str:
     """The report as a plain-text table (what ``gridjax quality`` prints)."""
+    need = ("cell_type", "cells", "nodes", "folded_cells", "folded_simplices",
+            "min_jacobian", "measures")
+    if not isinstance(rep, dict) or any(k not in rep for k in need):
+        missing = [k for k in need if not isinstance(rep, dict) or k not in rep]
+        raise ShapeError(f"format_report needs a report of gj.quality.report (missing "
+                         f"{', '.join(missing)}), got {type(rep).__name__}")
     head = (f"{rep['cells']} {rep['cell_type']} cells, {rep['nodes']} nodes; "
             f"folded cells {rep['folded_cells']} ({rep['folded_simplices']} simplices "
             f"with J <= 0); min J {rep['min_jacobian']:.4g}")

@@ -277,6 +277,18 @@ CLASS_4_AND_8 = {
         np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]]), rtol="x"), "rtol"),
     "point data a list": (lambda: gj.io.write("/tmp/never-written.vtu", BASE,
                                               point_data=[1, 2]), "point data must be a dict"),
+    "format_report of {}": (lambda: gj.quality.format_report({}), "missing cell_type"),
+    "measures which=3": (lambda: gj.quality.measures(BASE, which=3), "which must be"),
+    "summarize a string": (lambda: gj.quality.summarize("x"), "must be real numbers"),
+    "summarize complex": (lambda: gj.quality.summarize(np.ones(3) + 1j), "complex"),
+    "simplices of None": (lambda: gj.simplices(None), "needs a gridjax Mesh"),
+    "corner_triangles of triangles": (lambda: gj.corner_triangles(np.zeros((2, 3), int)),
+                                      r"\(m, 4\) integer"),
+    "coons of NaN sides": (lambda: gj.domains.coons(*[np.full((5, 2), np.nan)] * 4),
+                           "bottom node 0 is not finite"),
+    "from_mesh of None": (lambda: gj.boundary.from_mesh(None), "2D gridjax Mesh"),
+    "from_mesh sliding ids": (lambda: gj.boundary.from_mesh(BASE, sliding=np.array([5, 6])),
+                              "node ids"),
 }
 
 

@@ -181,6 +181,16 @@ def from_mesh(mesh, sliding=None) -> Boundary:
     ``gj.io.read(..., sliding_groups=...)``): only those nodes slide; every
     other boundary node becomes a fixed end of the pieces it splits.
     """
+    from ..mesh import Mesh
+    if not isinstance(mesh, Mesh) or mesh.dim != 2:
+        raise GridError(f"from_mesh needs a 2D gridjax Mesh, got {type(mesh).__name__}")
+    if sliding is not None:
+        a = np.asarray(sliding)
+        # a mask, or the 0/1 point data of a file; node ids would be taken as one
+        if a.dtype != np.bool_ and not (a.dtype.kind in "iuf" and np.isin(a, (0, 1)).all()):
+            raise ShapeError(f"sliding must be a mask of shape ({mesh.n_nodes},) (bool or "
+                             f"0/1), got {a.dtype} values {a.reshape(-1)[:6].tolist()} (node "
+                             "ids? make a mask: m = np.zeros(n, bool); m[ids] = True)")
     sides = _structured_sides(mesh)
     if sides is not None:
         segs = [Segment(n, _curve_through(mesh.points[n]), curve_nodes=n)

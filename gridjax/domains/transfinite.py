@@ -156,6 +156,11 @@ def coons(bottom, right, top, left, u=None, v=None) -> np.ndarray:
     """
     B, T = np.asarray(bottom, float), np.asarray(top, float)
     L, R = np.asarray(left, float), np.asarray(right, float)
+    for name, a in (("bottom", B), ("right", R), ("top", T), ("left", L)):
+        bad = np.flatnonzero(~np.isfinite(a).all(axis=-1)) if a.ndim == 2 else []
+        if len(bad):
+            raise NonFiniteError(f"coons: {name} node {int(bad[0])} is not finite "
+                                 f"({a[bad[0]].tolist()})")
     istar, jstar = B.shape[0], L.shape[0]
     if T.shape != B.shape or R.shape != L.shape or B.shape[1:] != (2,) or L.shape[1:] != (2,):
         raise ShapeError(f"opposite sides need the same number of nodes: bottom {B.shape}, "

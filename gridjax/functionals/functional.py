@@ -11,7 +11,7 @@ import jax
 import numpy as np
 
 from ..cells import REFERENCE, Simplices  # noqa: F401
-from ..errors import ShapeError
+from ..errors import ShapeError, real_array
 from .densities import energy_density as _energy_density_fn
 from .densities import energy_minus as _energy_minus_fn
 from .densities import energy_rho as _energy_rho_fn
@@ -21,19 +21,6 @@ from .densities import shape_size as _shape_size_fn
 
 METRIC_MODES = ("frozen", "consistent")
 
-
-def real_array(what, a):
-    """``a`` as a float64 NumPy array, or a ShapeError naming ``what``: complex
-    values are refused (NumPy would keep only their real part), and so are
-    strings and other objects that are not numbers."""
-    arr = np.asarray(a)
-    if np.iscomplexobj(arr):
-        raise ShapeError(f"{what} must be real, got complex values ({arr.dtype})")
-    if arr.dtype.kind not in "biuf":
-        raise ShapeError(f"{what} must be real numbers, got {type(a).__name__} "
-                         f"{a!r:.60}" if arr.dtype.kind in "OSU" else
-                         f"{what} must be real numbers, got dtype {arr.dtype}")
-    return arr.astype(np.float64)
 
 
 def _control_shape(fn, xshape):
