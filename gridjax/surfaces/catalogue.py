@@ -14,20 +14,58 @@ blocks on the sphere octant, whose parameter domain is a triangle).
 """
 from __future__ import annotations
 
+import numbers
 from functools import partial
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import ShapeError
-from ..mesh import QuadMesh, _check_shape
+from ..errors import NonFiniteError, ParameterError, ShapeError
+from ..mesh import Mesh, QuadMesh, _check_shape, is_traced
 from .mesh import CurveMesh, SurfaceMesh
-from .surface import Curve, Surface
+from .surface import Curve, Surface, _check_real, _check_uv
 
 
 def _stack(*c):
     return jnp.stack(jnp.broadcast_arrays(*c), axis=-1)
+
+
+def _count(name, n, least=2, error=ParameterError):
+    """``n`` as an int: an integer (not a bool, not a float: 2.5 is an error, not
+    2) >= ``least``, else ``error``."""
+    if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral):
+        raise error(f"{name} must be an integer, got {n!r}")
+    if n < least:
+        raise error(f"{name} must be >= {least}, got {n!r}")
+    return int(n)
+
+
+def _interval(name, t):
+    """(t0, t1) as floats: finite numbers with t0 < t1."""
+    try:
+        t0, t1 = t
+    except (TypeError, ValueError):
+        raise ShapeError(f"{name} must be an interval (t0, t1), got {t!r}") from None
+    t0, t1 = (float(_check_real(f"{name}[{i}]", v)) for i, v in enumerate((t0, t1)))
+    if not t0 < t1:
+        raise ParameterError(f"{name} must be an interval (t0, t1) with t0 < t1, got {t!r}")
+    return t0, t1
+
+
+def _vector(name, v):
+    """A finite real vector parameter (unchecked when traced)."""
+    if is_traced(v):
+        return v
+    try:
+        a = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.ndim != 1 or np.iscomplexobj(v):
+        raise ShapeError(f"{name} must be a vector of real numbers, got {v!r}")
+    if not np.isfinite(a).all():
+        raise NonFiniteError(f"{name} must be finite, got {v!r}")
+    return v
 
 
 # -- the maps: module-level functions, so that every instance of a ready-made
@@ -70,14 +108,27 @@ def _semicircle(p):
 # -- surfaces -----------------------------------------------------------------
 def plane(origin=(0.0, 0.0, 0.0), e1=(1.0, 0.0, 0.0), e2=(0.0, 1.0, 0.0),
           uv=((0.0, 1.0), (0.0, 1.0))) -> Surface:
-    """r(u, v) = origin + u e1 + v e2 (metric constant: the planar functional)."""
-    q = {k: jnp.asarray(v, jnp.float64) for k, v in (("o", origin), ("e1", e1), ("e2", e2))}
+    """r(u, v) = origin + u e1 + v e2 (metric constant: the planar functional);
+    origin, e1, e2: finite vectors of one length, e1 and e2 linearly independent."""
+    vs = [_vector(k, v) for k, v in (("origin", origin), ("e1", e1), ("e2", e2))]
+    if not is_traced(*vs):
+        if len({np.shape(v) for v in vs}) > 1:
+            raise ShapeError(f"origin, e1, e2 must have one length, got shapes "
+                             f"{[np.shape(v) for v in vs]}")
+        if np.linalg.matrix_rank(np.array([e1, e2], np.float64)) < 2:
+            raise ParameterError(f"e1 and e2 must be linearly independent, got e1 = {e1!r}, "
+                                 f"e2 = {e2!r}")
+    q = {k: jnp.asarray(v, jnp.float64) for k, v in zip(("o", "e1", "e2"), vs)}
     return Surface(_plane, params=q, name="plane", uv=uv)
 
 
 def cylinder(radius=1.0, angle=np.pi / 2, height=1.0) -> Surface:
     """A cylinder sector r = (R cos u, R sin u, v), u in [0, angle], v in [0, height]:
-    developable (isometric to the rectangle [0, R angle] x [0, height])."""
+    developable (isometric to the rectangle [0, R angle] x [0, height]).  radius,
+    angle, height: finite, > 0."""
+    radius = _check_real("cylinder radius", radius, positive=True)
+    angle = _check_real("cylinder angle", angle, positive=True)
+    height = _check_real("cylinder height", height, positive=True)
     return Surface(_cylinder, params={"R": jnp.float64(radius)}, name="cylinder",
                    uv=((0.0, float(angle)), (0.0, float(height))))
 
@@ -86,13 +137,17 @@ def sphere_octant(radius=1.0) -> Surface:
     """The octant x, y, z >= 0 of the sphere |r| = R as the central projection of
     the triangle u, v >= 0, u + v <= 1 (p = (u, v, 1 - u - v), r = R p / |p|):
     smooth and regular up to the corners (a longitude-latitude patch would be
-    singular at the pole).  Grid it with :func:`octant_grid`."""
+    singular at the pole).  radius: finite, > 0.  Grid it with :func:`octant_grid`."""
+    radius = _check_real("sphere_octant radius", radius, positive=True)
     return Surface(_octant, params={"R": jnp.float64(radius)}, name="sphere octant")
 
 
 def torus(major=2.0, minor=1.0, uv=((0.0, np.pi / 2), (0.0, np.pi))) -> Surface:
     """Torus patch r = ((a + b cos v) cos u, (a + b cos v) sin u, b sin v): positive
-    Gaussian curvature outside (v < pi/2), negative inside."""
+    Gaussian curvature outside (v < pi/2), negative inside.  major a, minor b:
+    finite, > 0."""
+    major = _check_real("torus major", major, positive=True)
+    minor = _check_real("torus minor", minor, positive=True)
     return Surface(_torus, params={"a": jnp.float64(major), "b": jnp.float64(minor)},
                    name="torus", uv=uv)
 
@@ -104,22 +159,31 @@ def saddle(uv=((-1.0, 1.0), (-1.0, 1.0))) -> Surface:
 
 def bump(height=0.5, width=0.3, uv=((-1.0, 1.0), (-1.0, 1.0))) -> Surface:
     """A Gaussian bump z = A exp(-(u^2 + v^2) / sigma^2); A = ``params["A"]`` and
-    sigma = ``params["sigma"]`` are data (differentiable)."""
+    sigma = ``params["sigma"]`` are data (differentiable).  height: finite (< 0 a
+    dent); width: finite, > 0."""
+    height = _check_real("bump height", height)
+    width = _check_real("bump width", width, positive=True)
     return Surface(_bump, params={"A": jnp.float64(height), "sigma": jnp.float64(width)},
                    name="bump", uv=uv)
 
 
 # -- curves -------------------------------------------------------------------
 def ellipse(a=1.0, b=0.1, t=(0.0, np.pi)) -> Curve:
-    """r(t) = (a cos t, b sin t); curvature a b / (a^2 sin^2 t + b^2 cos^2 t)^{3/2}."""
+    """r(t) = (a cos t, b sin t); curvature a b / (a^2 sin^2 t + b^2 cos^2 t)^{3/2}.
+    a, b: finite, > 0; t: the parameter interval (t0 < t1)."""
+    a = _check_real("ellipse a", a, positive=True)
+    b = _check_real("ellipse b", b, positive=True)
     return Curve(_ellipse, params={"a": jnp.float64(a), "b": jnp.float64(b)}, name="ellipse",
-                 uv=(tuple(map(float, t)),))
+                 uv=(_interval("t", t),))
 
 
 def graph_curve(f, t=(-1.0, 1.0), name="graph") -> Curve:
-    """The plane curve y = f(x), r(t) = (t, f(t)) (e.g. f = tanh(50 t))."""
+    """The plane curve y = f(x), r(t) = (t, f(t)) (e.g. f = tanh(50 t)); f a
+    vectorised JAX callable, t the parameter interval (t0 < t1)."""
+    if not callable(f):
+        raise ShapeError(f"graph_curve needs a callable f(t), got {type(f).__name__}")
     return Curve(lambda p: _stack(p[..., 0], f(p[..., 0])), name=name,
-                 uv=(tuple(map(float, t)),))
+                 uv=(_interval("t", t),))
 
 
 def semicircle() -> Curve:
@@ -136,22 +200,54 @@ def arc_length_nodes(speed, t0, t1, n, samples=2048):
     """Parameters t_0 = t0 < ... < t_{n-1} = t1 equally spaced in the arc length
     s(t) = int |r'(t)| dt (``speed(t)`` = |r'(t)|, vectorised): cumulative
     6-point Gauss quadrature on ``samples`` intervals, inverted by interpolation
-    and two Newton steps (s' = |r'|), so the spacing is equal to ~1e-12."""
+    and two Newton steps (s' = |r'|), so the spacing is equal to ~1e-12.
+
+    t0 < t1 finite, n >= 2 and samples >= 1 integers; the speed must be finite
+    and >= 0 on [t0, t1] (zero at some points is fine: the Newton steps are kept
+    inside the sample interval that brackets each node), with a positive
+    integral.  Bad input is a ParameterError (NonFiniteError for NaN/inf,
+    ShapeError for a speed that does not return one number per t)."""
+    t0, t1 = float(_check_real("t0", t0)), float(_check_real("t1", t1))
+    if not t0 < t1:
+        raise ParameterError(f"arc_length_nodes needs t0 < t1, got t0 = {t0}, t1 = {t1}")
+    n = _count("n (number of nodes)", n)
+    samples = _count("samples", samples, least=1)
+    if not callable(speed):
+        raise ParameterError(f"speed must be a callable speed(t), got {speed!r}")
     x, w = _GAUSS
     edges = np.linspace(t0, t1, samples + 1)
     h = np.diff(edges)
     mid = 0.5 * (edges[1:] + edges[:-1])
-    q = mid[:, None] + 0.5 * h[:, None] * x[None]
-    seg = 0.5 * h * (np.asarray(speed(q.ravel())).reshape(q.shape) @ w)
+    q = (mid[:, None] + 0.5 * h[:, None] * x[None]).ravel()
+    v = np.asarray(speed(q))
+    if v.size != q.size or v.dtype.kind not in "iuf":
+        raise ShapeError(f"speed(t) must return one real number per t: got dtype {v.dtype}, "
+                         f"shape {v.shape} for t of shape {q.shape}")
+    v = v.reshape(q.shape)
+    bad = np.flatnonzero(~np.isfinite(v))
+    if bad.size:
+        raise NonFiniteError(f"speed(t) is {v[bad[0]]} at t = {q[bad[0]]:.6g} (NaN or inf)")
+    bad = np.flatnonzero(v < 0)
+    if bad.size:
+        raise ParameterError(f"speed(t) = |r'(t)| must be >= 0, got {v[bad[0]]} at "
+                             f"t = {q[bad[0]]:.6g}")
+    seg = 0.5 * h * (v.reshape(samples, -1) @ w)
     S = np.concatenate([[0.0], np.cumsum(seg)])
+    if not S[-1] > 0:
+        raise ParameterError(f"the arc length from t0 = {t0} to t1 = {t1} is 0: speed(t) "
+                             f"must be positive somewhere")
     target = np.linspace(0.0, S[-1], n)
+    kb = np.clip(np.searchsorted(S, target, side="right") - 1, 0, samples - 1)
+    lo, hi = edges[kb], edges[kb + 1]               # brackets the node: S is monotone
     t = np.interp(target, S, edges)
     for _ in range(2):
         k = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, samples - 1)
         a = edges[k]
         qq = 0.5 * (a + t)[:, None] + 0.5 * (t - a)[:, None] * x[None]
         s = S[k] + 0.5 * (t - a) * (np.asarray(speed(qq.ravel())).reshape(qq.shape) @ w)
-        t = t - (s - target) / np.asarray(speed(t))
+        d = np.asarray(speed(t), np.float64)
+        step = np.divide(s - target, d, out=np.zeros_like(t), where=d > 0)
+        t = np.clip(t - step, lo, hi)
     t[0], t[-1] = t0, t1
     return t
 
@@ -172,18 +268,22 @@ def curvature_nodes(curve: Curve, n: int, curvature=1.0, t=None):
     Use it to place the boundary nodes of a planar domain by curvature
     (``gj.domains.boundary_nodes(..., spacing=(s_i, s_j))`` takes the fractions)
     or as the start of ``gj.optimize`` on a :class:`CurveMesh` (whose discrete
-    minimiser it approximates to O(h^2)).  ``t``: the parameter interval
+    minimiser it approximates to O(h^2)).  ``n``: an integer >= 2;
+    ``curvature``: c, a finite number >= 0; ``t``: the parameter interval t0 < t1
     (default the curve's)."""
     if not isinstance(curve, Curve):
         raise ShapeError(f"curvature_nodes needs a gridjax.surfaces.Curve, got "
                          f"{type(curve).__name__}")
-    c = float(curvature)
-    (t0, t1), = curve.uv if t is None else (t,)
+    n = _count("n (number of nodes)", n)
+    c = float(_check_real("curvature", curvature, nonneg=True))
+    if t is None and curve.uv is None:
+        raise ShapeError(f"curve {curve.name!r} has no parameter interval: pass t=(t0, t1)")
+    t0, t1 = _interval("t", curve.uv[0] if t is None else t)
     base = curve.replace(curvature=None)
 
     def speed(tt):
         return np.asarray(_lifted_speed(base, np.asarray(tt, np.float64), c))
-    return arc_length_nodes(speed, float(t0), float(t1), int(n))
+    return arc_length_nodes(speed, t0, t1, n)
 
 
 @jax.jit
@@ -229,10 +329,13 @@ def structured(surface: Surface, shape=(33, 33), uv=None, *, fixed=None):
     """
     from ..domains.transfinite import coons
     if isinstance(surface, Curve):
-        n = int(shape[0] if np.ndim(shape) else shape)
-        if n < 2:
-            raise ShapeError(f"a curve grid needs at least 2 nodes, got {n}")
+        n = _count("a curve grid's number of nodes (shape)",
+                   shape[0] if np.ndim(shape) else shape, error=ShapeError)
         uv = surface.uv if uv is None else uv
+        if uv is None:
+            raise ShapeError(f"curve {surface.name!r} has no parameter interval: pass "
+                             "uv=((t0, t1),)")
+        _check_uv(uv, 1)
         (t0, t1), = uv
         t = arc_length_nodes(_curve_speed(surface), float(t0), float(t1), n)
         cells = np.stack([np.arange(n - 1), np.arange(1, n)], 1)
@@ -258,7 +361,11 @@ def structured(surface: Surface, shape=(33, 33), uv=None, *, fixed=None):
 
 def on(surface: Surface, mesh, fixed=None):
     """A :class:`SurfaceMesh` from a planar mesh of the parameter plane (its points
-    are the (u, v) of the nodes), e.g. ``on(bump(), gj.domains.structured("swan"))``."""
+    are the (u, v) of the nodes), e.g. ``on(bump(), gj.domains.structured("swan"))``
+    (a gridjax QuadMesh or TriMesh; a LineMesh of t on a Curve)."""
+    if not isinstance(mesh, Mesh):
+        raise ShapeError(f"on() needs a planar gridjax mesh of the parameter plane "
+                         f"(QuadMesh, TriMesh; LineMesh on a curve), got mesh = {mesh!r}")
     fixed = mesh.fixed if fixed is None else fixed
     return SurfaceMesh(surface, mesh.points, mesh.cells, fixed=fixed, shape=mesh.shape)
 
@@ -270,9 +377,7 @@ def octant_grid(surface: Surface | None = None, n: int = 9):
     of the octant are valence-1 nodes and the centroid a valence-3 node."""
     from ..mesh import structured_cells
     surface = sphere_octant() if surface is None else surface
-    n = int(n)
-    if n < 2:
-        raise ShapeError(f"octant_grid needs n >= 2, got {n}")
+    n = _count("octant_grid n", n, error=ShapeError)
     A, B, C = np.array([1.0, 0.0]), np.array([0.0, 1.0]), np.array([0.0, 0.0])
     G = (A + B + C) / 3
     s = np.linspace(0.0, 1.0, n)

@@ -20,14 +20,17 @@ static (hashed by identity).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import math
+import numbers
+from dataclasses import dataclass, fields, replace
 from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import ShapeError
+from ..errors import NonFiniteError, OptionError, ParameterError, ShapeError
+from ..mesh import is_traced
 
 #: how the metric of r enters the functional (see :class:`Surface`)
 SURFACE_METRICS = ("exact", "nodal")
@@ -39,9 +42,10 @@ class Surface:
 
     r:          JAX callable ``r(uv)`` (or ``r(uv, params)``): (..., 2) -> (..., k),
                 k >= 3 (the first three components are the point in space)
-    params:     parameters of r (a pytree of arrays; differentiable)
-    curvature:  the factor c of the curvature term c^2 n_a . n_b of 6.3, or None
-                (off; a number -- even 0 -- is data: changing it does not recompile)
+    params:     parameters of r (a pytree of arrays, finite; differentiable)
+    curvature:  the factor c of the curvature term c^2 n_a . n_b of 6.3, a finite
+                number >= 0, or None (off; a number -- even 0 -- is data: changing
+                it does not recompile)
     metric:     "exact" -- g^{ru} from autodiff of r at the moving corner node
                 (the functional is one fixed function of the grid: Newton and
                 the adjoint see the metric's derivatives); "nodal" -- the book's
@@ -49,8 +53,9 @@ class Surface:
                 corner-triangle formula of 6.2.4, the metric frozen during a step
     name:       a label
     uv:         the parameter rectangle ((u0, u1), (v0, v1)) the surface is
-                meant on (used by :func:`gridjax.surfaces.structured` by default),
-                or None
+                meant on, finite with u0 < u1, v0 < v1 (used by
+                :func:`gridjax.surfaces.structured` by default), or None; a
+                Curve's interval ((t0, t1),)
     """
 
     r: Callable
@@ -68,11 +73,11 @@ class Surface:
             raise ShapeError(f"a Surface needs a callable r(uv), got {type(self.r).__name__}")
         if self.metric not in SURFACE_METRICS:
             raise ShapeError(f"metric must be one of {SURFACE_METRICS}, got {self.metric!r}")
-        c = self.curvature
-        if c is not None and not isinstance(c, jax.core.Tracer):
-            c = np.asarray(c, dtype=np.float64)
-            if c.ndim or not np.isfinite(c) or c < 0:
-                raise ShapeError(f"curvature must be a finite number >= 0, got {self.curvature!r}")
+        if self.curvature is not None:
+            _check_real("curvature", self.curvature, nonneg=True)
+        if self.uv is not None:
+            _check_uv(self.uv, self.param_dim)
+        _check_params(self.params)
 
     # -- evaluation --------------------------------------------------------
     def __call__(self, uv):
@@ -122,7 +127,14 @@ class Surface:
         return _pointwise(self._metric_point, uv, self.param_dim)
 
     def replace(self, **changes) -> "Surface":
-        """A copy with some fields changed (``params``, ``curvature``, ``metric``)."""
+        """A copy with some fields changed (``params``, ``curvature``, ``metric``, or
+        any other field: ``r``, ``name``, ``uv``), checked as by the constructor;
+        an unknown field is an :class:`~gridjax.errors.OptionError`."""
+        known = [f.name for f in fields(self)]
+        unknown = [k for k in changes if k not in known]
+        if unknown:
+            raise OptionError(f"{type(self).__name__}.replace got the unknown field "
+                              f"{unknown[0]!r}; the fields are {', '.join(known)}")
         return replace(self, **changes)
 
     def __repr__(self):
@@ -159,6 +171,59 @@ class Curve(Surface):
             Tt = jax.jacfwd(self._normal)(p)[:, 0]
             return jnp.sqrt(jnp.sum(Tt * Tt) / jnp.sum(rt * rt))
         return _pointwise(k, t, 1)
+
+
+def _check_real(name, v, *, positive=False, nonneg=False):
+    """A real scalar parameter ``name`` (``positive``: > 0, a size; ``nonneg``: >= 0),
+    returned as given: :class:`~gridjax.errors.ParameterError` unless a real number
+    (a bool, string, complex number or array is not), NonFiniteError for NaN/inf.
+    A JAX tracer (inside ``jit``/``grad``) passes unchecked: its value is unknown."""
+    if is_traced(v):
+        return v
+    real = isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+    if not real and isinstance(v, (np.ndarray, jax.Array)):
+        real = v.ndim == 0 and v.dtype.kind in "iuf"         # a 0-d array
+    if not real:
+        raise ParameterError(f"{name} must be a real number, got {v!r}")
+    try:
+        a = float(v)
+    except OverflowError:                                    # an int beyond float64
+        a = float("inf")
+    if not math.isfinite(a):
+        raise NonFiniteError(f"{name} must be finite, got {v!r}")
+    if positive and not a > 0:
+        raise ParameterError(f"{name} must be > 0, got {v!r}")
+    if nonneg and not a >= 0:
+        raise ParameterError(f"{name} must be >= 0, got {v!r}")
+    return v
+
+
+def _check_uv(uv, d):
+    """ShapeError unless ``uv`` is d finite intervals (lo, hi) with lo < hi."""
+    form = "((t0, t1),)" if d == 1 else "((u0, u1), (v0, v1))"
+    try:
+        a = np.asarray(uv, dtype=np.float64)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.shape != (d, 2):
+        raise ShapeError(f"uv must be {form}, got {uv!r}")
+    if not np.isfinite(a).all() or not (a[:, 0] < a[:, 1]).all():
+        raise ShapeError(f"uv must be {form} of finite numbers with lower < upper ends, "
+                         f"got {uv!r}")
+
+
+def _check_params(params):
+    """NonFiniteError naming the first concrete numeric leaf of ``params`` with a
+    NaN or inf (a NaN parameter gives NaN points); tracers pass unchecked."""
+    leaves, _ = jax.tree_util.tree_flatten_with_path(params)
+    for path, leaf in leaves:
+        if is_traced(leaf) or not isinstance(leaf, (int, float, complex, np.generic,
+                                                   np.ndarray, jax.Array)):
+            continue
+        a = np.asarray(leaf)
+        if a.dtype.kind in "iufc" and not np.isfinite(a).all():
+            raise NonFiniteError(f"params{jax.tree_util.keystr(path)} = {leaf!r} "
+                                 f"is not finite")
 
 
 def _curvature_on(c) -> bool:
