@@ -496,19 +496,21 @@ def energy_residual_blocks(x, prob: Problem, spec: Spec, metric=None,
         inner = lambda aj: jax.jvp(lambda ai: at(ai, aj), (flat[ki],), (ones,))[1]  # noqa: E731
         return jax.jvp(inner, (flat[kj],), (ones,))[1]
 
-    per_vertex = []
-    for a in range(k):
-        blk = [[None] * d for _ in range(d)]
-        for i in range(d):
-            for j in range(i, d):
-                blk[i][j] = blk[j][i] = second(a * d + i, a * d + j)
-        per_vertex.append(jnp.stack([g[a * d + i] for i in range(d)]
-                                    + [blk[i][j] for i in range(d) for j in range(d)], axis=1))
-    vals = jnp.concatenate(per_vertex, axis=0)                    # (k*S, d + d*d)
+    # the blocks are symmetric: only their upper triangles are scattered, d + d(d+1)/2
+    # columns instead of d + d^2 -- the (k S, .) array and its scatter are the
+    # kernel's main memory traffic (benchmarks/README.md, "where the time goes")
+    upper = [(i, j) for i in range(d) for j in range(i, d)]
+    per_vertex = [jnp.stack([g[a * d + i] for i in range(d)]
+                            + [second(a * d + i, a * d + j) for i, j in upper], axis=1)
+                  for a in range(k)]
+    vals = jnp.concatenate(per_vertex, axis=0)                    # (k*S, d + d(d+1)/2)
     acc = jax.ops.segment_sum(vals, prob.nodes.T.reshape(-1), n)  # vertex-major rows
     mov = prob.movable
     R = jnp.where(mov[:, None], acc[:, :d], 0.0)
-    B = jnp.where(mov[:, None, None], acc[:, d:].reshape(n, d, d), jnp.eye(d))
+    col = {ij: d + c for c, ij in enumerate(upper)}
+    full = jnp.stack([jnp.stack([acc[:, col[min(i, j), max(i, j)]] for j in range(d)], axis=1)
+                      for i in range(d)], axis=1)                 # (n, d, d)
+    B = jnp.where(mov[:, None, None], full, jnp.eye(d))
     if with_jacobians:
         return v, R, B, small.det(_jacobian(X, None))
     return v, R, B
