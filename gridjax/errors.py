@@ -117,8 +117,9 @@ class UnsupportedBoundaryError(BoundaryError):
 
 
 class ParameterError(GridError):
-    """A scalar parameter of a 1D grid function is out of range (n, a, b, c_a, ...);
-    :mod:`gridjax.oned`."""
+    """A scalar parameter is out of range: of a 1D grid function (n, a, b, c_a, ...;
+    :mod:`gridjax.oned`) or of a surface or curve (a radius, a node count;
+    :mod:`gridjax.surfaces`)."""
 
 
 class OptionError(GridError, TypeError):
