@@ -69,7 +69,11 @@ class CheckpointError(GridError):
 
 
 class DuplicatePointError(GridError):
-    """Two nodes, at least one of them movable, have identical coordinates."""
+    """Two nodes, at least one of them movable, have identical coordinates.
+
+    Not raised by the mesh constructors, which warn (:class:`MeshWarning`): a
+    folded TFI start may put two interior nodes on one point, and
+    :func:`gridjax.untangle` separates them.  Kept for code that catches it."""
 
 
 class TopologyError(GridError):
