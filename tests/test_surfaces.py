@@ -282,12 +282,16 @@ def test_grad_wrt_bump_height_matches_finite_differences():
 
 
 # -- curvature adaptation (6.3) ---------------------------------------------------------
-def _cell_arc(curve, t):
+def _cell_arc(curve, t, weight=None):
+    """int over each cell of |r_t| (times ``weight(t)``), 8-point Gauss."""
     speed = S.catalogue._curve_speed(curve)
     x, w = np.polynomial.legendre.leggauss(8)
     a, b = t[:-1, None], t[1:, None]
     q = 0.5 * (a + b) + 0.5 * (b - a) * x
-    return 0.5 * (t[1:] - t[:-1]) * (speed(q.ravel()).reshape(q.shape) @ w)
+    f = np.asarray(speed(q.ravel()))
+    if weight is not None:
+        f = f * np.asarray(weight(q.ravel()))
+    return 0.5 * (t[1:] - t[:-1]) * (f.reshape(q.shape) @ w)
 
 
 @pytest.mark.parametrize("curve", [
@@ -309,9 +313,11 @@ def test_curvature_adapted_curve_equidistributes(curve):
     # the discrete minimiser agrees with it (ellipse: 2.4e-5 of the interval, measured)
     direct = S.curvature_nodes(curve, 81, 1.0)
     assert np.abs(direct - t).max() < 1e-3 * (t[-1] - t[0])
-    wd = _cell_arc(c, direct) * np.sqrt(1 + np.asarray(c.curvature_of(
-        0.5 * (direct[1:] + direct[:-1]))) ** 2)
-    assert (wd.max() - wd.min()) / wd.mean() < 0.01
+    # its cells carry equal lifted arc length int |r_t| sqrt(1 + K^2) dt (8-point
+    # Gauss per cell; measured 9e-14 / 7e-14) -- the midpoint K of the check above
+    # is 1.6 % off on the tanh curve's peak
+    wd = _cell_arc(c, direct, lambda q: np.sqrt(1 + np.asarray(c.curvature_of(q)) ** 2))
+    assert (wd.max() - wd.min()) / wd.mean() < 1e-9
 
 
 def _ridge(p):
