@@ -128,6 +128,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import ShapeError, real_array
+
 from . import hexahedra as _hexahedra
 
 __all__ = [
@@ -168,11 +170,11 @@ _FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
 
 # -- tetrahedron helpers -------------------------------------------------------
 def _as_cells(V, k: int) -> np.ndarray:
-    V = np.asarray(V, dtype=np.float64)
+    V = real_array("vertices", V)
     if V.ndim == 2:
         V = V[None]
     if V.ndim != 3 or V.shape[1:] != (k, 3):
-        raise ValueError(f"expected vertices of shape (m, {k}, 3), got {V.shape}")
+        raise ShapeError(f"expected vertices of shape (m, {k}, 3), got {V.shape}")
     return V
 
 
@@ -358,7 +360,7 @@ def _target_map(V, target):
     A = _edge_matrix(V)
     T = REGULAR if target is None else np.asarray(target, dtype=np.float64)
     if T.shape not in ((4, 3), (V.shape[0], 4, 3)):
-        raise ValueError(f"target must have shape (4, 3) or ({V.shape[0]}, 4, 3), "
+        raise ShapeError(f"target must have shape (4, 3) or ({V.shape[0]}, 4, 3), "
                          f"got {T.shape}")
     C = _edge_matrix(_as_cells(T, 4))
     return A @ np.linalg.inv(C)
@@ -446,7 +448,21 @@ _TET_FUNCS = {"radius_ratio": radius_ratio, "mean_ratio": mean_ratio,
 def tet_measures(V, which=TET_NAMES) -> dict:
     """{name: (m,) values} of the tetrahedron measures in ``which`` (:data:`TET_NAMES`)."""
     V = _as_cells(V, 4)
-    return {n: _TET_FUNCS[n](V) for n in which}
+    return {n: _TET_FUNCS[n](V) for n in _names(which, TET_NAMES)}
+
+
+def _names(which, known):
+    """``which`` as a list of names of ``known`` (one name may be given alone)."""
+    which = [which] if isinstance(which, str) else which
+    try:
+        which = list(which)
+    except TypeError:
+        raise ShapeError(f"which must be a measure name or a list of names of {known}, "
+                         f"got {which!r}") from None
+    for n in which:
+        if not isinstance(n, str) or n not in known:
+            raise ShapeError(f"unknown measure {n!r}; known: {', '.join(known)}")
+    return which
 
 
 # -- 8.2 the trilinear map ----------------------------------------------------
@@ -464,9 +480,9 @@ HEX_EDGES = np.array([[0, 1], [1, 2], [2, 3], [3, 0], [4, 5], [5, 6], [6, 7], [7
 
 
 def _uvw(uvw):
-    p = np.asarray(uvw, dtype=np.float64)
+    p = real_array("(u, v, w) points", uvw)
     if p.shape[-1] != 3:
-        raise ValueError(f"(u, v, w) points need a last axis of 3, got {p.shape}")
+        raise ShapeError(f"(u, v, w) points need a last axis of 3, got {p.shape}")
     return p
 
 
@@ -554,9 +570,17 @@ def hex_metric(V, uvw) -> np.ndarray:
 
 
 @_quiet
+def _as_metric(g):
+    """Metric tensors (..., 3, 3) as float64, or a ShapeError."""
+    g = real_array("metric tensors", g)
+    if g.ndim < 2 or g.shape[-2:] != (3, 3):
+        raise ShapeError(f"metric tensors must have shape (..., 3, 3), got {g.shape}")
+    return g
+
+
 def contravariant_metric(g) -> np.ndarray:
     """g^{ij} = (g_ij)^{-1} by the cofactors of 8.3 (..., 3, 3) (NaN/inf where g = 0)."""
-    g = np.asarray(g, dtype=np.float64)
+    g = _as_metric(g)
     c = np.stack([np.cross(g[..., :, 1], g[..., :, 2]), np.cross(g[..., :, 2], g[..., :, 0]),
                   np.cross(g[..., :, 0], g[..., :, 1])], axis=-2)   # rows: cofactors
     det = (g[..., :, 0] * c[..., 0, :]).sum(-1)
@@ -577,7 +601,7 @@ def metric_aspect_ratio(g, normalized: bool = True) -> np.ndarray:
     """Aspect ratio of 8.4.1: Q = g11/g22 + g22/g11 + g11/g33 + g33/g11 + g22/g33
     + g33/g22 (ideal 6); ``normalized`` (default) the book's ~Q = 6 / Q in (0, 1],
     ideal 1 (all three coordinate lines equally long)."""
-    a, b, c = _diag(np.asarray(g, dtype=np.float64))
+    a, b, c = _diag(_as_metric(g))
     q = a / b + b / a + a / c + c / a + b / c + c / b
     return 6.0 / q if normalized else q
 
@@ -588,7 +612,7 @@ def metric_skewness(g, kind: int = 1) -> np.ndarray:
     1: sum g_ij^2 / (g_ii g_jj) (in [0, 3]; the book's ~Q_sk,1 = 1 - Q/3);
     2: sum g_ij^2 / (g_ii g_jj - g_ij^2) (~Q = 1 / (Q + 1));
     3, 4: the same with the contravariant g^{ij}."""
-    g = np.asarray(g, dtype=np.float64)
+    g = _as_metric(g)
     if kind in (3, 4):
         g = contravariant_metric(g)
     a, b, c = _diag(g)
@@ -597,7 +621,7 @@ def metric_skewness(g, kind: int = 1) -> np.ndarray:
         return p * p / (a * b) + q * q / (a * c) + r * r / (b * c)
     if kind in (2, 4):
         return p * p / (a * b - p * p) + q * q / (a * c - q * q) + r * r / (b * c - r * r)
-    raise ValueError(f"skewness kind must be 1..4, got {kind}")
+    raise ShapeError(f"skewness kind must be 1..4, got {kind}")
 
 
 @_quiet
@@ -607,7 +631,7 @@ def metric_orthogonality(g, kind: int = 1) -> np.ndarray:
     2: Q_o,2 = g^11 g^22 g^33 g (>= 1, ideal 1);
     3: Q_o,3 = g12^2 + g13^2 + g23^2 (ideal 0, not scale invariant);
     4: Q_o,4 = (g^12)^2 + (g^13)^2 + (g^23)^2 (ideal 0)."""
-    g = np.asarray(g, dtype=np.float64)
+    g = _as_metric(g)
     det = np.linalg.det(g)
     if kind == 1:
         return np.prod(_diag(g), axis=0) / det
@@ -616,7 +640,7 @@ def metric_orthogonality(g, kind: int = 1) -> np.ndarray:
         return np.prod(_diag(gi), axis=0) * det
     if kind in (3, 4):
         return sum(x * x for x in _off(g if kind == 3 else gi))
-    raise ValueError(f"orthogonality kind must be 1..4, got {kind}")
+    raise ShapeError(f"orthogonality kind must be 1..4, got {kind}")
 
 
 @_quiet
@@ -632,7 +656,7 @@ def metric_conformality(g, kind: int = 2) -> np.ndarray:
         return np.trace(g, axis1=-2, axis2=-1) / (3.0 * np.cbrt(det))
     if kind == 1:
         return np.cbrt(det) * np.trace(contravariant_metric(g), axis1=-2, axis2=-1) / 3.0
-    raise ValueError(f"conformality kind must be 1 or 2, got {kind}")
+    raise ShapeError(f"conformality kind must be 1 or 2, got {kind}")
 
 
 # -- 8.4.5 warping --------------------------------------------------------------
@@ -664,7 +688,7 @@ def hex_curvature_warping(V, uvw, kind: int = 1) -> np.ndarray:
     (b11 = b22 = 0 for (8.1)).  Q_w,3 and Q_w,4 (torsion, eccentricity) are
     0 identically.  Lengths^-2 and ^-4: not scale invariant."""
     if kind not in (1, 2):
-        raise ValueError(f"curvature warping kind must be 1 or 2, got {kind}")
+        raise ShapeError(f"curvature warping kind must be 1 or 2, got {kind}")
     g = trilinear_jacobian(V, uvw)
     d2 = hex_second_derivatives(V, uvw)
     q = 0.0
@@ -825,7 +849,7 @@ def hex_measures(V, which=HEX_NAMES) -> dict:
     """
     V = _as_cells(V, 8)
     out = {}
-    for n in which:
+    for n in _names(which, HEX_NAMES):
         if n in ("radius_ratio", "solid_angle"):
             out[n] = _corners(V, lambda T, f=_TET_FUNCS[n]: f(_right_to_regular(T))).min(1)
         elif n == "dihedral_angle_min":

@@ -52,6 +52,14 @@ class Segment:
                              f"{n.dtype}")
         if n.size < (3 if self.closed else 2):
             raise BoundaryError(f"a segment needs at least {3 if self.closed else 2} nodes")
+        if (n < 0).any():            # would count back from the end of the node list
+            raise ShapeError(f"Segment node ids must be >= 0, got {int(n[n < 0][0])}")
+        u, cnt = np.unique(n[:-1] if self.closed and n[0] == n[-1] else n, return_counts=True)
+        if (cnt > 1).any():
+            raise BoundaryError(f"Segment lists node {int(u[cnt > 1][0])} twice: a segment "
+                                "is a chain of distinct boundary nodes in order")
+        if not isinstance(self.closed, (bool, np.bool_)):
+            raise ShapeError(f"Segment closed must be True or False, got {self.closed!r}")
         if not isinstance(self.curve, Curve):
             raise GridError(f"Segment curve must be a gridjax.boundary curve, got "
                             f"{type(self.curve).__name__}")

@@ -236,6 +236,8 @@ class Face:
         if n.ndim != 1 or not np.issubdtype(n.dtype, np.integer) or n.size == 0:
             raise ShapeError(f"Face nodes must be a non-empty 1-D integer array, got "
                              f"{n.shape} {n.dtype}")
+        if (n < 0).any():            # would count back from the end of the node list
+            raise ShapeError(f"Face node ids must be >= 0, got {int(n[n < 0][0])}")
         object.__setattr__(self, "nodes", np.unique(n.astype(np.int64)))
         object.__setattr__(self, "surface", _as_surface(self.surface))
 

@@ -580,7 +580,7 @@ class _Parser(argparse.ArgumentParser):
                           f"(see '{self.prog} --help')")
 
 
-def _iterative_options(sp, what, adaptive=False):
+def _iterative_options(sp, what, adaptive=False, boundary=True):
     sp.add_argument("input", metavar="IN", help="input mesh file (.vtu, .msh, .vtk, ...)")
     sp.add_argument("output", metavar="OUT", help="output mesh file (format from the "
                     "extension)")
@@ -599,11 +599,15 @@ def _iterative_options(sp, what, adaptive=False):
                     help="scale-free residual tolerance (default 1e-8)")
     sp.add_argument("--max-iter", type=int, default=20_000,
                     help=f"{what} iterations at most (default 20000)")
-    sp.add_argument("--boundary", default="fixed", metavar="METHOD",
-                    help="boundary nodes: fixed (default; also nodes the file marks "
-                    "'fixed'), or slide along the boundary by project, oned, constrained "
-                    "(A.1)-(A.4) or parametric (A.5) (Appendix; block_jacobi only; the "
-                    "curves are the sides between corners, straight or splines)")
+    if boundary:      # untangle keeps the boundary where it is (it took and ignored this)
+        sp.add_argument("--boundary", default="fixed", metavar="METHOD",
+                        help="boundary nodes: fixed (default; also nodes the file marks "
+                        "'fixed'), or slide along the boundary by project, oned, "
+                        "constrained (A.1)-(A.4) or parametric (A.5) (Appendix; "
+                        "block_jacobi only; the curves are the sides between corners, "
+                        "straight or splines)")
+    else:
+        sp.set_defaults(boundary="fixed")
     sp.add_argument("--quiet", action="store_true", help="no progress line on stderr")
 
 
@@ -682,7 +686,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "stalls, Garanzha-Kaporin's), then minimise the barrier functional "
                         "unless --no-optimize, and write OUT. Exit 1 when the mesh is still "
                         "folded or the optimisation did not converge.")
-    _iterative_options(un, "barrier")
+    _iterative_options(un, "barrier", boundary=False)
     un.add_argument("--no-optimize", action="store_true",
                     help="stop as soon as the mesh is unfolded")
     un.set_defaults(func=untangle_cmd)
