@@ -237,6 +237,9 @@ def run_main(capsys, *args):
     (["quality", "{src}", "--measure", "beauty", "--map", "{dir}/m.png"], "--measure 'beauty'"),
     (["quality", "{src}", "--png", "{dir}/out.txt"], "out.txt: not a picture format (.txt)"),
     (["quality", "{src}", "--map", "{dir}/m.vtu"], "m.vtu: not a picture format (.vtu)"),
+    # untangle keeps the boundary fixed: it took --boundary and ignored it
+    (["untangle", "{src}", "{out}", "--boundary", "constrained"],
+     "unrecognized arguments: --boundary constrained"),
 ])
 def test_bad_input_exit_2_one_line(capsys, tmp_path, noisy, swan3, args, expect):
     (tmp_path / "corrupt.vtu").write_text("<VTKFile> not really")

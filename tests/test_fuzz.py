@@ -289,6 +289,20 @@ CLASS_4_AND_8 = {
     "from_mesh of None": (lambda: gj.boundary.from_mesh(None), "2D gridjax Mesh"),
     "from_mesh sliding ids": (lambda: gj.boundary.from_mesh(BASE, sliding=np.array([5, 6])),
                               "node ids"),
+    "Segment node -1": (lambda: gj.boundary.Segment([-1, 1, 2], gj.boundary.Line((0, 0), (1, 0))),
+                        "node ids must be >= 0, got -1"),
+    "Segment node twice": (lambda: gj.boundary.Segment([0, 1, 1, 2],
+                                                       gj.boundary.Line((0, 0), (1, 0))),
+                           "lists node 1 twice"),
+    "Segment closed 'no'": (lambda: gj.boundary.Segment([0, 1, 2], gj.boundary.Line(
+        (0, 0), (1, 0)), closed="no"), "closed must be True or False"),
+    "Face node -1": (lambda: gj.boundary.Face([-1, 0], None), "Face node ids must be >= 0"),
+    "tet vertices strings": (lambda: gj.quality3d.tet_volume(np.zeros((1, 4, 3)).astype(str)),
+                             "vertices must be real numbers"),
+    "tet measure unknown": (lambda: gj.quality3d.tet_measures(np.eye(4, 3)[None], which=["x"]),
+                            "unknown measure 'x'"),
+    "metric tensors 2x2": (lambda: gj.quality3d.metric_aspect_ratio(np.eye(2)[None]),
+                           r"\(\.\.\., 3, 3\)"),
 }
 
 
