@@ -715,15 +715,20 @@ def _check_vtk_counts(path, m):
         raise bad("CELL_DATA section without fields")
 
 
-def _group_nodes(m, path, groups, top):
-    """Node ids (file numbering) of the elements in the Gmsh physical ``groups``."""
+def _group_nodes(m, path, groups, top, option="fixed_groups"):
+    """Node ids (file numbering) of the elements in the Gmsh physical ``groups``
+    (given as ``option``, which the messages name)."""
     if isinstance(groups, (str, int, np.integer)):
         groups = (groups,)
+    groups = list(groups)
+    if not groups:
+        raise GridError(f"{path}: {option} is empty; name at least one physical group "
+                        "(or leave it out)")
     phys = m.cell_data.get("gmsh:physical")
     names = {str(k): (int(v[0]), int(v[1])) for k, v in (m.field_data or {}).items()
              if np.asarray(v).size >= 2}
     if phys is None:
-        raise GridError(f"{path}: fixed_groups needs a Gmsh file whose elements carry "
+        raise GridError(f"{path}: {option} needs a Gmsh file whose elements carry "
                         "physical tags; this file has none")
     tdim = getattr(_meshio(), "topological_dimension", {})
     dims = [_DIM.get(c.type, tdim.get(c.type, -1)) for c in m.cells]
@@ -740,7 +745,7 @@ def _group_nodes(m, path, groups, top):
             tag = int(g)
             sel = [k for k, d in enumerate(dims) if 0 <= d < top]
         else:
-            raise GridError(f"{path}: fixed_groups entries must be group names or integer "
+            raise GridError(f"{path}: {option} entries must be group names or integer "
                             f"physical tags, got {g!r}")
         found = [np.asarray(m.cells[k].data)[np.asarray(phys[k]).reshape(-1) == tag]
                  for k in sel]
@@ -999,10 +1004,15 @@ def _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data,
                  surface=None, return_groups=False):
     """:func:`read` after meshio: checks, cells, the fixed mask, data (``path``
     labels the messages)."""
+    if getattr(m, "cells", None) is None or getattr(m, "points", None) is None:
+        raise MeshFileError(f"{path}: a meshio.Mesh needs points and cells, got "
+                            f"{type(m).__name__} without them")
     m = _restore_node_order(m)
     pts = _native(m.points)
     if pts.ndim != 2 or pts.shape[0] == 0:
         raise EmptyMeshError(f"{path}: the file has no points")
+    if pts.dtype.kind not in "iuf":
+        raise MeshFileError(f"{path}: the points must be real numbers, got dtype {pts.dtype}")
     n = pts.shape[0]
     for name, v in m.point_data.items():
         if np.asarray(v).shape[:1] != (n,):
@@ -1098,7 +1108,7 @@ def _from_meshio(m, path, fam, fixed, fixed_groups, sliding_groups, return_data,
         mask[_group_nodes(m, path, fixed_groups, top)] = True
     if sliding_groups is not None:
         sl = np.zeros(n, bool)
-        sl[_group_nodes(m, path, sliding_groups, top)] = True
+        sl[_group_nodes(m, path, sliding_groups, top, "sliding_groups")] = True
         pd["sliding"] = sl
     groups = None
     if return_groups:

@@ -795,3 +795,25 @@ def test_fixed_point_data_must_be_a_mask(tmp_path, value):
     with pytest.raises(MeshFileError, match="'fixed' must be 0 or 1, node 3"):
         gio.read(tmp_path / "m.vtu")
 
+
+
+def test_group_options_and_malformed_meshio_meshes_are_named(tmp_path):
+    """An empty fixed_groups and a sliding_groups on a file without physical tags
+    name the option given (the second named fixed_groups); a meshio.Mesh of string
+    points or without cells is a MeshFileError (was a raw TypeError)."""
+    m = wavy()
+    path = tmp_path / "m.msh"
+    meshio.write(path, meshio.Mesh(np.c_[m.points, np.zeros(m.n_nodes)], [("quad", m.cells)]),
+                 file_format="gmsh22", binary=False)
+    with pytest.raises(GridError, match="fixed_groups is empty"):
+        gio.read(path, fixed_groups=[])
+    pts = np.c_[m.points, np.zeros(m.n_nodes)]
+    meshio.write(tmp_path / "m.vtu", meshio.Mesh(pts, [("quad", m.cells)]))
+    with pytest.raises(GridError, match="sliding_groups needs a Gmsh file"):
+        gio.read(tmp_path / "m.vtu", sliding_groups=["walls"])
+    with pytest.raises(MeshFileError, match="real numbers"):
+        gio.from_meshio(meshio.Mesh(pts.astype(str), [("quad", m.cells)]))
+    bare = meshio.Mesh(pts, [("quad", m.cells)])
+    bare.cells = None
+    with pytest.raises(MeshFileError, match="needs points and cells"):
+        gio.from_meshio(bare)
