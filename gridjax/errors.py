@@ -181,3 +181,16 @@ def real_array(what, a):
                          f"{a!r:.60}" if arr.dtype.kind in "OSU" else
                          f"{what} must be real numbers, got dtype {arr.dtype}")
     return arr.astype(np.float64)
+
+
+def count_arg(name, n, least=2, error=None):
+    """``n`` as an int: an integer (not a bool, not a float: 2.5 is an error, not
+    2) >= ``least``, else ``error`` (default :class:`ParameterError`) naming
+    ``name``."""
+    import numbers
+    error = ParameterError if error is None else error
+    if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral):
+        raise error(f"{name} must be an integer, got {n!r}")
+    if n < least:
+        raise error(f"{name} must be >= {least}, got {n!r}")
+    return int(n)

@@ -52,7 +52,8 @@ import numpy as np
 from . import assemble as asm
 from . import functionals as F
 from .functionals.metric import graph_metric
-from .errors import GridError, NonFiniteError, ParameterError, ShapeError, WeightError
+from .errors import (GridError, NonFiniteError, ParameterError, ShapeError, WeightError,
+                     count_arg)
 from .mesh import LineMesh
 from .solvers.result import OptimizeResult
 
@@ -61,11 +62,7 @@ from .solvers.result import OptimizeResult
 # validation
 # ---------------------------------------------------------------------------
 def _check_n(n, least=2):
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
-        raise ParameterError(f"n (number of nodes) must be an integer, got {n!r}")
-    if n < least:
-        raise ParameterError(f"n (number of nodes) must be >= {least}, got {n}")
-    return int(n)
+    return count_arg("n (number of nodes)", n, least)
 
 
 def _check_interval(a, b):

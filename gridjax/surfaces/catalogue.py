@@ -14,14 +14,13 @@ blocks on the sphere octant, whose parameter domain is a triangle).
 """
 from __future__ import annotations
 
-import numbers
 from functools import partial
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import NonFiniteError, ParameterError, ShapeError
+from ..errors import NonFiniteError, ParameterError, ShapeError, count_arg
 from ..mesh import Mesh, QuadMesh, _check_shape, is_traced
 from .mesh import CurveMesh, SurfaceMesh
 from .surface import Curve, Surface, _check_real, _check_uv
@@ -29,16 +28,6 @@ from .surface import Curve, Surface, _check_real, _check_uv
 
 def _stack(*c):
     return jnp.stack(jnp.broadcast_arrays(*c), axis=-1)
-
-
-def _count(name, n, least=2, error=ParameterError):
-    """``n`` as an int: an integer (not a bool, not a float: 2.5 is an error, not
-    2) >= ``least``, else ``error``."""
-    if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral):
-        raise error(f"{name} must be an integer, got {n!r}")
-    if n < least:
-        raise error(f"{name} must be >= {least}, got {n!r}")
-    return int(n)
 
 
 def _interval(name, t):
@@ -210,8 +199,8 @@ def arc_length_nodes(speed, t0, t1, n, samples=2048):
     t0, t1 = float(_check_real("t0", t0)), float(_check_real("t1", t1))
     if not t0 < t1:
         raise ParameterError(f"arc_length_nodes needs t0 < t1, got t0 = {t0}, t1 = {t1}")
-    n = _count("n (number of nodes)", n)
-    samples = _count("samples", samples, least=1)
+    n = count_arg("n (number of nodes)", n)
+    samples = count_arg("samples", samples, least=1)
     if not callable(speed):
         raise ParameterError(f"speed must be a callable speed(t), got {speed!r}")
     x, w = _GAUSS
@@ -274,7 +263,7 @@ def curvature_nodes(curve: Curve, n: int, curvature=1.0, t=None):
     if not isinstance(curve, Curve):
         raise ShapeError(f"curvature_nodes needs a gridjax.surfaces.Curve, got "
                          f"{type(curve).__name__}")
-    n = _count("n (number of nodes)", n)
+    n = count_arg("n (number of nodes)", n)
     c = float(_check_real("curvature", curvature, nonneg=True))
     if t is None and curve.uv is None:
         raise ShapeError(f"curve {curve.name!r} has no parameter interval: pass t=(t0, t1)")
@@ -329,7 +318,7 @@ def structured(surface: Surface, shape=(33, 33), uv=None, *, fixed=None):
     """
     from ..domains.transfinite import coons
     if isinstance(surface, Curve):
-        n = _count("a curve grid's number of nodes (shape)",
+        n = count_arg("a curve grid's number of nodes (shape)",
                    shape[0] if np.ndim(shape) else shape, error=ShapeError)
         uv = surface.uv if uv is None else uv
         if uv is None:
@@ -377,7 +366,7 @@ def octant_grid(surface: Surface | None = None, n: int = 9):
     of the octant are valence-1 nodes and the centroid a valence-3 node."""
     from ..mesh import structured_cells
     surface = sphere_octant() if surface is None else surface
-    n = _count("octant_grid n", n, error=ShapeError)
+    n = count_arg("octant_grid n", n, error=ShapeError)
     A, B, C = np.array([1.0, 0.0]), np.array([0.0, 1.0]), np.array([0.0, 0.0])
     G = (A + B + C) / 3
     s = np.linspace(0.0, 1.0, n)
