@@ -265,14 +265,11 @@ def optimize_block_jacobi(mesh, functional, *, tol=1e-8, max_iter=50_000,
     """
     if accept not in ("energy", "barrier"):
         raise GridError(f"accept must be 'energy' or 'barrier', got {accept!r}")
+    # chunk, checkpoint, checkpoint_every and resume were checked by run_optimize
+    # (every solver's entry), tol and max_iter too; tau_max is this solver's
     check_run_options(tol, max_iter, tau_max=tau_max)
-    check_count("chunk", chunk)
-    check_flag("resume", resume)
     if checkpoint is None and resume:
         raise GridError("resume=True needs checkpoint=PATH")
-    if checkpoint is not None:
-        check_checkpoint_path(checkpoint)
-        check_count("checkpoint_every", checkpoint_every)
     if devices is not None:
         from ..sharding import check_devices
         devices = check_devices(devices)

@@ -367,9 +367,7 @@ def optimize_newton(mesh, functional, *, tol=1e-8, max_iter=1000, progress=None,
 
     ``devices``: shard nodes and simplices over these devices (gridjax.sharding).
     """
-    from . import sparse_newton
-    from .drive import check_count
-    check_count("cg_steps", cg_steps)
+    from . import sparse_newton       # cg_steps was checked by run_optimize
     if devices is not None:
         from ..sharding import check_devices
         devices = check_devices(devices)
