@@ -192,7 +192,7 @@ def check_count(name, v, least=1):
         raise GridError(f"{name} must be an integer in {least} ... 2**62, got {v!r}")
 
 
-def _finite_real(v) -> bool:
+def finite_real(v) -> bool:
     """A real number (not a bool) that is finite as a float64 (2**70 is; a
     Fraction is; 10**400 is not)."""
     import math
@@ -231,13 +231,13 @@ def check_movable(mesh):
 def check_run_options(tol, max_iter, **named):
     """GridError naming a bad ``tol`` / ``max_iter`` (or other numeric option)."""
     import numbers
-    if not _finite_real(tol) or tol < 0:
+    if not finite_real(tol) or tol < 0:
         raise GridError(f"tol must be a finite number >= 0, got {tol!r}")
     if isinstance(max_iter, (bool, np.bool_)) or not isinstance(max_iter, numbers.Integral) \
             or not 0 <= max_iter < 2 ** 62:
         raise GridError(f"max_iter must be an integer in 0 ... 2**62, got {max_iter!r}")
     for k, v in named.items():
-        if not _finite_real(v) or v <= 0:
+        if not finite_real(v) or v <= 0:
             raise GridError(f"{k} must be a finite number > 0, got {v!r}")
 
 

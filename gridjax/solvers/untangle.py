@@ -122,19 +122,18 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
     control metric Newton's model misses the metric's change and can stall
     where block-Jacobi converges.
     """
-    from .. import functionals as F
     from .api import run_optimize as _optimize
     from .api import resolve_functional, resolve_solver
-    from .drive import (_finite_real, check_count, check_flag, check_movable, check_progress,
+    from .drive import (finite_real, check_count, check_flag, check_movable, check_progress,
                         check_run_options, check_scale)
     if not isinstance(mesh, Mesh):
         raise GridError(f"untangle needs a gridjax Mesh, got {type(mesh).__name__}")
-    if not _finite_real(alpha) or not 0.3 <= alpha <= 0.7:
+    if not finite_real(alpha) or not 0.3 <= alpha <= 0.7:
         raise GridError(f"alpha must be a number in [0.3, 0.7] (4.5), got {alpha!r}")
-    if eps1 is not None and (not _finite_real(eps1) or eps1 <= 0):
+    if eps1 is not None and (not finite_real(eps1) or eps1 <= 0):
         raise GridError(f"eps1 must be a finite number > 0 (or None: 1e-3 of the mean "
                         f"cell measure), got {eps1!r}")
-    if not _finite_real(theta) or not 0 < theta < 1:
+    if not finite_real(theta) or not 0 < theta < 1:
         raise GridError(f"theta must be a number in (0, 1) (the weight of the "
                         f"Garanzha-Kaporin term), got {theta!r}")
     if method not in ("auto", "book", "gk"):
