@@ -7,6 +7,8 @@ import subprocess
 import sys
 import time
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -293,6 +295,15 @@ def test_help_and_domains(capsys):
     assert "folded" in lines["swan3"] and "unfolded" in lines["square"]
     assert main(["domains", "--quiet", "--shape", "5", "5"]) == 0
     assert capsys.readouterr().out == ""
+    assert main(["--quiet", "domains", "--shape", "5", "5"]) == 0     # before the command too
+    assert capsys.readouterr().out == ""
+    # the step's folded 41x41 TFI start puts two nodes on one point: said in its
+    # line, not as a MeshWarning about the user's input
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert main(["domains"]) == 0
+    step = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("step ")]
+    assert "folded, nodes coincide" in step[0], step
 
 
 def test_info_summarises_a_file(tmp_path, capsys):

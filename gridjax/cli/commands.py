@@ -121,7 +121,10 @@ def domains_cmd(args) -> int:
     """One line per built-in domain: name, whether its TFI start at --shape folds,
     and the domain's description (3D blocks: checked at --shape I J K, or at
     17 17 17 when --shape gives two numbers)."""
+    import warnings
+
     import gridjax as gj
+    from ..errors import MeshWarning
     names = gj.domains.names()
     width = max(map(len, names))
     given = None if args.shape is None else tuple(args.shape)
@@ -132,11 +135,17 @@ def domains_cmd(args) -> int:
         shape = (given or (41, 41))[:2]
         if block:
             shape = given if given is not None and len(given) == 3 else (17, 17, 17)
-        mesh = gj.domains.structured(name, shape=shape)
+        with warnings.catch_warnings(record=True) as seen:
+            # a folded TFI start may put two nodes on one point: a fact of the
+            # listing, said in its line, not a warning about the user's input
+            warnings.simplefilter("always", MeshWarning)
+            mesh = gj.domains.structured(name, shape=shape)
         folded = gj.count_folded(mesh)
         state = f"TFI {'x'.join(map(str, shape))}: " + (
-            f"{folded} folded" if folded else "unfolded")
-        print(f"{name:<{width}}  {state:<25}  {gj.domains.get(name).description}")
+            f"{folded} folded" if folded else "unfolded") + (
+            ", nodes coincide" if any(issubclass(w.category, MeshWarning) for w in seen)
+            else "")
+        print(f"{name:<{width}}  {state:<37}  {gj.domains.get(name).description}")
     return 0
 
 
@@ -608,7 +617,7 @@ def _iterative_options(sp, what, adaptive=False, boundary=True):
                         "straight or splines)")
     else:
         sp.set_defaults(boundary="fixed")
-    sp.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    sp.add_argument("--quiet", action="store_true", default=argparse.SUPPRESS, help="no progress line on stderr")
 
 
 def _checkpoint_options(sp):
@@ -630,13 +639,17 @@ def build_parser() -> argparse.ArgumentParser:
                 "finite iterate), 130 interrupted (OUT holds the last iterate)")
     p.add_argument("--debug", action="store_true",
                    help="show the traceback of an error")
+    # also after the command (there it is the default=SUPPRESS options below, so
+    # that a --quiet given before the command is not reset)
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress line; commands that only print: nothing on stdout")
     # accepted after the command too, without overriding a --debug given before it
     dbg = _Parser(add_help=False)
     dbg.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                      help=argparse.SUPPRESS)
     # commands that only print take --quiet too: exit code only, nothing on stdout
     quiet = _Parser(add_help=False)
-    quiet.add_argument("--quiet", action="store_true",
+    quiet.add_argument("--quiet", action="store_true", default=argparse.SUPPRESS,
                        help="print nothing on stdout (the exit code tells)")
     sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
     d = sub.add_parser("demo", parents=[dbg], help="untangle and optimise a TFI grid that folds",
@@ -656,7 +669,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="gridjax-demo", help="output folder (default ./gridjax-demo)")
     d.add_argument("--max-iter", type=int, default=20_000, help="barrier iterations at most")
     d.add_argument("--tol", type=float, default=1e-8, help="scale-free residual tolerance")
-    d.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    d.add_argument("--quiet", action="store_true", default=argparse.SUPPRESS, help="no progress line on stderr")
     d.set_defaults(func=demo)
     s = sub.add_parser("domains", parents=[dbg, quiet], help="list the built-in domains",
                        description="One line per built-in domain: its name, whether its "
@@ -758,7 +771,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="scale-free residual tolerance (default 1e-8)")
     su.add_argument("--max-iter", type=int, default=20_000,
                     help="solver iterations at most (default 20000)")
-    su.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    su.add_argument("--quiet", action="store_true", default=argparse.SUPPRESS, help="no progress line on stderr")
     su.set_defaults(func=surface_cmd)
     return p
 
