@@ -260,10 +260,7 @@ def boundary_crossings(mesh: Mesh, block: int = 512) -> np.ndarray:
     orientation tests, m the number of boundary edges)."""
     if mesh.dim != 2:
         return np.zeros((0, 4), np.int64)
-    from .mesh import MixedMesh, boundary_edges
-    cells = np.asarray(mesh.cells, np.int64)
-    e = MixedMesh._boundary_edges(cells) if mesh.cell_type == "mixed" else \
-        boundary_edges(cells, mesh.facets)
+    e = mesh.boundary_facets()
     p = np.asarray(mesh.points)
     a, b = p[e[:, 0]], p[e[:, 1]]
 

@@ -33,8 +33,8 @@ import numpy as np
 
 from .hexahedra import FACES as _HEX_FACES
 from .hexahedra import signed_volumes
-from .errors import (CellIndexError, EmptyMeshError, MeshWarning,
-                     NonFiniteError, OrientationError, ShapeError, TopologyError)
+from .errors import (CellIndexError, EmptyMeshError, MeshWarning, NonFiniteError,
+                     OrientationError, ShapeError, TopologyError, flag_arg)
 
 
 def _grid_indices(what, shape, cells, *idx):
@@ -451,6 +451,7 @@ class Mesh:
                                            lambda aux, ch: _unflatten_mesh(cls, aux, ch))
 
     def __post_init__(self):
+        flag_arg("reorient", self.reorient)
         pts = _as_points(self.points, self.dim)
         cells = _as_cells(self.cells, self.nodes_per_cell, pts.shape[0])
         used = np.zeros(pts.shape[0], bool)
@@ -519,9 +520,14 @@ class Mesh:
         return type(self)(self.points, self.cells, fixed=np.asarray(fixed),
                           shape=self.shape, reorient=False)
 
+    def boundary_facets(self) -> np.ndarray:
+        """Facets (edges in 2D, faces in 3D) that belong to one cell only, as rows
+        of node ids in their cell's order."""
+        return boundary_edges(self.cells, self.facets)
+
     def boundary_nodes(self) -> np.ndarray:
         """Sorted ids of nodes on facets that belong to one cell only."""
-        return np.unique(boundary_edges(self.cells, self.facets))
+        return np.unique(self.boundary_facets())
 
     def grid(self) -> np.ndarray:
         """Points as an (i*, j*, d) array indexed [i-1, j-1] (structured only)."""
@@ -825,8 +831,8 @@ class MixedMesh(Mesh):
         _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
         return e[cnt[inv.ravel()] == 1]
 
-    def boundary_nodes(self) -> np.ndarray:
-        return np.unique(self._boundary_edges(self.cells))
+    def boundary_facets(self) -> np.ndarray:
+        return self._boundary_edges(self.cells)
 
     # -- orientation -------------------------------------------------------
     @classmethod

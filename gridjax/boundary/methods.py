@@ -353,10 +353,72 @@ def boundary_problem(boundary, mesh, functional):
         raise BoundaryError(f"node {int(np.flatnonzero(seen > 1)[0])} slides on two segments")
     slide = sliding_mask(bnd, mesh.n_nodes)
     onb = _boundary_mask(mesh, slide, "segment")
+    _check_chains(bnd, mesh)
     pts = snap(bnd, mesh.points)
+    _warn_off_curve(bnd, mesh.points, pts)
     work, prob, spec, keep = _sliding_work(mesh, functional, pts, slide, onb)
     bspec, bdata = compile_boundary(bnd, work)
     return work, prob, spec, (bspec, bdata), bnd, keep
+
+
+def _segment_edges(s):
+    """(k, 2) consecutive node pairs of a segment (the closing pair of a closed one)."""
+    n = s.nodes
+    if s.closed and n[0] != n[-1]:
+        n = np.append(n, n[0])
+    return np.stack([n[:-1], n[1:]], axis=1)
+
+
+def _check_chains(bnd, mesh):
+    """A segment is a chain of boundary nodes in order along the boundary (the
+    methods take a node's curve neighbours from it): every consecutive pair must
+    be a boundary edge of the mesh, and no boundary edge may lie on two segments.
+    A BoundaryError names the segment and the nodes."""
+    e = np.sort(mesh.boundary_facets(), axis=1)
+    key = e[:, 0] * mesh.n_nodes + e[:, 1]
+    owner = np.full(len(e), -1)
+    order = np.argsort(key)
+    for k, s in enumerate(bnd.segments):
+        p = np.sort(_segment_edges(s), axis=1)
+        q = p[:, 0] * mesh.n_nodes + p[:, 1]
+        at = np.minimum(np.searchsorted(key, q, sorter=order), len(e) - 1)
+        hit = order[at]
+        bad = key[hit] != q
+        if bad.any():
+            a, b = _segment_edges(s)[np.flatnonzero(bad)[0]]
+            raise BoundaryError(
+                f"segment {k}: nodes {a} and {b} follow each other in the segment but are "
+                "not the two ends of a boundary edge of the mesh; a segment lists boundary "
+                "nodes in order along the boundary, each next to the one before")
+        if (owner[hit] >= 0).any():
+            j = np.flatnonzero(owner[hit] >= 0)[0]
+            a, b = _segment_edges(s)[j]
+            raise BoundaryError(f"segments {owner[hit[j]]} and {k} both contain the boundary "
+                                f"edge {a}-{b}: segments must not overlap")
+        owner[hit] = k
+
+
+def _warn_off_curve(bnd, before, after, rtol=1e-3):
+    """A MeshWarning when snapping moved a node by more than ``rtol`` of its
+    segment's shortest edge: the curve given is not the one the nodes lie on."""
+    import warnings
+
+    from ..errors import MeshWarning
+    x = np.asarray(before, np.float64)
+    worst = (0.0, None, None)
+    for k, s in enumerate(bnd.segments):
+        e = _segment_edges(s)
+        h = np.hypot(*(x[e[:, 1]] - x[e[:, 0]]).T)
+        hmin = h[h > 0].min() if (h > 0).any() else 1.0
+        d = np.hypot(*(np.asarray(after)[s.nodes] - x[s.nodes]).T) / hmin
+        if d.max() > worst[0]:
+            worst = (float(d.max()), int(s.nodes[np.argmax(d)]), k)
+    if worst[0] > rtol:
+        r, node, k = worst
+        warnings.warn(MeshWarning(
+            f"node {node} lies {r:.3g} edge lengths off the curve of segment {k}; it and "
+            "the other segment nodes were moved onto their curves. Give the curve the "
+            "boundary nodes lie on, or move them onto it first"), stacklevel=4)
 
 
 def _boundary_mask(mesh, slide, what):

@@ -39,7 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import BoundaryError, GridError, ShapeError, UnknownMethodError, \
-    UnsupportedBoundaryError
+    UnsupportedBoundaryError, flag_arg
 from .projection import _NEWTON
 from .segments import METHODS
 
@@ -278,6 +278,7 @@ class Surfaces:
 
     def __post_init__(self):
         check_method3(self.method)
+        flag_arg("Surfaces barrier", self.barrier)
         f = self.faces
         if isinstance(f, dict):
             bad = sorted(set(f) - set(SIDES3))
@@ -313,8 +314,7 @@ def _planar_patches(mesh):
     """Faces of an unstructured 3D mesh: boundary facets grouped by their plane;
     a group slides only when one of its nodes has all its boundary facets in it
     (a planar patch, not a faceted curved surface), else its nodes are fixed."""
-    from ..mesh import boundary_edges
-    fac = boundary_edges(mesh.cells, mesh.facets)
+    fac = mesh.boundary_facets()
     pts = mesh.points
     L = np.ptp(pts, axis=0).max()
     planes, label = [], np.full(len(fac), -1)
