@@ -183,6 +183,45 @@ def real_array(what, a):
     return arr.astype(np.float64)
 
 
+def real_arg(name, v, *, positive=False, nonneg=False, error=None):
+    """A real scalar parameter ``name`` (``positive``: > 0, a size; ``nonneg``:
+    >= 0), returned as given: ``error`` (default :class:`ParameterError`) unless a
+    real number -- a bool, a string such as ``"0.3"``, a complex number or an
+    array is not --, :class:`NonFiniteError` for NaN/inf.  A JAX tracer (inside
+    ``jit``/``grad``) passes unchecked: its value is unknown."""
+    import math
+    import numbers
+    import sys
+    error = ParameterError if error is None else error
+    jax = sys.modules.get("jax")           # not imported here: errors is imported first
+    if jax is not None and isinstance(v, jax.core.Tracer):
+        return v
+    real = isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+    if not real and hasattr(v, "ndim") and hasattr(v, "dtype"):    # a 0-d NumPy/JAX array
+        real = v.ndim == 0 and np.dtype(v.dtype).kind in "iuf"
+    if not real:
+        raise error(f"{name} must be a real number, got {v!r}")
+    try:
+        a = float(v)
+    except OverflowError:                                    # an int beyond float64
+        a = float("inf")
+    if not math.isfinite(a):
+        raise NonFiniteError(f"{name} must be finite, got {v!r}")
+    if positive and not a > 0:
+        raise error(f"{name} must be > 0, got {v!r}")
+    if nonneg and not a >= 0:
+        raise error(f"{name} must be >= 0, got {v!r}")
+    return v
+
+
+def flag_arg(name, v):
+    """``v`` as a bool, or an :class:`OptionError` naming ``name`` unless it is
+    True or False (a truthy string such as ``"no"`` or a 0/1 is not a flag)."""
+    if not isinstance(v, (bool, np.bool_)):
+        raise OptionError(f"{name} must be True or False, got {v!r}")
+    return bool(v)
+
+
 def count_arg(name, n, least=2, error=None):
     """``n`` as an int: an integer (not a bool, not a float: 2.5 is an error, not
     2) >= ``least``, else ``error`` (default :class:`ParameterError`) naming

@@ -112,7 +112,8 @@ import numpy as np
 
 from .atomic import atomic_write
 from .errors import (EmptyMeshError, GridError, MeshFileError, MeshFileNotFoundError,  # noqa: F401
-                     MeshWriteError, NonFiniteError, ShapeError, UnsupportedMeshError)
+                     MeshWriteError, NonFiniteError, ShapeError, UnsupportedMeshError,
+                     flag_arg)
 from .io_groups import PhysicalGroups  # noqa: F401
 from .mesh import HexMesh, Mesh, MixedMesh, QuadMesh, TetMesh, TriMesh, boundary_edges
 
@@ -256,6 +257,11 @@ def _check_data(data, n, what, reserved=_RESERVED):
             a = a.astype(np.int8)
         elif not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
             raise ShapeError(f"{what} {name!r} must be real numbers, got dtype {a.dtype}")
+        elif a.dtype == np.float16:          # no file format has it; float32 holds it exactly
+            a = a.astype(np.float32)
+        elif a.dtype.kind == "f" and a.dtype.itemsize > 8:
+            raise ShapeError(f"{what} {name!r} is {a.dtype}, which the file formats cannot "
+                             "store; convert it to float64")
         out[str(name)] = a
     return out
 
@@ -364,6 +370,7 @@ def _atomic(path, fmt, write_into):
 def _user_data(mesh, point_data, cell_data, quality):
     """The user's point and cell data, checked, plus :func:`standard_cell_data`
     (and, for a SurfaceMesh, the measures of :func:`_surface_cell_data`)."""
+    flag_arg("quality", quality)
     reserved = _RESERVED + (_RESERVED_3D if mesh.cell_type == "hexahedron" else ())
     pdata = _check_data(point_data, mesh.n_nodes, "point data", reserved)
     cdata = _check_data(cell_data, mesh.n_cells, "cell data")
@@ -523,6 +530,8 @@ def write(path, mesh: Mesh, point_data=None, cell_data=None, *, file_format=None
         raise ShapeError(f"write expects a gridjax Mesh, got {type(mesh).__name__}")
     if mesh.cell_type not in _MESH_TYPES:
         raise UnsupportedMeshError(f"cannot write cell type {mesh.cell_type!r}")
+    if binary is not None:
+        flag_arg("binary", binary)
     spath = _fspath(path, "write")
     fmt = _format(spath, file_format)
     fam = _family(fmt)
@@ -882,6 +891,8 @@ def read(path, *, fixed=None, file_format=None, return_data=False, fixed_groups=
     ImportError
         for XDMF without h5py (``pip install gridjax[io]``).
     """
+    flag_arg("return_data", return_data)
+    flag_arg("return_groups", return_groups)
     meshio = _meshio()
     path = _fspath(path, "read")
     if not os.path.exists(path):
@@ -923,6 +934,8 @@ def from_meshio(m, *, fixed=None, return_data=False, fixed_groups=None, sliding_
     of :func:`read` (``fixed`` point data, structured order, Gmsh physical groups
     in ``m.field_data``/``gmsh:physical``, lower-dimensional blocks ignored; the
     parameters ``u``, ``v`` of a grid on a surface and ``surface=``)."""
+    flag_arg("return_data", return_data)
+    flag_arg("return_groups", return_groups)
     meshio = _meshio()
     if not isinstance(m, meshio.Mesh):
         raise ShapeError(f"from_meshio expects a meshio.Mesh, got {type(m).__name__}")

@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 from .cells import is_unfolded
-from .errors import FoldedMeshError, GridError, NonFiniteError, ShapeError
+from .errors import FoldedMeshError, GridError, NonFiniteError, ShapeError, real_array
 from .mesh import Mesh
 from .solvers import optimize
 
@@ -62,7 +62,17 @@ def harmonic_extension(mesh: Mesh, displacement) -> np.ndarray:
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
 
-    d = np.asarray(displacement, np.float64)
+    if not isinstance(mesh, Mesh):
+        raise GridError(f"harmonic_extension needs a gridjax Mesh, got {type(mesh).__name__}")
+    d = real_array("displacement", displacement)
+    if d.shape != mesh.points.shape:
+        raise ShapeError(f"displacement must be {mesh.points.shape} (one vector per node), "
+                         f"got {d.shape}")
+    fixed_d = d[~np.asarray(mesh.movable)]
+    if not np.isfinite(fixed_d).all():
+        node = int(np.flatnonzero(~np.asarray(mesh.movable))[
+            np.flatnonzero(~np.isfinite(fixed_d).all(1))[0]])
+        raise NonFiniteError(f"displacement of fixed node {node} is not finite")
     n = mesh.n_nodes
     e = _edges(mesh)
     A = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
@@ -78,7 +88,7 @@ def harmonic_extension(mesh: Mesh, displacement) -> np.ndarray:
 
 
 def _check_boundary(mesh, boundary):
-    b = np.asarray(boundary, np.float64)
+    b = real_array("boundary", boundary)
     fixed = ~np.asarray(mesh.movable)
     nf = int(fixed.sum())
     if b.shape == mesh.points.shape:

@@ -74,10 +74,14 @@ def test_sloshing_period_within_two_percent():
     assert abs(fine) < 0.55 * abs(coarse)
 
 
-@pytest.mark.parametrize("kw,says", [(dict(length=-1.0), "length must be a positive"),
-                                     (dict(depth=float("nan")), "depth must be a positive"),
+@pytest.mark.parametrize("kw,says", [(dict(length=-1.0), "length must be > 0"),
+                                     (dict(depth=float("nan")), "depth must be finite"),
                                      (dict(mode=1.5), "mode must be an integer"),
-                                     (dict(amplitude=0.6), "amplitude")])
+                                     (dict(amplitude=0.6), "amplitude"),
+                                     (dict(amplitude="0.1"), "amplitude must be a real"),
+                                     (dict(shape=(5.0, 5)), r"shape\[0\] must be an integer"),
+                                     (dict(shape=(2, 5)), r"shape\[0\] must be >= 3"),
+                                     (dict(shape=5), r"shape must be \(i\*, j\*\)")])
 def test_bad_tank_parameters_are_named(kw, says):
     with pytest.raises(gj.GridError, match=says):
         F.sloshing_tank(**{**dict(shape=(5, 5)), **kw})
@@ -85,8 +89,16 @@ def test_bad_tank_parameters_are_named(kw, says):
 
 def test_bad_time_steps_are_named():
     tank, state = F.sloshing_tank(shape=(5, 5))
-    for kw, says in ((dict(tau=0.0, steps=1), "tau must be a positive"),
-                     (dict(tau=float("nan"), steps=1), "tau must be a positive"),
-                     (dict(tau=0.01, steps=1.5), "steps must be an integer")):
+    for kw, says in ((dict(tau=0.0, steps=1), "tau must be > 0"),
+                     (dict(tau=float("nan"), steps=1), "tau must be finite"),
+                     (dict(tau=0.01, steps=1.5), "steps must be an integer"),
+                     (dict(tau=0.01, steps=1, probe=999), "probe must be a surface node 0 .. 4"),
+                     (dict(tau=0.01, steps=1, probe=-1), "probe must be >= 0")):
         with pytest.raises(gj.GridError, match=says):
             F.run(tank, state, **kw)
+    with pytest.raises(gj.GridError, match="tau must be > 0"):
+        F.step(tank, state, -0.01)
+    for args, says in (((-1.0, 0.5), "length must be > 0"), ((1.0, 0.5, 0), "mode must be >= 1"),
+                       ((1.0, "0.5"), "depth must be a real number")):
+        with pytest.raises(gj.GridError, match=says):
+            F.linear_sloshing_period(*args)

@@ -168,6 +168,13 @@ def _adapt(**kw):
     return lambda: gj.adapt(BASE, max_iter=2, **kw)
 
 
+def _slide(chains):
+    """optimize with the bottom-side Line for every node chain given."""
+    line = gj.boundary.Line((0, 0), (1, 0))
+    return lambda: gj.optimize(BASE, boundary=gj.boundary.Boundary(
+        [gj.boundary.Segment(c, line) for c in chains], "project"), max_iter=2)
+
+
 CLASS_4_AND_8 = {
     "no movable node": (lambda: gj.optimize(BASE.with_fixed(np.ones(16, bool))), "fixed"),
     "max_iter 2**70": (lambda: gj.optimize(BASE, max_iter=2 ** 70), "max_iter"),
@@ -223,7 +230,34 @@ CLASS_4_AND_8 = {
     "Circle radius -1": (lambda: gj.boundary.Circle((0, 0), -1), "positive"),
     "Implicit of an int": (lambda: gj.boundary.Implicit(3), "JAX function"),
     "Parametric t0 = t1": (lambda: gj.boundary.Parametric(lambda t: t, 1.0, 1.0), "t0 < t1"),
-    "Boundary tau a string": (lambda: gj.boundary.Boundary(tau="x"), "tau must be a number"),
+    "Boundary tau a string": (lambda: gj.boundary.Boundary(tau="x"), "tau must be a real number"),
+    # numbers given as strings were converted by float(); flags taken by truthiness
+    "Boundary c_a '0.3'": (lambda: gj.boundary.Boundary(None, "oned", c_a="0.3"),
+                           "c_a must be a real number"),
+    "Boundary c_a of 'project'": (lambda: gj.boundary.Boundary(None, "project", c_a=0.3),
+                                  "c_a is the 1D functional's own parameter"),
+    "Boundary tau of 'constrained'": (lambda: gj.boundary.Boundary(tau=0.5),
+                                      "tau is the 1D functional's own"),
+    "Circle radius '1'": (lambda: gj.boundary.Circle((0, 0), "1"), "radius must be a real"),
+    "Circle center strings": (lambda: gj.boundary.Circle(("0", "0"), 1), "of real numbers"),
+    "Boundary barrier 'no'": (lambda: gj.boundary.Boundary(barrier="no"),
+                              "barrier must be True or False"),
+    "Surfaces barrier 0": (lambda: gj.boundary.Surfaces(barrier=0), "barrier must be True"),
+    "reorient 1": (lambda: gj.QuadMesh(BASE.points, BASE.cells, reorient=1),
+                   "reorient must be True or False"),
+    "write binary 'yes'": (lambda: gj.io.write("/tmp/never-written.vtu", BASE, binary="yes"),
+                           "binary must be True or False"),
+    "write quality 1": (lambda: gj.io.write("/tmp/never-written.vtu", BASE, quality=1),
+                        "quality must be True or False"),
+    "read return_data 'x'": (lambda: gj.io.read("/tmp/never-read.vtu", return_data="x"),
+                             "return_data must be True or False"),
+    # a segment is a chain of boundary nodes in order (the methods take a node's
+    # curve neighbours from it); these were accepted and gave wrong steps
+    "torus major < minor": (lambda: gj.surfaces.torus(0.5, 1.0),
+                            r"reaches v = 2\.0944, where a \+ b cos v = 0"),
+    "segment out of order": (_slide([[0, 2, 1, 3]]), "nodes 0 and 2 follow each other"),
+    "segment skips a node": (_slide([[0, 2, 3]]), "nodes 0 and 2 follow each other"),
+    "segments overlap": (_slide([[0, 1, 2], [1, 2, 3]]), "both contain the boundary edge 1-2"),
     "Boundary segments of curves": (lambda: gj.optimize(BASE, boundary=gj.boundary.Boundary(
         [gj.boundary.Line((0, 0), (1, 0))])), "segment 0 must be a Segment"),
     # -- found by a sweep of every option (each was a raw TypeError, ValueError,
@@ -313,3 +347,25 @@ def test_bad_numbers_and_shapes_are_named(name):
     with pytest.raises(gj.GridError, match=says):
         call()
     assert np.array_equal(BASE.points, pts)
+
+
+def test_nodes_off_their_curve_are_named_when_snapped():
+    """Nodes of a segment that do not lie on its curve are moved onto it (the
+    book's boundary methods need them there); when the curve is plainly not the
+    one they lie on -- here the bottom side given as y = 0.1 -- a MeshWarning
+    names the node and how far off it was.  The right curve, or nodes off it
+    by rounding only, stay silent."""
+    chain = [[0, 1, 2, 3]]
+    off = gj.boundary.Boundary([gj.boundary.Segment(chain[0], gj.boundary.Line(
+        (0, 0.1), (1, 0.1)))], "project")
+    with pytest.warns(errors.MeshWarning, match=r"node \d lies 0\.3 edge lengths off the curve "
+                                            "of segment 0"):
+        r = gj.optimize(BASE, boundary=off, max_iter=3)
+    assert np.allclose(np.asarray(r.mesh.points)[[0, 1, 2, 3], 1], 0.1)
+    pts = BASE.points.copy()
+    pts[1, 1] += 1e-9                                  # rounding: below 1e-3 of an edge
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", errors.MeshWarning)
+        gj.optimize(BASE.with_points(pts), boundary=gj.boundary.Boundary(
+            [gj.boundary.Segment(chain[0], gj.boundary.Line((0, 0), (1, 0)))], "project"),
+            max_iter=3)

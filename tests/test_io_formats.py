@@ -219,6 +219,15 @@ def test_bool_fields_are_int8_and_bad_fields_are_refused(tmp_path):
         gio.write(p, mesh, {"t": np.zeros((mesh.n_nodes, 2, 2))})
     with pytest.raises(ShapeError, match="real numbers"):
         gio.write(p, mesh, {"s": np.array(["a"] * mesh.n_nodes)})
+    # float16 (meshio had no mapping: a raw KeyError) goes out as float32, exactly
+    half = (np.arange(mesh.n_nodes) / 7).astype(np.float16)
+    for q in (p, tmp_path / "h.vtk", tmp_path / "h.msh"):
+        gio.write(q, mesh, {"half": half})
+        got = gio.read(q, return_data=True)[1]["half"]
+        assert np.array_equal(got, half.astype(np.float64))
+    if np.dtype(np.longdouble).itemsize > 8:
+        with pytest.raises(ShapeError, match="convert it to float64"):
+            gio.write(p, mesh, {"x": half.astype(np.longdouble)})
 
 
 # -- atomic writes ----------------------------------------------------------------

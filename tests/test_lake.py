@@ -213,6 +213,9 @@ def test_steady_state_does_not_depend_on_dt(channel_depth):
     assert a.energy[0] == 0 and a.energy[-1] == pytest.approx(a.energy[-2], rel=1e-8)
 
 
+SQUARE = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]
+
+
 def test_bad_input_names_the_problem(channel_depth):
     mesh = _channel(11, 5)
     with pytest.raises(L.LakeError, match="dt"):
@@ -228,6 +231,15 @@ def test_bad_input_names_the_problem(channel_depth):
     with pytest.raises(L.LakeError, match="wind must be"):      # was a raw ValueError
         L.circulation(mesh, channel_depth, wind="west")
     assert issubclass(L.LakeError, gj.GridError)
+    for call, says in ((lambda: L.scaled_contour([[0.0, 1.0]]), "k >= 3 points"),
+                       (lambda: L.scaled_contour([[0, 0], [1, 0], [0, 1]], size="1"),
+                        "size .* must be a real number"),
+                       (lambda: L.scaled_contour([[1, 1]] * 4), "no extent"),
+                       (lambda: L.lake_grid(SQUARE, (9, 9), layers=-1), "layers must be >= 1"),
+                       (lambda: L.lake_grid(SQUARE, (9, 9), adapt="yes"), "adapt must be True"),
+                       (lambda: L.lake_grid(SQUARE, (9, 9), d0=0), "d0 must be > 0")):
+        with pytest.raises(gj.GridError, match=says):
+            call()
     from gridjax.apps.bathymetry import Bathymetry
     with pytest.raises(gj.GridError, match="real numbers"):
         Bathymetry(0.0, 0.0, 1.0, "deep")

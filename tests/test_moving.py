@@ -33,6 +33,14 @@ def test_harmonic_extension_is_exact_for_a_translation_and_linear_maps():
     # a linear field is graph-harmonic on a uniform structured grid
     lin = mesh.points @ np.array([[0.2, 0.1], [-0.3, 0.05]])
     np.testing.assert_allclose(harmonic_extension(mesh, lin), lin, atol=1e-13)
+    bad = d.copy()
+    bad[0, 1] = np.nan
+    for disp, says in ((d[:5], r"must be \(\d+, 2\)"), (d.astype(str), "real numbers"),
+                       (d + 1j, "complex"), (bad, "fixed node 0 is not finite")):
+        with pytest.raises(gj.GridError, match=says):
+            harmonic_extension(mesh, disp)
+    with pytest.raises(gj.GridError, match="needs a gridjax Mesh"):
+        harmonic_extension(mesh.points, d)
 
 
 def test_hundred_steps_of_a_growing_free_surface_never_fold():

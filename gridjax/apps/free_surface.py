@@ -40,7 +40,7 @@ import time
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from ..errors import GridError, ShapeError
+from ..errors import GridError, ShapeError, count_arg, real_arg
 from ..fem.assembly import assemble_system
 from ..fem.pointwise import cell_areas, centres, edge_cells, gradient_at
 from ..mesh import QuadMesh
@@ -54,6 +54,9 @@ COS_LIMIT = 0.01
 
 def linear_sloshing_period(length, depth, mode=1, g=G):
     """Linear theory: omega^2 = g k tanh(k H), k = mode pi / L; the period 2 pi/omega."""
+    for name, v in (("length", length), ("depth", depth), ("g", g)):
+        real_arg(f"the tank's {name}", v, positive=True, error=GridError)
+    count_arg("mode", mode, least=1, error=GridError)
     k = mode * np.pi / length
     return 2 * np.pi / np.sqrt(g * k * np.tanh(k * depth))
 
@@ -88,14 +91,14 @@ class Tank:
 def sloshing_tank(length=1.0, depth=0.5, amplitude=0.005, shape=(41, 21), mode=1):
     """The tank [0, L] x [-H, eta] with the surface eta = a cos(mode pi x / L) at
     rest, on a barrier grid; returns (Tank, TankState)."""
-    ni, nj = shape
-    if ni < 3 or nj < 3:
-        raise ShapeError(f"shape must be at least (3, 3), got {shape}")
+    if not isinstance(shape, (tuple, list)) or len(shape) != 2:
+        raise ShapeError(f"shape must be (i*, j*), got {shape!r}")
+    ni, nj = (count_arg(f"shape[{k}]", v, least=3, error=ShapeError)
+              for k, v in enumerate(shape))
     for name, v in (("length", length), ("depth", depth)):
-        if not (isinstance(v, (int, float, np.number)) and np.isfinite(v) and v > 0):
-            raise GridError(f"the tank's {name} must be a positive number, got {v!r}")
-    if isinstance(mode, bool) or not isinstance(mode, (int, np.integer)) or mode < 1:
-        raise GridError(f"mode must be an integer >= 1, got {mode!r}")
+        real_arg(f"the tank's {name}", v, positive=True, error=GridError)
+    count_arg("mode", mode, least=1, error=GridError)
+    real_arg("amplitude", amplitude, error=GridError)
     if not (0 < abs(amplitude) < depth):
         raise GridError(f"need 0 < |amplitude| < depth, got {amplitude}, {depth}")
     x = np.linspace(0.0, length, ni)
@@ -206,7 +209,7 @@ def _grad_psi_integrals(mesh):
 def step(tank: Tank, state: TankState, tau: float, **grid_options) -> TankState:
     """One time step (module docstring); returns the new state."""
     from ..moving import move_boundary
-
+    real_arg("the time step tau", tau, positive=True, error=GridError)
     surface = _new_surface(tank, state, tau)
     target = _boundary(tank, state.mesh, surface)
     moved = move_boundary(state.mesh, target, solver="newton", tol=1e-9, **grid_options)
@@ -231,12 +234,13 @@ def step(tank: Tank, state: TankState, tau: float, **grid_options) -> TankState:
 def run(tank: Tank, state: TankState, tau: float, steps: int, *, probe=0):
     """``steps`` steps; returns (final state, times, surface elevation at the
     surface node ``probe`` (0: on the left wall), seconds)."""
-    if not (isinstance(tau, (int, float, np.number)) and np.isfinite(tau) and tau > 0):
-        raise GridError(f"the time step tau must be a positive number, got {tau!r}")
-    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
-        raise GridError(f"steps must be an integer >= 0, got {steps!r}")
-    t0 = time.perf_counter()
+    real_arg("the time step tau", tau, positive=True, error=GridError)
+    count_arg("steps", steps, least=0, error=GridError)
     top, _ = _top_edges(state.mesh)
+    count_arg("probe", probe, least=0, error=GridError)
+    if probe >= len(top):
+        raise GridError(f"probe must be a surface node 0 .. {len(top) - 1}, got {probe}")
+    t0 = time.perf_counter()
     ts, eta = [state.time], [state.mesh.points[top[probe], 1]]
     for _ in range(int(steps)):
         state = step(tank, state, tau)

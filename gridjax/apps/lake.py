@@ -53,7 +53,7 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from ..errors import LakeError, ShapeError
+from ..errors import LakeError, NonFiniteError, ShapeError, count_arg, flag_arg, real_arg, real_array
 from ..fem.assembly import assemble_system
 from ..fem.pointwise import cell_areas, centres, edge_cells, gradient_at, locate
 from ..fem.reference import QUADRATURES, _cell_geometry, _shape
@@ -97,12 +97,16 @@ class Circulation:
 def scaled_contour(points, size: float = 20e3) -> np.ndarray:
     """The contour moved to the origin and scaled so that its bounding box has
     diameter ``size`` (metres): the shipped outlines are in arbitrary units."""
-    p = np.asarray(points, np.float64)
-    if p.ndim != 2 or p.shape[1] != 2:
-        raise ShapeError(f"contour must be (k, 2), got shape {p.shape}")
-    if not (np.isfinite(size) and size > 0):
-        raise LakeError(f"size must be a positive length in metres, got {size}")
+    p = real_array("contour", points)
+    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 3:
+        raise ShapeError(f"contour must be (k, 2) with k >= 3 points, got shape {p.shape}")
+    if not np.isfinite(p).all():
+        raise NonFiniteError(f"contour point {int(np.flatnonzero(~np.isfinite(p).all(1))[0])} "
+                             "is not finite")
+    real_arg("size (a length in metres)", size, positive=True, error=LakeError)
     lo, hi = p.min(0), p.max(0)
+    if not np.hypot(*(hi - lo)) > 0:
+        raise ShapeError("contour has no extent: all its points coincide")
     return (p - lo) * (size / float(np.hypot(*(hi - lo))))
 
 
@@ -122,6 +126,11 @@ def lake_grid(contour, shape=(33, 33), *, adapt: bool = False, control=None,
     """
     from .. import domains, functionals, is_unfolded, optimize, untangle
 
+    flag_arg("adapt", adapt)
+    real_arg("c_a", c_a, nonneg=True, error=LakeError)
+    real_arg("d0", d0, positive=True, error=LakeError)
+    count_arg("layers", layers, least=1, error=LakeError)
+    count_arg("rounds", rounds, least=1, error=LakeError)
     dom = domains.from_contour(contour, name=name)
     mesh = dom.tfi(shape)
     if not is_unfolded(mesh):
@@ -239,15 +248,11 @@ def _nodal_speed(mesh, vel, a):
 
 def _check_params(dt, max_steps, tol, latitude, C_f, C_w, omega):
     for name, v in (("dt", dt), ("tol", tol), ("C_f", C_f), ("C_w", C_w)):
-        if isinstance(v, bool) or not np.isfinite(v) or v <= 0:
-            raise LakeError(f"{name} must be a finite number > 0, got {v!r}")
-    if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) \
-            or max_steps < 1:
-        raise LakeError(f"max_steps must be an integer >= 1, got {max_steps!r}")
-    if not (np.isfinite(latitude) and -90 <= latitude <= 90):
+        real_arg(name, v, positive=True, error=LakeError)
+    count_arg("max_steps", max_steps, least=1, error=LakeError)
+    if not -90 <= real_arg("latitude", latitude, error=LakeError) <= 90:
         raise LakeError(f"latitude must be in [-90, 90] degrees, got {latitude!r}")
-    if not np.isfinite(omega):
-        raise LakeError(f"omega must be finite, got {omega!r}")
+    real_arg("omega", omega, error=LakeError)
 
 
 def circulation(mesh: QuadMesh, depth, *, wind=(10.0, 0.0), latitude: float = 46.0,

@@ -20,7 +20,7 @@ from typing import Any, Callable
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import BoundaryError, GridError, ShapeError
+from ..errors import BoundaryError, GridError, NonFiniteError, ShapeError, real_arg
 
 __all__ = ["Curve", "Line", "Circle", "Implicit", "Explicit", "Parametric", "Spline"]
 
@@ -100,9 +100,12 @@ class _ExplicitK:
 def _point(v, what):
     """A finite 2D point as a float array, or a BoundaryError naming ``what``."""
     try:
-        a = np.asarray(v, dtype=np.float64)
+        a = np.asarray(v)
     except (TypeError, ValueError):
-        raise BoundaryError(f"{what} must be a point (x, y), got {v!r}") from None
+        a = np.zeros(0)
+    if a.dtype.kind not in "iuf":         # strings, complex, objects: not coordinates
+        raise BoundaryError(f"{what} must be a point (x, y) of real numbers, got {v!r}")
+    a = a.astype(np.float64)
     if a.shape != (2,) or not np.isfinite(a).all():
         raise BoundaryError(f"{what} must be a finite point (x, y), got {v!r}")
     return a
@@ -110,12 +113,9 @@ def _point(v, what):
 
 def _number(v, what):
     try:
-        x = float(v)
-    except (TypeError, ValueError):
-        raise BoundaryError(f"{what} must be a number, got {v!r}") from None
-    if not np.isfinite(x):
-        raise BoundaryError(f"{what} must be finite, got {v!r}")
-    return x
+        return float(real_arg(what, v, error=BoundaryError))
+    except NonFiniteError:
+        raise BoundaryError(f"{what} must be finite, got {v!r}") from None
 
 
 def _callable(f, what):

@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import BoundaryError, GridError, ShapeError, UnknownMethodError
+from ..errors import BoundaryError, GridError, ShapeError, OptionError, UnknownMethodError, \
+    flag_arg, real_arg
 from .curves import Circle, Curve, Implicit, Line, Spline
 
 __all__ = ["METHODS", "Segment", "Boundary", "resolve", "from_mesh", "square",
@@ -58,8 +59,7 @@ class Segment:
         if (cnt > 1).any():
             raise BoundaryError(f"Segment lists node {int(u[cnt > 1][0])} twice: a segment "
                                 "is a chain of distinct boundary nodes in order")
-        if not isinstance(self.closed, (bool, np.bool_)):
-            raise ShapeError(f"Segment closed must be True or False, got {self.closed!r}")
+        flag_arg("Segment closed", self.closed)
         if not isinstance(self.curve, Curve):
             raise GridError(f"Segment curve must be a gridjax.boundary curve, got "
                             f"{type(self.curve).__name__}")
@@ -74,10 +74,7 @@ class Segment:
 
 
 def _real(v, name):
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        raise GridError(f"Boundary {name} must be a number, got {v!r}") from None
+    return float(real_arg(f"Boundary {name}", v, error=GridError))
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,17 +123,26 @@ class Boundary:
                     sg = Segment(*sg)
                 segs.append(sg)
             object.__setattr__(self, "segments", tuple(segs))
+        flag_arg("Boundary barrier", self.barrier)
         if self.tau is not None and not 0 < _real(self.tau, "tau") <= 1:
             raise GridError(f"Boundary tau must be in (0, 1], got {self.tau}")
         if self.c_a is not None and not _real(self.c_a, "c_a") >= 0:
             raise GridError(f"Boundary c_a must be >= 0, got {self.c_a}")
+        given = [k for k in ("c_a", "tau") if getattr(self, k) is not None]
+        if given and self.method != "oned":       # they would be ignored
+            raise OptionError(f"Boundary {given[0]} is the 1D functional's own parameter of "
+                              f"method 'oned'; method {self.method!r} has none (it uses the "
+                              "2D functional's)")
         if self.parabola not in ("nodes", "osculating"):
             raise GridError(f"Boundary parabola must be 'nodes' or 'osculating', got "
                             f"{self.parabola!r}")
 
     def with_method(self, method, **kw) -> "Boundary":
-        return Boundary(self.segments, method, kw.get("c_a", self.c_a),
-                        kw.get("tau", self.tau), kw.get("barrier", self.barrier),
+        """The same segments with another method (``kw``: c_a, tau, barrier,
+        parabola; c_a and tau are kept only for ``"oned"``, the method they are of)."""
+        own = self if method == "oned" else None
+        return Boundary(self.segments, method, kw.get("c_a", own and self.c_a),
+                        kw.get("tau", own and self.tau), kw.get("barrier", self.barrier),
                         kw.get("parabola", self.parabola))
 
 
@@ -234,10 +240,9 @@ def _restrict(segs, sliding, n):
 
 
 def _loop_segments(mesh, corner_deg=30.0):
-    from ..mesh import boundary_edges
     if mesh.dim != 2:
         raise GridError("boundary redistribution is implemented for 2D meshes")
-    e = boundary_edges(mesh.cells, mesh.facets)
+    e = mesh.boundary_facets()
     nxt = {int(a): int(b) for a, b in e}
     segs, seen = [], set()
     for start in list(nxt):

@@ -127,8 +127,9 @@ def run_optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
         raise GridError(f"optimize needs a gridjax Mesh, got {type(mesh).__name__}")
     solver, run, run_traced = resolve_solver(solver)
     functional = resolve_functional(functional)
-    from .drive import (check_checkpoint_path, check_count, check_flag, check_movable,
-                        check_progress, check_run_options)
+    from ..errors import flag_arg
+    from .drive import (check_checkpoint_path, check_count, check_movable, check_progress,
+                        check_run_options)
     check_run_options(tol, max_iter)
     check_progress(options.get("progress"))
     # the options several solvers share, checked before any work (a bad
@@ -139,7 +140,7 @@ def run_optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
     if options.get("checkpoint") is not None:
         check_checkpoint_path(options["checkpoint"])
     if "resume" in options:
-        check_flag("resume", options["resume"])
+        flag_arg("resume", options["resume"])
     if options.get("boundary") in (None, "fixed"):
         check_movable(mesh)
     import inspect

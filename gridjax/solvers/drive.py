@@ -205,12 +205,6 @@ def finite_real(v) -> bool:
         return False
 
 
-def check_flag(name, v):
-    """GridError unless ``v`` is True or False (a truthy string is not)."""
-    if not isinstance(v, (bool, np.bool_)):
-        raise GridError(f"{name} must be True or False, got {v!r}")
-
-
 def check_checkpoint_path(path):
     """GridError unless ``path`` is a file path (str or os.PathLike), before any
     work is done (a folder or an unwritable place is a CheckpointError at the

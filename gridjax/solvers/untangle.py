@@ -124,7 +124,8 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
     """
     from .api import run_optimize as _optimize
     from .api import resolve_functional, resolve_solver
-    from .drive import (finite_real, check_count, check_flag, check_movable, check_progress,
+    from ..errors import flag_arg
+    from .drive import (finite_real, check_count, check_movable, check_progress,
                         check_run_options, check_scale)
     if not isinstance(mesh, Mesh):
         raise GridError(f"untangle needs a gridjax Mesh, got {type(mesh).__name__}")
@@ -138,7 +139,7 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
                         f"Garanzha-Kaporin term), got {theta!r}")
     if method not in ("auto", "book", "gk"):
         raise GridError(f"method must be 'auto', 'book' or 'gk', got {method!r}")
-    check_flag("optimize", optimize)
+    flag_arg("optimize", optimize)
     check_run_options(tol, max_iter)
     check_run_options(tol, barrier_iter)
     for name, v in (("patience", patience), ("gk_outer", gk_outer), ("gk_inner", gk_inner)):

@@ -20,10 +20,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import NonFiniteError, ParameterError, ShapeError, count_arg
+from ..errors import NonFiniteError, ParameterError, ShapeError, count_arg, real_arg
 from ..mesh import Mesh, QuadMesh, _check_shape, is_traced
 from .mesh import CurveMesh, SurfaceMesh
-from .surface import Curve, Surface, _check_real, _check_uv
+from .surface import Curve, Surface, _check_uv
 
 
 def _stack(*c):
@@ -36,7 +36,7 @@ def _interval(name, t):
         t0, t1 = t
     except (TypeError, ValueError):
         raise ShapeError(f"{name} must be an interval (t0, t1), got {t!r}") from None
-    t0, t1 = (float(_check_real(f"{name}[{i}]", v)) for i, v in enumerate((t0, t1)))
+    t0, t1 = (float(real_arg(f"{name}[{i}]", v)) for i, v in enumerate((t0, t1)))
     if not t0 < t1:
         raise ParameterError(f"{name} must be an interval (t0, t1) with t0 < t1, got {t!r}")
     return t0, t1
@@ -115,9 +115,9 @@ def cylinder(radius=1.0, angle=np.pi / 2, height=1.0) -> Surface:
     """A cylinder sector r = (R cos u, R sin u, v), u in [0, angle], v in [0, height]:
     developable (isometric to the rectangle [0, R angle] x [0, height]).  radius,
     angle, height: finite, > 0."""
-    radius = _check_real("cylinder radius", radius, positive=True)
-    angle = _check_real("cylinder angle", angle, positive=True)
-    height = _check_real("cylinder height", height, positive=True)
+    radius = real_arg("cylinder radius", radius, positive=True)
+    angle = real_arg("cylinder angle", angle, positive=True)
+    height = real_arg("cylinder height", height, positive=True)
     return Surface(_cylinder, params={"R": jnp.float64(radius)}, name="cylinder",
                    uv=((0.0, float(angle)), (0.0, float(height))))
 
@@ -127,7 +127,7 @@ def sphere_octant(radius=1.0) -> Surface:
     the triangle u, v >= 0, u + v <= 1 (p = (u, v, 1 - u - v), r = R p / |p|):
     smooth and regular up to the corners (a longitude-latitude patch would be
     singular at the pole).  radius: finite, > 0.  Grid it with :func:`octant_grid`."""
-    radius = _check_real("sphere_octant radius", radius, positive=True)
+    radius = real_arg("sphere_octant radius", radius, positive=True)
     return Surface(_octant, params={"R": jnp.float64(radius)}, name="sphere octant")
 
 
@@ -135,10 +135,28 @@ def torus(major=2.0, minor=1.0, uv=((0.0, np.pi / 2), (0.0, np.pi))) -> Surface:
     """Torus patch r = ((a + b cos v) cos u, (a + b cos v) sin u, b sin v): positive
     Gaussian curvature outside (v < pi/2), negative inside.  major a, minor b:
     finite, > 0."""
-    major = _check_real("torus major", major, positive=True)
-    minor = _check_real("torus minor", minor, positive=True)
+    major = real_arg("torus major", major, positive=True)
+    minor = real_arg("torus minor", minor, positive=True)
+    if not is_traced(major, minor, uv):
+        _check_torus_patch(float(major), float(minor), np.asarray(uv, np.float64)[1])
     return Surface(_torus, params={"a": jnp.float64(major), "b": jnp.float64(minor)},
                    name="torus", uv=uv)
+
+
+def _check_torus_patch(a, b, v_range):
+    """ParameterError if the patch meets a + b cos v = 0 (only when a <= b: a
+    spindle torus), where r_u = 0 and the surface metric is singular."""
+    if a > b:
+        return
+    c = float(np.arccos(-a / b))
+    v0, v1 = v_range
+    for v in (c, -c):
+        k = np.ceil((v0 - v) / (2 * np.pi))
+        if v + 2 * np.pi * k <= v1:
+            raise ParameterError(
+                f"torus major {a:g} <= minor {b:g}: the patch reaches v = "
+                f"{v + 2 * np.pi * k:.6g}, where a + b cos v = 0 and the parametrisation "
+                "degenerates (r_u = 0); take major > minor or a v range that avoids it")
 
 
 def saddle(uv=((-1.0, 1.0), (-1.0, 1.0))) -> Surface:
@@ -150,8 +168,8 @@ def bump(height=0.5, width=0.3, uv=((-1.0, 1.0), (-1.0, 1.0))) -> Surface:
     """A Gaussian bump z = A exp(-(u^2 + v^2) / sigma^2); A = ``params["A"]`` and
     sigma = ``params["sigma"]`` are data (differentiable).  height: finite (< 0 a
     dent); width: finite, > 0."""
-    height = _check_real("bump height", height)
-    width = _check_real("bump width", width, positive=True)
+    height = real_arg("bump height", height)
+    width = real_arg("bump width", width, positive=True)
     return Surface(_bump, params={"A": jnp.float64(height), "sigma": jnp.float64(width)},
                    name="bump", uv=uv)
 
@@ -160,8 +178,8 @@ def bump(height=0.5, width=0.3, uv=((-1.0, 1.0), (-1.0, 1.0))) -> Surface:
 def ellipse(a=1.0, b=0.1, t=(0.0, np.pi)) -> Curve:
     """r(t) = (a cos t, b sin t); curvature a b / (a^2 sin^2 t + b^2 cos^2 t)^{3/2}.
     a, b: finite, > 0; t: the parameter interval (t0 < t1)."""
-    a = _check_real("ellipse a", a, positive=True)
-    b = _check_real("ellipse b", b, positive=True)
+    a = real_arg("ellipse a", a, positive=True)
+    b = real_arg("ellipse b", b, positive=True)
     return Curve(_ellipse, params={"a": jnp.float64(a), "b": jnp.float64(b)}, name="ellipse",
                  uv=(_interval("t", t),))
 
@@ -196,7 +214,7 @@ def arc_length_nodes(speed, t0, t1, n, samples=2048):
     inside the sample interval that brackets each node), with a positive
     integral.  Bad input is a ParameterError (NonFiniteError for NaN/inf,
     ShapeError for a speed that does not return one number per t)."""
-    t0, t1 = float(_check_real("t0", t0)), float(_check_real("t1", t1))
+    t0, t1 = float(real_arg("t0", t0)), float(real_arg("t1", t1))
     if not t0 < t1:
         raise ParameterError(f"arc_length_nodes needs t0 < t1, got t0 = {t0}, t1 = {t1}")
     n = count_arg("n (number of nodes)", n)
@@ -264,7 +282,7 @@ def curvature_nodes(curve: Curve, n: int, curvature=1.0, t=None):
         raise ShapeError(f"curvature_nodes needs a gridjax.surfaces.Curve, got "
                          f"{type(curve).__name__}")
     n = count_arg("n (number of nodes)", n)
-    c = float(_check_real("curvature", curvature, nonneg=True))
+    c = float(real_arg("curvature", curvature, nonneg=True))
     if t is None and curve.uv is None:
         raise ShapeError(f"curve {curve.name!r} has no parameter interval: pass t=(t0, t1)")
     t0, t1 = _interval("t", curve.uv[0] if t is None else t)

@@ -20,8 +20,6 @@ static (hashed by identity).
 """
 from __future__ import annotations
 
-import math
-import numbers
 from dataclasses import dataclass, fields, replace
 from typing import Any, Callable
 
@@ -29,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import NonFiniteError, OptionError, ParameterError, ShapeError
+from ..errors import NonFiniteError, OptionError, ShapeError, real_arg
 from ..mesh import is_traced
 
 #: how the metric of r enters the functional (see :class:`Surface`)
@@ -74,7 +72,7 @@ class Surface:
         if self.metric not in SURFACE_METRICS:
             raise ShapeError(f"metric must be one of {SURFACE_METRICS}, got {self.metric!r}")
         if self.curvature is not None:
-            _check_real("curvature", self.curvature, nonneg=True)
+            real_arg("curvature", self.curvature, nonneg=True)
         if self.uv is not None:
             _check_uv(self.uv, self.param_dim)
         _check_params(self.params)
@@ -171,31 +169,6 @@ class Curve(Surface):
             Tt = jax.jacfwd(self._normal)(p)[:, 0]
             return jnp.sqrt(jnp.sum(Tt * Tt) / jnp.sum(rt * rt))
         return _pointwise(k, t, 1)
-
-
-def _check_real(name, v, *, positive=False, nonneg=False):
-    """A real scalar parameter ``name`` (``positive``: > 0, a size; ``nonneg``: >= 0),
-    returned as given: :class:`~gridjax.errors.ParameterError` unless a real number
-    (a bool, string, complex number or array is not), NonFiniteError for NaN/inf.
-    A JAX tracer (inside ``jit``/``grad``) passes unchecked: its value is unknown."""
-    if is_traced(v):
-        return v
-    real = isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
-    if not real and isinstance(v, (np.ndarray, jax.Array)):
-        real = v.ndim == 0 and v.dtype.kind in "iuf"         # a 0-d array
-    if not real:
-        raise ParameterError(f"{name} must be a real number, got {v!r}")
-    try:
-        a = float(v)
-    except OverflowError:                                    # an int beyond float64
-        a = float("inf")
-    if not math.isfinite(a):
-        raise NonFiniteError(f"{name} must be finite, got {v!r}")
-    if positive and not a > 0:
-        raise ParameterError(f"{name} must be > 0, got {v!r}")
-    if nonneg and not a >= 0:
-        raise ParameterError(f"{name} must be >= 0, got {v!r}")
-    return v
 
 
 def _check_uv(uv, d):
