@@ -120,7 +120,12 @@ def main(argv=None):
     out = Path(a.out)
     rows = []
     for name in names:
-        s = run_lake(name, shape, reference, size=a.size, out=out)
+        try:
+            s = run_lake(name, shape, reference, size=a.size, out=out)
+        except gj.GridError as err:        # one outline the recipe cannot grid: say so, go on
+            rows.append({"lake": name, "error": f"{type(err).__name__}: {err}"})
+            print(f"{name}: {type(err).__name__}: {err}", flush=True)
+            continue
         rows.append(s)
         err = ""
         if "errors" in s["uniform"]:

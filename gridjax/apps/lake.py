@@ -111,8 +111,8 @@ def scaled_contour(points, size: float = 20e3) -> np.ndarray:
 
 
 def lake_grid(contour, shape=(33, 33), *, adapt: bool = False, control=None,
-              c_a: float = 0.1, d0: float = 0.5, layers: int = 2, rounds: int = 3,
-              name: str = "lake"):
+              c_a: float = 0.1, d0: float = 0.5, layers: int = 2, rounds: int = 10,
+              polish: int = 20, name: str = "lake"):
     """A barrier grid of the water body inside ``contour`` (13.3.2).
 
     ``adapt=False``: the harmonic grid (4.10), uniform in the parameter, from the
@@ -121,16 +121,28 @@ def lake_grid(contour, shape=(33, 33), *, adapt: bool = False, control=None,
     height ``d0`` times the mean cell size, ``rounds`` minimisations) and, with a
     ``control`` (a JAX callable of the points such as a :class:`Raster` of a
     solution from :func:`~gridjax.apps.bathymetry.resample`, or the
-    :class:`Bathymetry`), a last minimisation of the two-metric functional of 9.5
-    with that control and ``c_a``.  Returns the mesh.
+    :class:`Bathymetry`), a minimisation of the two-metric functional of 9.5
+    with that control and ``c_a``, then ``polish`` more 9.4 rounds without the
+    control, whose interior targets are the adapted grid's own cells: they keep
+    its condensation and restore the orthogonality that the 9.5 round loses
+    where the resampled control's gradient is not normal to the shore.
+    Measured on the 15 shipped outlines at 25 x 25 (median angle off orthogonal
+    at the shore): the 9.4 rounds are a proximal-point iteration that reaches
+    its targets slowly (Jyvasjarvi: 3.3 deg after 3 rounds, 1.1 after 10); the
+    9.5 round took grijalva_channel from 2.1 to 8.8 deg and the 10 polishing
+    rounds back to 2.1; on Jyvasjarvi at 17 x 17 the polish changed the error
+    of Psi against a 49 x 49 reference from 0.271 to 0.272 (L2).  Returns the
+    mesh.
     """
     from .. import domains, functionals, is_unfolded, optimize, untangle
+    from ..solvers.sparse_newton import backends
 
     flag_arg("adapt", adapt)
     real_arg("c_a", c_a, nonneg=True, error=LakeError)
     real_arg("d0", d0, positive=True, error=LakeError)
     count_arg("layers", layers, least=1, error=LakeError)
     count_arg("rounds", rounds, least=1, error=LakeError)
+    count_arg("polish", polish, least=0, error=LakeError)
     dom = domains.from_contour(contour, name=name)
     mesh = dom.tfi(shape)
     if not is_unfolded(mesh):
@@ -142,10 +154,19 @@ def lake_grid(contour, shape=(33, 33), *, adapt: bool = False, control=None,
     h = float(np.sqrt(abs(dom.signed_area()) / ((shape[0] - 1) * (shape[1] - 1))))
     height = d0 * h
     for _ in range(6):
+        # a direct sparse factorisation: the adapted cells of a thin channel make
+        # the Hessian so ill-conditioned that the default Newton-CG (at most 200
+        # CG steps) converges linearly (grijalva_channel: 1426 Newton iterations,
+        # 28 s, not converged; CHOLMOD: 19 iterations, 0.1 s)
+        direct = next(b for b in backends() if b != "amg")
+        run = dict(solver="newton", tol=1e-9, max_iter=500, linear_solver=direct)
         try:
-            return functionals.orthogonalize(mesh, height, layers, rounds=rounds,
-                                             control=control, c_a=c_a, solver="newton",
-                                             tol=1e-9, max_iter=500).mesh
+            out = functionals.orthogonalize(mesh, height, layers, rounds=rounds,
+                                            control=control, c_a=c_a, **run).mesh
+            if control is not None and polish:
+                out = functionals.orthogonalize(out, height, layers, rounds=polish,
+                                                **run).mesh
+            return out
         except ShapeError as err:
             # the offset targets of 9.4 invert where the shore turns sharply inwards
             # within d0: a thinner first layer fits
@@ -380,7 +401,8 @@ __all__ += ["water_body", "wind_load", "LakeError", "Bathymetry"]
 
 
 def adapt_to_circulation(contour, shape, depth, *, c_a: float = 0.1, d0: float = 0.5,
-                         layers: int = 2, rounds: int = 3, raster: int = 129,
+                         layers: int = 2, rounds: int = 10, polish: int = 20,
+                         raster: int = 129,
                          **circulation_options):
     """The loop of 13.3.2 once: the uniform-parameter grid and its steady
     circulation, then the boundary-orthogonal grid (9.4) condensed where that
@@ -393,7 +415,7 @@ def adapt_to_circulation(contour, shape, depth, *, c_a: float = 0.1, d0: float =
     first = circulation(uniform, depth, **circulation_options)
     control = resample(uniform, first.psi, n=raster)
     adapted = lake_grid(contour, shape, adapt=True, control=control, c_a=c_a, d0=d0,
-                        layers=layers, rounds=rounds)
+                        layers=layers, rounds=rounds, polish=polish)
     return uniform, first, adapted
 
 
