@@ -24,6 +24,7 @@ from .cells import metric_owners as _metric_owners
 from .mesh import is_traced
 from .cells import simplices as _simplices
 from .functionals import Functional
+from .functionals.functional import check_c_a
 from . import small
 from .functionals.densities import barrier as _barrier, batched as _batched
 from .functionals.metric import control_metric, graph_metric, scale_factors
@@ -154,22 +155,6 @@ def device_array(a, dtype=None):
 
 def _int32(a):
     return device_array(a, np.int32)
-
-
-def check_c_a(c_a, q=None):
-    """c_a: a number >= 0, or one per control component (9.5); ``q`` components
-    (None: the length is checked later, when the control is known)."""
-    from .errors import ShapeError
-    try:
-        c = np.asarray(c_a, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ShapeError(f"c_a must be a number or one number per control component, "
-                         f"got {c_a!r}") from None
-    if c.ndim > 1 or (q is not None and c.ndim == 1 and c.shape[0] not in (1, max(q, 1))):
-        raise ShapeError(f"c_a must be a scalar or one entry per component of the control "
-                         f"({q}), got shape {c.shape}")
-    if not np.isfinite(c).all() or (c < 0).any():
-        raise ShapeError(f"c_a must be finite and >= 0, got {c_a!r}")
 
 
 def _check_targets(C, simp, ids):

@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import hexahedra, small
-from .errors import ShapeError
+from .errors import ShapeError, flag_arg
 from .mesh import Mesh
 
 #: corner triangles of a quad in local numbering: (k, k+1, k-1)
@@ -227,7 +227,7 @@ def min_jacobian(mesh: Mesh, *, active_only: bool = False) -> float:
     change, see :meth:`Simplices.active`).
     """
     s, j = _jacobians_np(mesh)
-    if active_only:
+    if flag_arg("active_only", active_only):
         a = s.active(mesh.fixed)
         j = j[a] if a.any() else j
     return float(j.min())
@@ -236,7 +236,7 @@ def min_jacobian(mesh: Mesh, *, active_only: bool = False) -> float:
 def count_folded(mesh: Mesh, *, active_only: bool = False) -> int:
     """Number of simplices with J_k <= 0."""
     s, j = _jacobians_np(mesh)
-    if active_only:
+    if flag_arg("active_only", active_only):
         j = j[s.active(mesh.fixed)]
     return int((j <= 0).sum())
 

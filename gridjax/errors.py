@@ -214,6 +214,16 @@ def real_arg(name, v, *, positive=False, nonneg=False, error=None):
     return v
 
 
+def choice_arg(name, v, choices, error=None):
+    """``v`` if it is one of the strings ``choices``, else ``error`` (default
+    :class:`OptionError`) naming ``name`` and the choices (an array or a list
+    is refused here, not by an ambiguous ``v in choices``)."""
+    if not isinstance(v, str) or v not in choices:
+        raise (OptionError if error is None else error)(
+            f"{name} must be one of {', '.join(map(repr, choices))}, got {v!r:.80}")
+    return v
+
+
 def flag_arg(name, v):
     """``v`` as a bool, or an :class:`OptionError` naming ``name`` unless it is
     True or False (a truthy string such as ``"no"`` or a 0/1 is not a flag)."""
@@ -222,14 +232,16 @@ def flag_arg(name, v):
     return bool(v)
 
 
-def count_arg(name, n, least=2, error=None):
+def count_arg(name, n, least=2, error=None, most=None):
     """``n`` as an int: an integer (not a bool, not a float: 2.5 is an error, not
-    2) >= ``least``, else ``error`` (default :class:`ParameterError`) naming
-    ``name``."""
+    2) >= ``least`` (and <= ``most`` if given), else ``error`` (default
+    :class:`ParameterError`) naming ``name``."""
     import numbers
     error = ParameterError if error is None else error
     if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral):
         raise error(f"{name} must be an integer, got {n!r}")
     if n < least:
         raise error(f"{name} must be >= {least}, got {n!r}")
+    if most is not None and n > most:
+        raise error(f"{name} must be <= {most}, got {n!r}")
     return int(n)

@@ -90,7 +90,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .cells import corner_triangles, hexahedron_tetrahedra, simplex_jacobians
-from .errors import GridError, NonFiniteError, ShapeError
+from .errors import GridError, NonFiniteError, ShapeError, count_arg, real_arg
 from .mesh import HexMesh, Mesh, QuadMesh, structured_cells
 
 __all__ = ["FDResult", "winslow", "laplace", "nodal_derivatives", "winslow_step"]
@@ -485,6 +485,8 @@ def _control_values(mesh, control):
 def _iterate(mesh, *, tau, max_iter, tol, control, c_a, direct, name):
     _check_mesh(mesh, name, (QuadMesh, HexMesh))
     tau, max_iter = check_iteration(tau, max_iter)
+    real_arg("c_a", c_a, nonneg=True, error=GridError)
+    real_arg("tol", tol, positive=True, error=GridError)
     shape = mesh.shape
     grid = mesh.grid()
     section, leaves = (("7.1.2", "will leave the boundary surface") if mesh.dim == 3 else
@@ -500,17 +502,12 @@ def _iterate(mesh, *, tau, max_iter, tol, control, c_a, direct, name):
 
 
 def check_iteration(tau, max_iter):
-    """tau in (0, 1] (5.17) and max_iter >= 0, as numbers (GridError otherwise)."""
-    try:
-        tau = float(tau)
-    except Exception as exc:  # noqa: BLE001
-        raise GridError(f"tau must be a number, got {tau!r}") from exc
+    """tau in (0, 1] (5.17) and max_iter >= 0, as numbers (GridError otherwise:
+    "0.3" is not a number, 2.5 iterations are not a count)."""
+    tau = float(real_arg("tau", tau, error=GridError))
     if not 0.0 < tau <= 1.0:
         raise GridError(f"tau must lie in (0, 1] (5.17), got {tau}")
-    max_iter = int(max_iter)
-    if max_iter < 0:
-        raise GridError(f"max_iter must be >= 0, got {max_iter}")
-    return tau, max_iter
+    return tau, count_arg("max_iter", max_iter, least=0, error=GridError, most=2 ** 62)
 
 
 def grid_layout(mesh, who, section, leaves, stacklevel):

@@ -52,8 +52,23 @@ def optimal_points(mesh: Mesh, functional: Functional, params: dict | None = Non
     it, as ``gj.optimize`` does).  If the start is folded or the solve does
     not converge, every entry is NaN.
     """
-    from .errors import ShapeError
-    from .solvers.api import run_optimize
+    from .errors import GridError, ShapeError, real_array
+    from .mesh import is_traced
+    from .solvers.api import resolve_functional, run_optimize
+    if not isinstance(mesh, Mesh):
+        raise GridError(f"optimal_points needs a gridjax Mesh, got {type(mesh).__name__}")
+    functional = resolve_functional(functional)       # a name ("harmonic") as in optimize
+    if params is not None and not hasattr(params, "keys"):
+        raise ShapeError(f"optimal_points: params must be a dict (a pytree of named "
+                         f"parameters), got {type(params).__name__}")
+    if boundary is not None and not callable(boundary):
+        raise GridError(f"optimal_points: boundary must be None or a callable "
+                        f"boundary(params) -> fixed-node positions, got {boundary!r:.60}")
+    if start is not None and not is_traced(start):
+        s = real_array("start", start)
+        if s.shape != mesh.points.shape:
+            raise ShapeError(f"optimal_points: start must have the mesh's shape "
+                             f"{mesh.points.shape}, got {s.shape}")
     params = {} if params is None else dict(params)
     if boundary is None:
         unknown = sorted(set(params) - set(_FIELDS) - {"boundary"}, key=str)

@@ -34,7 +34,8 @@ import numpy as np
 from .hexahedra import FACES as _HEX_FACES
 from .hexahedra import signed_volumes
 from .errors import (CellIndexError, EmptyMeshError, MeshWarning, NonFiniteError,
-                     OrientationError, ShapeError, TopologyError, flag_arg)
+                     OrientationError, ShapeError, TopologyError, count_arg, flag_arg,
+                     real_arg)
 
 
 def _grid_indices(what, shape, cells, *idx):
@@ -682,6 +683,10 @@ class LineMesh(Mesh):
     @classmethod
     def uniform(cls, a: float, b: float, n: int) -> "LineMesh":
         """n nodes on [a, b], ends fixed."""
+        a, b = (float(real_arg(k, v, error=ShapeError)) for k, v in (("a", a), ("b", b)))
+        if not a < b:
+            raise ShapeError(f"LineMesh.uniform needs a < b, got a = {a}, b = {b}")
+        n = count_arg("n", n, least=2, error=ShapeError, most=2 ** 31 - 1)   # int32 ids
         x = np.linspace(a, b, n)[:, None]
         return cls(x, np.stack([np.arange(n - 1), np.arange(1, n)], 1))
 
@@ -714,6 +719,7 @@ class MixedMesh(Mesh):
     cell_type = "mixed"
 
     def __post_init__(self):
+        flag_arg("reorient", self.reorient)
         pts = _as_points(self.points, self.dim)
         cells = self._as_mixed_cells(self.cells, pts.shape[0])
         if self.shape is not None:

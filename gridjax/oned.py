@@ -53,7 +53,7 @@ from . import assemble as asm
 from . import functionals as F
 from .functionals.metric import graph_metric
 from .errors import (GridError, NonFiniteError, ParameterError, ShapeError, WeightError,
-                     count_arg)
+                     count_arg, real_arg, real_array)
 from .mesh import LineMesh
 from .solvers.result import OptimizeResult
 
@@ -66,10 +66,7 @@ def _check_n(n, least=2):
 
 
 def _check_interval(a, b):
-    try:
-        a, b = float(a), float(b)
-    except Exception as exc:  # noqa: BLE001
-        raise ParameterError(f"interval ends a, b must be numbers, got {a!r}, {b!r}") from exc
+    a, b = (float(real_arg(f"interval end {k}", v)) for k, v in (("a", a), ("b", b)))
     for name, v in (("a", a), ("b", b)):
         if not np.isfinite(v):
             raise NonFiniteError(f"interval end {name} = {v} is not finite")
@@ -79,7 +76,9 @@ def _check_interval(a, b):
 
 
 def _check_scalar(name, v, *, positive=False, nonneg=False):
-    arr = np.asarray(v, dtype=np.float64)
+    if isinstance(v, (bool, np.bool_, str, bytes)) or np.asarray(v).dtype == np.bool_:
+        raise ParameterError(f"parameter {name} must be a number, got {v!r}")
+    arr = real_array(f"parameter {name}", v)
     if not np.isfinite(arr).all():
         raise NonFiniteError(f"parameter {name} = {v!r} is not finite")
     if nonneg and (arr < 0).any():
@@ -483,7 +482,8 @@ def de_boor(u, n: int, a: float = 0.0, b: float = 1.0, *, eps: float = 1e-3,
     relax = float(_check_scalar("relax", relax, positive=True))
     if relax > 1:
         raise ParameterError(f"parameter relax must be in (0, 1], got {relax}")
-    max_iter = _check_n(max_iter, 1)
+    max_iter = count_arg("max_iter", max_iter, 1, most=2 ** 31 - 1)   # an int32 loop count
+    tol = float(_check_scalar("tol", tol, positive=True))
     fn, params = _as_function(u, n, a, b, name="u", params=params)
     x0 = np.linspace(a, b, n) if start is None else _check_start(start, n, a, b)
     _check_values("u", np.asarray(_evaluate(fn, params, jnp.asarray(x0))), x0)
@@ -561,6 +561,9 @@ def functional(f=None, n=None, a=0.0, b=1.0, *, c_a=1.0, scale: bool = False, pa
     nodes on [a, b]: ``harmonic()`` without f, else ``adaptive(f, c_a,
     scale=scale)`` with f as in :func:`harmonic_grid` -- what ``method="frozen"``
     hands to ``gj.optimize``."""
+    if n is not None:
+        _check_n(n)
+    _check_interval(a, b)
     if f is None:
         return F.harmonic()
     fn, args = _as_function(f, n, a, b, name="f", params=params)
@@ -747,8 +750,12 @@ def harmonic_grid(f=None, n: int = 41, a: float = 0.0, b: float = 1.0, *, c_a=1.
     """
     n = _check_n(n)
     a, b = _check_interval(a, b)
-    if method not in ("consistent", "frozen"):
+    if not isinstance(method, str) or method not in ("consistent", "frozen"):
         raise ParameterError(f"method must be 'consistent' or 'frozen', got {method!r}")
+    from .solvers.api import resolve_solver
+    resolve_solver(solver)      # checked even where the consistent Newton below runs
+    from .solvers.drive import check_run_options
+    check_run_options(tol, max_iter)
     x0 = np.linspace(a, b, n) if start is None else _check_start(start, n, a, b)
     fun = functional(f, n, a, b, c_a=c_a, scale=scale, params=params)
     if fun.control is not None:
@@ -785,7 +792,8 @@ def harmonic_grid(f=None, n: int = 41, a: float = 0.0, b: float = 1.0, *, c_a=1.
     prob, spec = asm.build(mesh, fc)
     prob = prob._replace(cparams=args)
     x, it, hist, conv, stall = _consistent_newton(
-        jnp.asarray(mesh.points), prob, spec, float(tol), _check_n(max_iter, 1), 200, 1e-4)
+        jnp.asarray(mesh.points), prob, spec, float(tol),
+        count_arg("max_iter", max_iter, 1, most=2 ** 31 - 1), 200, 1e-4)
     it, conv, stall = int(it), bool(conv), bool(stall)
     hist = np.asarray(hist)[:it]
     x = np.asarray(x)

@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
-
-from .errors import ShapeError
+from .errors import ShapeError, count_arg
 from .functionals.orthogonal import SIDES, boundary_orthogonal
 from .solvers import optimize
 from .solvers.result import concat_history
@@ -39,8 +37,7 @@ def orthogonalize(mesh, d0, layers: int = 2, *, rounds: int = 3, control=None,
     ``iterations`` and ``history`` summed over the rounds and ``converged`` true
     iff every round converged.
     """
-    if isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or rounds < 1:
-        raise ShapeError(f"rounds must be an integer >= 1, got {rounds!r}")
+    count_arg("rounds", rounds, least=1, error=ShapeError, most=10 ** 6)
     results, cur = [], mesh
     plan = [None] * int(rounds) + ([control] if control is not None else [])
     for ctl in plan:

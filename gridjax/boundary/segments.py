@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import BoundaryError, GridError, ShapeError, OptionError, UnknownMethodError, \
-    flag_arg, real_arg
+    choice_arg, flag_arg, real_arg
 from .curves import Circle, Curve, Implicit, Line, Spline
 
 __all__ = ["METHODS", "Segment", "Boundary", "resolve", "from_mesh", "square",
@@ -106,8 +106,8 @@ class Boundary:
     parabola: str = "osculating"
 
     def __post_init__(self):
-        if self.method not in METHODS:
-            raise UnknownMethodError(f"unknown boundary method {self.method!r}; "
+        if not isinstance(self.method, str) or self.method not in METHODS:
+            raise UnknownMethodError(f"unknown boundary method {self.method!r:.80}; "
                                      f"known: {', '.join(METHODS)}")
         if self.segments is not None:
             if isinstance(self.segments, (str, bytes, Segment)) or \
@@ -133,9 +133,7 @@ class Boundary:
             raise OptionError(f"Boundary {given[0]} is the 1D functional's own parameter of "
                               f"method 'oned'; method {self.method!r} has none (it uses the "
                               "2D functional's)")
-        if self.parabola not in ("nodes", "osculating"):
-            raise GridError(f"Boundary parabola must be 'nodes' or 'osculating', got "
-                            f"{self.parabola!r}")
+        choice_arg("Boundary parabola", self.parabola, ("nodes", "osculating"))
 
     def with_method(self, method, **kw) -> "Boundary":
         """The same segments with another method (``kw``: c_a, tau, barrier,

@@ -30,7 +30,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import BoundaryError, GridError, NonFiniteError, ShapeError
+from ..errors import BoundaryError, GridError, NonFiniteError, ShapeError, choice_arg
 from ..mesh import QuadMesh, _check_shape
 from .sides import SIDES, Polyline, _as_side
 
@@ -72,8 +72,7 @@ class Domain:
     def __post_init__(self):
         for s in SIDES:
             object.__setattr__(self, s, _as_side(getattr(self, s)))
-        if self.spacing not in ("arc", "native"):
-            raise GridError(f"Domain.spacing must be 'arc' or 'native', got {self.spacing!r}")
+        choice_arg("Domain.spacing", self.spacing, ("arc", "native"), error=GridError)
         pts = np.concatenate([getattr(self, s).vertices() for s in SIDES])
         scale = float(np.ptp(pts, axis=0).max())
         if not scale > 0:

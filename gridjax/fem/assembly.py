@@ -71,7 +71,7 @@ import numpy as np
 import scipy.sparse as sp
 from jax.experimental import sparse as jsparse
 
-from ..errors import FEMParameterError, NonConvexCellError, NonFiniteError, ShapeError
+from ..errors import FEMParameterError, NonConvexCellError, NonFiniteError, ShapeError, choice_arg
 from ..mesh import QuadMesh
 from .reference import B_LOCAL, QUADRATURES, _cell_geometry, _interp, _shape, _shape_j
 from .sparse import _sparse_solve_jit
@@ -159,8 +159,7 @@ def _check_mesh(mesh):
 
 
 def _check_option(name, value, allowed):
-    if value not in allowed:
-        raise FEMParameterError(f"{name} must be one of {allowed}, got {value!r}")
+    choice_arg(name, value, allowed, error=FEMParameterError)
 
 
 def _points(mesh, points):

@@ -50,6 +50,31 @@ def _control_shape(fn, xshape):
     return shape
 
 
+def _metric_mode(metric, control):
+    """``metric`` checked (an unknown name was ignored without a control), then
+    "frozen" when there is no control: the metric is the identity either way."""
+    if not isinstance(metric, str) or metric not in METRIC_MODES:
+        raise ShapeError(f"metric must be one of {METRIC_MODES}, got {metric!r}")
+    return metric if control is not None else "frozen"
+
+
+def check_c_a(c_a, q=None):
+    """c_a: a number >= 0, or one per control component (9.5); ``q`` components
+    (None: the length is checked later, when the control is known).  A string
+    ("0.3"), a bool or a complex number is refused, not converted."""
+    if isinstance(c_a, (bool, np.bool_, str, bytes)):
+        raise ShapeError(f"c_a must be a number or one number per control component, "
+                         f"got {c_a!r}")
+    c = real_array("c_a", c_a)
+    if np.asarray(c_a).dtype == np.bool_:
+        raise ShapeError(f"c_a must be numbers, got booleans {c_a!r}")
+    if c.ndim > 1 or (q is not None and c.ndim == 1 and c.shape[0] not in (1, max(q, 1))):
+        raise ShapeError(f"c_a must be a scalar or one entry per component of the control "
+                         f"({q}), got shape {c.shape}")
+    if not np.isfinite(c).all() or (c < 0).any():
+        raise ShapeError(f"c_a must be finite and >= 0, got {c_a!r}")
+
+
 @dataclass(frozen=True, eq=False)
 class Functional:
     """A discrete functional I^h = sum_s w_s density(A_s C_s^{-1}, gbar_s).
@@ -97,6 +122,8 @@ class Functional:
                              f"{self.scale!r}")
         object.__setattr__(self, "scale", bool(self.scale))
         from ..mesh import is_traced
+        if not is_traced(self.c_a):
+            check_c_a(self.c_a)                 # its length: when the control is known
         if self.control is not None and not callable(self.control) \
                 and not is_traced(self.control):
             real_array("control values", self.control)   # early: before any solve
@@ -255,7 +282,7 @@ def energy_density(target=None, *, control=None, c_a: float = 0.3,
     name = "energy_density" if kind == "plus" else f"energy_density_{kind}"
     return Functional(name, ENERGY_KINDS[kind], control=control,
                       c_a=c_a, scale=scale, target=target,
-                      metric=metric if control is not None else "frozen",
+                      metric=_metric_mode(metric, control),
                       control_params=control_params)
 
 
@@ -318,7 +345,7 @@ def custom(density, *, name: str | None = None, params=None, control=None,
                          "pass custom(density, params=...)")
     return Functional(name or getattr(density, "__name__", "custom"), density,
                       control=control, c_a=c_a, scale=scale, target=target,
-                      metric=metric if control is not None else "frozen",
+                      metric=_metric_mode(metric, control),
                       control_params=control_params, params=params)
 
 

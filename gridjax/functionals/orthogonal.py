@@ -61,7 +61,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ..errors import ShapeError, UnsupportedMeshError
+from ..errors import NonFiniteError, ShapeError, UnsupportedMeshError, real_arg
 
 SIDES = ("bottom", "right", "top", "left")
 
@@ -100,9 +100,12 @@ def _check_structured(mesh, what):
 def _check_sides(sides):
     if isinstance(sides, str):
         sides = (sides,)
+    if not isinstance(sides, (tuple, list)):
+        raise ShapeError(f"sides must be a side name or a list of them out of {SIDES}, got "
+                         f"{sides!r:.60}")
     sides = tuple(sides)
     for s in sides:
-        if s not in SIDES:
+        if not isinstance(s, str) or s not in SIDES:
             raise ShapeError(f"sides: unknown side {s!r}; sides are {', '.join(SIDES)}")
     if len(set(sides)) != len(sides) or not sides:
         raise ShapeError(f"sides must name distinct sides out of {SIDES}, got {sides!r}")
@@ -249,12 +252,10 @@ def _per_side(value, sides, name):
         out = {s: value for s in sides}
     for s, v in out.items():
         try:
-            v = float(v)
-        except (TypeError, ValueError) as exc:
-            raise ShapeError(f"{name} for side {s} must be a number, got {v!r}") from exc
-        if not np.isfinite(v) or v <= 0:
-            raise ShapeError(f"{name} for side {s} must be finite and > 0, got {v}")
-        out[s] = v
+            out[s] = float(real_arg(f"{name} for side {s}", v, positive=True,
+                                    error=ShapeError))
+        except NonFiniteError:
+            raise ShapeError(f"{name} for side {s} must be finite and > 0, got {v}") from None
     return out
 
 

@@ -141,7 +141,8 @@ def run_optimize(mesh: Mesh, functional=None, solver: str = "block_jacobi", *,
         check_checkpoint_path(options["checkpoint"])
     if "resume" in options:
         flag_arg("resume", options["resume"])
-    if options.get("boundary") in (None, "fixed"):
+    b = options.get("boundary")
+    if b is None or (isinstance(b, str) and b == "fixed"):   # b may be an object or array
         check_movable(mesh)
     import inspect
     params = inspect.signature(run).parameters

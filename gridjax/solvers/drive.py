@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import assemble as asm
-from ..errors import FoldedMeshError, GridError, NonFiniteEnergyError, ScaleError
+from ..errors import FoldedMeshError, GridError, NonFiniteEnergyError, ScaleError, choice_arg
 from ..sharding import to_host
 from .block_jacobi import COLUMNS, run_chunk
 from .driver import Chunk, run_chunks
@@ -257,8 +257,7 @@ def optimize_block_jacobi(mesh, functional, *, tol=1e-8, max_iter=50_000,
     ``gridjax.boundary.Boundary`` (the Appendix; see gridjax.boundary); on a 3D
     mesh "project" (planar faces derived) or a ``gridjax.boundary.Surfaces``.
     """
-    if accept not in ("energy", "barrier"):
-        raise GridError(f"accept must be 'energy' or 'barrier', got {accept!r}")
+    choice_arg("accept", accept, ("energy", "barrier"))
     # chunk, checkpoint, checkpoint_every and resume were checked by run_optimize
     # (every solver's entry), tol and max_iter too; tau_max is this solver's
     check_run_options(tol, max_iter, tau_max=tau_max)

@@ -124,7 +124,7 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
     """
     from .api import run_optimize as _optimize
     from .api import resolve_functional, resolve_solver
-    from ..errors import flag_arg
+    from ..errors import choice_arg, flag_arg
     from .drive import (finite_real, check_count, check_movable, check_progress,
                         check_run_options, check_scale)
     if not isinstance(mesh, Mesh):
@@ -137,15 +137,14 @@ def untangle(mesh: Mesh, functional=None, *, alpha: float = 0.5, eps1: float | N
     if not finite_real(theta) or not 0 < theta < 1:
         raise GridError(f"theta must be a number in (0, 1) (the weight of the "
                         f"Garanzha-Kaporin term), got {theta!r}")
-    if method not in ("auto", "book", "gk"):
-        raise GridError(f"method must be 'auto', 'book' or 'gk', got {method!r}")
+    choice_arg("method", method, ("auto", "book", "gk"))
     flag_arg("optimize", optimize)
     check_run_options(tol, max_iter)
     check_run_options(tol, barrier_iter)
     for name, v in (("patience", patience), ("gk_outer", gk_outer), ("gk_inner", gk_inner)):
         check_count(name, v)
     check_progress(progress)
-    if solver != "auto":
+    if not (isinstance(solver, str) and solver == "auto"):
         resolve_solver(solver)          # a bad name fails now, not after untangling
     check_movable(mesh)
     _check_boundary_polygon(mesh)

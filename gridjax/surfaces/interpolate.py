@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import NonFiniteError, ShapeError
+from ..errors import NonFiniteError, ShapeError, choice_arg
 from .surface import Surface
 
 #: the end conditions of :func:`bicubic_spline`
@@ -206,8 +206,7 @@ def bicubic_spline(x, y, values, *, end="not-a-knot") -> BicubicSpline:
 
 def _fit(x, y, values, end, names):
     """:func:`bicubic_spline`, with the names its error messages use."""
-    if end not in END_CONDITIONS:
-        raise ShapeError(f"end must be one of {END_CONDITIONS}, got {end!r}")
+    choice_arg("end", end, END_CONDITIONS, error=ShapeError)
     x, y = _check_axis(x, names[0], end), _check_axis(y, names[1], end)
     values = _check_values(values, (x.size, y.size), names[2])
     scalar = values.ndim == 2
