@@ -727,8 +727,11 @@ def _check_vtk_counts(path, m):
 def _group_nodes(m, path, groups, top, option="fixed_groups"):
     """Node ids (file numbering) of the elements in the Gmsh physical ``groups``
     (given as ``option``, which the messages name)."""
-    if isinstance(groups, (str, int, np.integer)):
+    if isinstance(groups, (str, int, np.integer)) and not isinstance(groups, (bool, np.bool_)):
         groups = (groups,)
+    if not isinstance(groups, (list, tuple, set, frozenset)):    # entries: checked below
+        raise GridError(f"{path}: {option} must be a physical group name or tag, or a list "
+                        f"of them, got {groups!r:.60}")
     groups = list(groups)
     if not groups:
         raise GridError(f"{path}: {option} is empty; name at least one physical group "

@@ -26,7 +26,7 @@ import dataclasses
 
 import numpy as np
 
-from .errors import ShapeError
+from .errors import ShapeError, UnknownNameError
 
 __all__ = ["PhysicalGroups"]
 
@@ -43,13 +43,23 @@ class PhysicalGroups:
     blocks: tuple = ()
     names: dict = dataclasses.field(default_factory=dict)
 
+    def __post_init__(self):
+        t = np.asarray(self.cell_tags)
+        if t.ndim != 1 or t.dtype.kind not in "iu":
+            raise ShapeError(f"PhysicalGroups cell_tags must be a 1-D integer array (one "
+                             f"tag per cell), got {self.cell_tags!r:.60}")
+        if not isinstance(self.names, dict) or not all(
+                isinstance(k, str) and np.shape(v) == (2,) for k, v in self.names.items()):
+            raise ShapeError(f"PhysicalGroups names must be a dict name -> (tag, dim), got "
+                             f"{self.names!r:.60}")
+
     def group(self, name):
         """(cell type, cells) of the elements of the named group (lower-dimensional
         elements, or the mesh cells for a group of the mesh's dimension: type
         ``"cells"``, cells = their indices)."""
-        if name not in self.names:
-            raise KeyError(f"no physical group named {name!r} (named: "
-                           f"{', '.join(map(repr, self.names)) or 'none'})")
+        if not isinstance(name, str) or name not in self.names:
+            raise UnknownNameError(f"no physical group named {name!r} (named: "
+                                   f"{', '.join(map(repr, self.names)) or 'none'})")
         tag, dim = self.names[name]
         found = [(t, c[g == tag]) for t, c, g in self.blocks
                  if _LOWER.get(t) == dim and (g == tag).any()]

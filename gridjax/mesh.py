@@ -470,6 +470,10 @@ class Mesh:
             if int(np.prod(shape)) != pts.shape[0]:
                 raise ShapeError(f"structured shape {shape} does not match "
                                  f"{pts.shape[0]} nodes")
+            n_cells = int(np.prod([s - 1 for s in shape]))
+            if self.cell_type in ("quad", "hexahedron") and cells.shape[0] != n_cells:
+                raise ShapeError(f"structured shape {shape} has {n_cells} cells, but "
+                                 f"{cells.shape[0]} are given")
         _freeze(self, pts, cells, fixed, shape)
 
     # -- orientation -------------------------------------------------------

@@ -20,7 +20,7 @@ from typing import Any, Callable
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import BoundaryError, GridError, NonFiniteError, ShapeError, real_arg
+from ..errors import BoundaryError, GridError, NonFiniteError, ShapeError, flag_arg, real_arg
 
 __all__ = ["Curve", "Line", "Circle", "Implicit", "Explicit", "Parametric", "Spline"]
 
@@ -223,6 +223,7 @@ class Parametric(Curve):
 
     def __post_init__(self):
         _callable(self.fn, "Parametric fn")
+        flag_arg("Parametric periodic", self.periodic)
         t0, t1 = _number(self.t0, "Parametric t0"), _number(self.t1, "Parametric t1")
         if not t1 > t0:
             raise BoundaryError(f"Parametric needs t0 < t1, got t0={t0}, t1={t1}")

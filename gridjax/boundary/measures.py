@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..errors import GridError, ShapeError, real_array
 from .projection import _locate, _project
 from .segments import Boundary
 
@@ -41,7 +42,12 @@ def snap(bnd: Boundary, points) -> np.ndarray:
 
 def distance(bnd: Boundary, points) -> np.ndarray:
     """Per segment node, |p - nearest point of its curve| (max over segments: use .max())."""
-    x = np.asarray(points)
+    if not isinstance(bnd, Boundary) or bnd.segments is None:
+        raise GridError(f"distance needs a gridjax.boundary.Boundary with segments, got "
+                        f"{bnd!r:.60}")
+    x = real_array("points", points)
+    if x.ndim != 2 or x.shape[1] != 2 or (len(x) <= max(int(s.nodes.max()) for s in bnd.segments)):
+        raise ShapeError(f"points must be (n, 2) covering every segment node, got {x.shape}")
     return np.concatenate([np.hypot(*(snap(Boundary([s]), x)[s.nodes] - x[s.nodes]).T)
                            for s in bnd.segments])
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import BoundaryError, GridError, ShapeError, OptionError, UnknownMethodError, \
     choice_arg, flag_arg, real_arg
-from .curves import Circle, Curve, Implicit, Line, Spline
+from .curves import Circle, Curve, Implicit, Line, Spline, _number, _point
 
 __all__ = ["METHODS", "Segment", "Boundary", "resolve", "from_mesh", "square",
            "quarter_annulus", "from_domain"]
@@ -163,6 +163,9 @@ def resolve(boundary, mesh) -> Boundary:
 # -- segments from meshes and domains ---------------------------------------
 
 def _structured_sides(mesh):
+    from ..mesh import Mesh
+    if not isinstance(mesh, Mesh):
+        raise GridError(f"needs a structured gridjax QuadMesh, got {type(mesh).__name__}")
     if mesh.shape is None or mesh.cell_type != "quad":
         return None
     I, J = mesh.shape
@@ -274,8 +277,8 @@ def _loop_segments(mesh, corner_deg=30.0):
 
 def square(mesh, a=(0.0, 0.0), b=(1.0, 1.0)) -> Boundary:
     """Analytic sides of the rectangle [a, b] for a structured quad mesh on it."""
-    (x0, y0), (x1, y1) = a, b
     s = _structured_sides(mesh)
+    (x0, y0), (x1, y1) = (_point(p, f"square corner {k}") for k, p in (("a", a), ("b", b)))
     if s is None:
         raise GridError("square() needs a structured QuadMesh")
     curves = {"bottom": Line((x0, y0), (x1, y0)), "right": Line((x1, y0), (x1, y1)),
@@ -290,6 +293,8 @@ def quarter_annulus(mesh, r0=1.0, r1=2.0, implicit=False) -> Boundary:
     s = _structured_sides(mesh)
     if s is None:
         raise GridError("quarter_annulus() needs a structured QuadMesh")
+    flag_arg("implicit", implicit)
+    r0, r1 = (_number(r, f"quarter_annulus {k}") for k, r in (("r0", r0), ("r1", r1)))
 
     def arc(r):
         if implicit:

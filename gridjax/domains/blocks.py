@@ -157,9 +157,15 @@ def names3() -> list[str]:
     return list(_BLOCKS)
 
 
-@functools.lru_cache(maxsize=None)
 def get_block(name: str) -> Block:
     """The named :class:`Block` (see :func:`names3`)."""
+    if not isinstance(name, str):       # a list would be unhashable for the cache
+        raise UnknownNameError(f"a block name must be a string, got {name!r:.60}")
+    return _get_block(name)
+
+
+@functools.lru_cache(maxsize=None)
+def _get_block(name: str) -> Block:
     if name not in _BLOCKS:
         raise UnknownNameError(f"unknown block {name!r}; known: {', '.join(_BLOCKS)}")
     m, description, bijective = _BLOCKS[name]

@@ -197,9 +197,15 @@ def names(dim: int | None = None) -> list[str]:
     return (list(_REGISTRY) if dim in (None, 2) else []) + (names3() if dim in (None, 3) else [])
 
 
-@functools.lru_cache(maxsize=None)
 def get(name: str) -> Domain | Block:
     """The named :class:`Domain` or 3D :class:`Block` (see :func:`names`)."""
+    if not isinstance(name, str):       # a list would be unhashable for the cache
+        raise UnknownNameError(f"a domain name must be a string, got {name!r:.60}")
+    return _get(name)
+
+
+@functools.lru_cache(maxsize=None)
+def _get(name: str) -> Domain | Block:
     if name in _REGISTRY:
         return _REGISTRY[name]()
     if name in names3():
@@ -231,6 +237,8 @@ def contour(name: str) -> np.ndarray:
     """A closed contour (n, 2) by name: a water body, a Roache region's file
     (``horseshoe`` or ``nhorseshoe``, ...), or the sampled boundary of another
     named domain (counter-clockwise, first point repeated last)."""
+    if not isinstance(name, str):
+        raise UnknownNameError(f"a contour name must be a string, got {name!r:.60}")
     if name in water_bodies():
         return water_body(name)
     stem = _ROACHE_FILES.get(name, name)

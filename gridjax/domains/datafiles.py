@@ -54,6 +54,6 @@ def water_bodies() -> list[str]:
 
 def water_body(name: str) -> np.ndarray:
     """The closed contour (n, 2) of a water body (first point repeated last)."""
-    if name not in water_bodies():
+    if not isinstance(name, str) or name not in water_bodies():
         raise UnknownNameError(f"unknown water body {name!r}; known: {', '.join(water_bodies())}")
     return _read_xyz("water_bodies", name)

@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import BoundaryError, NonFiniteError, ShapeError
+from ..errors import BoundaryError, NonFiniteError, ShapeError, count_arg
 
 __all__ = ["SIDES", "Polyline", "Curve"]
 
@@ -124,7 +124,11 @@ class Curve:
     _s: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
-        t = np.linspace(0.0, 1.0, int(self.samples))
+        if not callable(self.func):
+            raise ShapeError(f"a Curve side needs a callable func(t) -> (n, 2), got "
+                             f"{type(self.func).__name__}")
+        t = np.linspace(0.0, 1.0, count_arg("Curve samples", self.samples, least=3,
+                                            error=ShapeError, most=10 ** 8))
         x = np.asarray(self.func(t), dtype=np.float64)
         if x.shape != (t.size, 2):
             raise ShapeError(f"a side must map t of shape (n,) to (n, 2), got {x.shape}")

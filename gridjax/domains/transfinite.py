@@ -30,7 +30,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import BoundaryError, GridError, NonFiniteError, ShapeError, choice_arg
+from ..errors import BoundaryError, GridError, NonFiniteError, ShapeError, choice_arg, count_arg
 from ..mesh import QuadMesh, _check_shape
 from .sides import SIDES, Polyline, _as_side
 
@@ -106,6 +106,9 @@ class Domain:
         """The closed boundary (first point repeated last), counter-clockwise:
         bottom, right, reversed top, reversed left.  Tabulated sides give their
         vertices, analytic sides ``n`` samples."""
+        n = count_arg("n (samples per analytic side)", n, least=2, error=ShapeError,
+                      most=10 ** 8)
+
         def v(side):
             return side.vertices() if isinstance(side, Polyline) else side.vertices(n)
         parts = [v(self.bottom), v(self.right)[1:], v(self.top)[::-1][1:],

@@ -16,7 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import FEMParameterError, ShapeError
+from ..errors import FEMParameterError, ShapeError, count_arg, real_arg
+from ..mesh import is_traced
 from .assembly import (_check_convex, _check_finite, _check_mesh, _is_concrete, _points,
                        _real)
 from .reference import _cell_geometry, _shape_j
@@ -44,6 +45,8 @@ def problem_12(eps) -> Problem12:
     evaluated as [(1-c) expm1(ax) + c expm1(bx)] to avoid cancellation.
     ``eps`` may be a JAX tracer.
     """
+    if not is_traced(eps):
+        real_arg("eps", eps, positive=True, error=FEMParameterError)
     s = jnp.sqrt(1.0 + 4.0 * jnp.pi ** 2 * eps ** 2)
     a = (-1.0 + s) / (2.0 * eps)
     b = (-1.0 - s) / (2.0 * eps)
@@ -64,6 +67,15 @@ def problem_12(eps) -> Problem12:
         u, grad = jax.jit(u), jax.jit(grad)
     return Problem12(eps=eps, r=eps, p=lambda x, y: y,
                      f=lambda x, y: -jnp.pi * jnp.sin(jnp.pi * y), u=u, grad=grad)
+
+
+def _check_exact(u_exact, grad_exact, optional=False):
+    if not callable(u_exact):
+        raise FEMParameterError(f"u_exact must be a callable u(x, y), got "
+                                f"{type(u_exact).__name__}")
+    if not (callable(grad_exact) or (optional and grad_exact is None)):
+        raise FEMParameterError(f"grad_exact must be a callable (x, y) -> (u_x, u_y), got "
+                                f"{type(grad_exact).__name__}")
 
 
 def _nodal_u(mesh, u_nodal):
@@ -99,9 +111,8 @@ def chapter12_errors(mesh, u_nodal, u_exact, grad_exact=None, samples=8, points=
     u_0^h and grad u^h are used (both are discontinuous there).
     """
     _check_mesh(mesh)
-    if not isinstance(samples, (int, np.integer)) or isinstance(samples, bool) \
-            or samples < 2:
-        raise FEMParameterError(f"samples must be an integer >= 2, got {samples!r}")
+    count_arg("samples", samples, least=2, error=FEMParameterError, most=4096)
+    _check_exact(u_exact, grad_exact, optional=True)
     x = _points(mesh, points)
     _check_convex(x, mesh.cells)
     u = _nodal_u(mesh, u_nodal)
@@ -150,6 +161,8 @@ def integral_errors(mesh, u_nodal, u_exact, grad_exact, order=4, points=None):
     behaves as the square of the H1 norm).
     """
     _check_mesh(mesh)
+    count_arg("order", order, least=1, error=FEMParameterError, most=64)
+    _check_exact(u_exact, grad_exact)
     x = _points(mesh, points)
     _check_convex(x, mesh.cells)
     u = _nodal_u(mesh, u_nodal)

@@ -19,7 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..errors import NonFiniteError, ShapeError
+from ..errors import NonFiniteError, ShapeError, count_arg, real_array
 from ..mesh import QuadMesh
 from .reference import _shape
 
@@ -82,16 +82,16 @@ def locate(mesh: QuadMesh, points, *, neighbours: int = 8) -> Location:
     """
     from scipy.spatial import cKDTree
 
-    if not isinstance(mesh, QuadMesh):
-        raise ShapeError(f"locate needs a QuadMesh, got {type(mesh).__name__}")
-    p = np.asarray(points, dtype=np.float64)
+    _check_quads(mesh, "locate")
+    k = count_arg("neighbours", neighbours, least=1, error=ShapeError)
+    p = real_array("points", points)
     if p.ndim != 2 or p.shape[1] != 2:
         raise ShapeError(f"points must be (p, 2), got shape {p.shape}")
     bad = np.flatnonzero(~np.isfinite(p).all(axis=1))
     if bad.size:
         raise NonFiniteError(f"point {int(bad[0])} is not finite: {p[bad[0]]}")
     x, cells = np.asarray(mesh.points), np.asarray(mesh.cells)
-    k = int(min(max(neighbours, 1), x.shape[0]))
+    k = min(k, x.shape[0])
     _, near = cKDTree(x).query(p, k=k)
     near = near.reshape(len(p), k)
     cand = _node_cells(cells, x.shape[0])[near].reshape(len(p), -1)     # (p, C)
@@ -107,8 +107,23 @@ def locate(mesh: QuadMesh, points, *, neighbours: int = 8) -> Location:
                     out[r, best])
 
 
+def _check_quads(mesh, who):
+    if not isinstance(mesh, QuadMesh):
+        raise ShapeError(f"{who} needs a QuadMesh, got {type(mesh).__name__}")
+
+
+def _where(mesh, points, where):
+    """A :class:`Location`: ``where`` if given (checked), else ``locate(points)``."""
+    if where is None:
+        return locate(mesh, points)
+    if not isinstance(where, Location):
+        raise ShapeError(f"where must be a Location from gridjax.fem.locate, got "
+                         f"{type(where).__name__}")
+    return where
+
+
 def _nodal(mesh, values):
-    v = np.asarray(values, dtype=np.float64)
+    v = real_array("values", values)
     if v.shape[:1] != (mesh.n_nodes,):
         raise ShapeError(f"values must have one row per node ({mesh.n_nodes}), "
                          f"got shape {v.shape}")
@@ -118,8 +133,9 @@ def _nodal(mesh, values):
 def evaluate(mesh: QuadMesh, values, points=None, *, where: Location | None = None):
     """The bilinear interpolant of nodal ``values`` (n, ...) at ``points`` (or at a
     :class:`Location` from :func:`locate`)."""
+    _check_quads(mesh, "evaluate")
     v = _nodal(mesh, values)
-    loc = where if where is not None else locate(mesh, points)
+    loc = _where(mesh, points, where)
     N, _, _ = _shape(loc.xi, loc.eta)                                  # (p, 4)
     V = v[np.asarray(mesh.cells)[loc.cell]]                            # (p, 4, ...)
     return np.einsum("pa,pa...->p...", N, V)
@@ -129,10 +145,11 @@ def gradient_at(mesh: QuadMesh, values, points=None, *, where: Location | None =
     """(p, 2) physical gradient (u_x, u_y) of the bilinear interpolant of nodal
     ``values`` (n,) at ``points`` (or a :class:`Location`), by the formulas of 11.1:
     u_x = (u_xi y_eta - u_eta y_xi) / J, u_y = (-u_xi x_eta + u_eta x_xi) / J."""
+    _check_quads(mesh, "gradient_at")
     v = _nodal(mesh, values)
     if v.ndim != 1:
         raise ShapeError(f"gradient_at takes one value per node, got shape {v.shape}")
-    loc = where if where is not None else locate(mesh, points)
+    loc = _where(mesh, points, where)
     _, Nx, Ne = _shape(loc.xi, loc.eta)
     c = np.asarray(mesh.cells)[loc.cell]
     X, Y, U = mesh.points[c, 0], mesh.points[c, 1], v[c]

@@ -25,6 +25,36 @@ def _host_lu_solve(n, trans, rows, cols, vals, rhs):
     return np.asarray(lu.solve(np.asarray(rhs, np.float64), trans=trans), np.float64)
 
 
+def _check_coo(rows, cols, vals, rhs):
+    """The COO arrays as JAX arrays, checked where concrete: integer indices in
+    0 .. n-1 (an index out of range was a JAX runtime error from the host
+    callback), one value per index pair, real values (complex ones were cut to
+    their real part), a 1-D rhs."""
+    from ..errors import ShapeError, real_array
+    from ..mesh import is_traced
+    if not is_traced(rhs):
+        r = real_array("rhs", rhs)
+        if r.ndim != 1 or r.size == 0:
+            raise ShapeError(f"rhs must be a non-empty 1-D array, got shape {r.shape}")
+    if not is_traced(vals):
+        real_array("vals", vals)
+    n = int(np.shape(rhs)[0]) if np.ndim(rhs) == 1 else 0
+    if not is_traced(rows, cols):
+        for name, a in (("rows", rows), ("cols", cols)):
+            a = np.asarray(a)
+            if a.ndim != 1 or a.dtype.kind not in "iu":
+                raise ShapeError(f"{name} must be a 1-D integer array, got {a.dtype} "
+                                 f"shape {a.shape}")
+            if a.size and (a.min() < 0 or a.max() >= n):
+                raise ShapeError(f"{name} has index {int(a.max() if a.max() >= n else a.min())}"
+                                 f", outside 0 .. {n - 1} (n = len(rhs))")
+        if np.shape(rows) != np.shape(cols) or np.shape(rows) != np.shape(vals):
+            raise ShapeError(f"rows, cols and vals must have one entry each per nonzero, got "
+                             f"shapes {np.shape(rows)}, {np.shape(cols)}, {np.shape(vals)}")
+    return (jnp.asarray(rows), jnp.asarray(cols), jnp.asarray(vals, jnp.float64),
+            jnp.asarray(rhs, jnp.float64))
+
+
 def sparse_solve(rows, cols, vals, rhs):
     """Solve M u = rhs, M the COO matrix (``rows``, ``cols``, ``vals``), n = len(rhs).
 
@@ -34,11 +64,8 @@ def sparse_solve(rows, cols, vals, rhs):
     :func:`jax.pure_callback` (one factorisation per solve and per transposed
     solve).  Duplicate (row, col) entries are summed.
     """
+    rows, cols, vals, rhs = _check_coo(rows, cols, vals, rhs)
     n = int(rhs.shape[0])
-    rows = jnp.asarray(rows)
-    cols = jnp.asarray(cols)
-    vals = jnp.asarray(vals, jnp.float64)
-    rhs = jnp.asarray(rhs, jnp.float64)
     out = jax.ShapeDtypeStruct((n,), jnp.float64)
 
     def matvec(u):
