@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from .cells import count_folded, folded_cells
-from .errors import ShapeError
+from .errors import ShapeError, real_array
 from .mesh import Mesh
 
 __all__ = ["plot_mesh", "compare", "plot_history", "volume_faces", "FOLDED_GID",
@@ -87,7 +87,7 @@ def _quality_values(mesh, measure):
     if isinstance(measure, str):     # 3D names (gridjax.quality3d) label themselves
         label = _QUALITY_LABELS.get(measure, measure) if mesh.dim == 2 else measure
         return quality.measures(mesh, [measure])[measure], label
-    values = np.asarray(measure, dtype=np.float64).reshape(-1)
+    values = real_array("measure", measure).reshape(-1)
     if values.shape != (mesh.n_cells,):
         raise ShapeError(f"measure values must have shape ({mesh.n_cells},), "
                          f"got {np.shape(measure)}")

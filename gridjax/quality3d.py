@@ -650,7 +650,7 @@ def metric_conformality(g, kind: int = 2) -> np.ndarray:
     invariant) = e^+ of 9.7 with the cube as target; kind 1: g^{1/3} (g^11 +
     g^22 + g^33) / 3 = e^-.  The 2D analogue (g11 + g22) / (2 sqrt g) is
     :func:`gridjax.quality.conformality`."""
-    g = np.asarray(g, dtype=np.float64)
+    g = real_array("g", g)
     det = np.linalg.det(g)
     if kind == 2:
         return np.trace(g, axis1=-2, axis2=-1) / (3.0 * np.cbrt(det))

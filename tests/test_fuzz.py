@@ -168,6 +168,11 @@ def _adapt(**kw):
     return lambda: gj.adapt(BASE, max_iter=2, **kw)
 
 
+def _apps(name):
+    import importlib
+    return importlib.import_module(f"gridjax.apps.{name}")
+
+
 def _slide(chains):
     """optimize with the bottom-side Line for every node chain given."""
     line = gj.boundary.Line((0, 0), (1, 0))
@@ -324,6 +329,18 @@ CLASS_4_AND_8 = {
         np.array([0, 5]), np.array([0, 1]), np.array([2.0, 3.0]), np.ones(2)),
         r"rows has index 5, outside 0 \.\. 1"),
     "PhysicalGroups of a string": (lambda: gj.io.PhysicalGroups("x"), "cell_tags must be"),
+    "Polyline at_arclength complex": (lambda: gj.domains.Polyline(
+        [[0, 0], [1, 0.0]]).at_arclength(np.array([0.5 + 1j])), "complex"),
+    "height_field complex heights": (lambda: gj.surfaces.height_field(
+        np.linspace(0, 1, 5), np.linspace(0, 1, 5), np.ones((5, 5)) + 1e-3j), "complex"),
+    "bathymetry resample n True": (lambda: _apps("bathymetry").resample(BASE, np.ones(16),
+                                                                       n=True), "integer"),
+    "free_surface step of a string": (lambda: _apps("free_surface").step("x", None, 0.01),
+                                      "need the .Tank, TankState."),
+    "lake kinetic_energy of a string": (lambda: _apps("lake").kinetic_energy(
+        "x", np.ones(16), lambda x, y: 1 + 0 * x), "QuadMesh"),
+    "lake boundary_flux of a string": (lambda: _apps("lake").boundary_flux("x"),
+                                       "must be a Circulation"),
     "segment out of order": (_slide([[0, 2, 1, 3]]), "nodes 0 and 2 follow each other"),
     "segment skips a node": (_slide([[0, 2, 3]]), "nodes 0 and 2 follow each other"),
     "segments overlap": (_slide([[0, 1, 2], [1, 2, 3]]), "both contain the boundary edge 1-2"),

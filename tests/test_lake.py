@@ -243,7 +243,7 @@ def test_bad_input_names_the_problem(channel_depth):
     from gridjax.apps.bathymetry import Bathymetry
     with pytest.raises(gj.GridError, match="real numbers"):
         Bathymetry(0.0, 0.0, 1.0, "deep")
-    with pytest.raises(gj.GridError, match="step must be a number"):
+    with pytest.raises(gj.GridError, match="step must be a real number"):
         Bathymetry(0.0, 0.0, "1 m", np.ones((3, 3)))
 
 

@@ -18,7 +18,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import BathymetryError, NonFiniteError, ShapeError
+from ..errors import BathymetryError, ShapeError, count_arg, real_arg, real_array
 
 __all__ = ["Raster", "Bathymetry", "BathymetryError", "resample", "synthetic_bathymetry", "shore_distance", "inside_contour"]
 
@@ -43,22 +43,12 @@ class Raster:
         return ~np.isfinite(d), "is not finite"
 
     def __post_init__(self):
-        try:
-            d = np.array(self.depth, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ShapeError(f"the raster values must be real numbers, got "
-                             f"{type(self.depth).__name__}") from None
+        d = real_array("the raster values", self.depth).copy()
         if d.ndim != 2 or min(d.shape) < 2:
             raise ShapeError(f"depth must be a 2D raster of at least 2 x 2 values, "
                              f"got shape {d.shape}")
         for name in ("x0", "y0", "step"):
-            try:
-                v = float(getattr(self, name))
-            except (TypeError, ValueError):
-                raise ShapeError(f"bathymetry {name} must be a number, got "
-                                 f"{getattr(self, name)!r}") from None
-            if not np.isfinite(v):
-                raise NonFiniteError(f"bathymetry {name} is not finite: {v}")
+            real_arg(f"bathymetry {name}", getattr(self, name), error=ShapeError)
         if not float(self.step) > 0:
             raise BathymetryError(f"the raster step must be > 0, got {self.step}")
         invalid, why = self._invalid(d)
@@ -74,8 +64,8 @@ class Raster:
     def from_grid(cls, x, y, depth):
         """From raster coordinates ``x`` (nx,), ``y`` (ny,) (equal steps, the same in
         x and y: a square grid) and ``depth`` (ny, nx)."""
-        x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
-        d = np.asarray(depth, np.float64)
+        x, y = real_array("x", x), real_array("y", y)
+        d = real_array("depth", depth)
         if x.ndim != 1 or y.ndim != 1 or d.shape != (y.size, x.size):
             raise ShapeError(f"depth must be (len(y), len(x)) = ({y.size}, {x.size}), "
                              f"got {d.shape}")
@@ -141,7 +131,11 @@ def resample(mesh, values, *, n: int = 129) -> Raster:
     outside the mesh take the value of the nearest cell edge): a field computed
     on one grid as a JAX callable on any other, e.g. a control function."""
     from ..fem.pointwise import evaluate
+    from ..mesh import QuadMesh
 
+    if not isinstance(mesh, QuadMesh):
+        raise ShapeError(f"resample needs a gridjax QuadMesh, got {type(mesh).__name__}")
+    n = count_arg("n (raster nodes)", n, least=2, error=ShapeError, most=10 ** 5)
     p = np.asarray(mesh.points, np.float64)
     lo, hi = p.min(0), p.max(0)
     step, x, y = _square_raster(lo, hi, n, margin=0)
@@ -151,7 +145,7 @@ def resample(mesh, values, *, n: int = 129) -> Raster:
 
 
 def _segments(contour):
-    c = np.asarray(contour, np.float64)
+    c = real_array("contour", contour)
     if c.ndim != 2 or c.shape[1] != 2 or len(c) < 3:
         raise ShapeError(f"contour must be (k >= 3, 2), got shape {c.shape}")
     if not np.array_equal(c[0], c[-1]):
@@ -162,7 +156,7 @@ def _segments(contour):
 def inside_contour(contour, points) -> np.ndarray:
     """Even-odd (crossing-number) test of ``points`` (p, 2) against a closed contour."""
     a, b = _segments(contour)
-    p = np.asarray(points, np.float64)
+    p = real_array("points", points)
     out = np.zeros(len(p), bool)
     for lo in range(0, len(p), 4096):          # chunks: (4096, segments) at a time
         q = p[lo:lo + 4096, None, :]
@@ -177,7 +171,7 @@ def inside_contour(contour, points) -> np.ndarray:
 def shore_distance(contour, points) -> np.ndarray:
     """Euclidean distance of ``points`` (p, 2) to the contour polyline."""
     a, b = _segments(contour)
-    p = np.asarray(points, np.float64)
+    p = real_array("points", points)
     ab = b - a
     L2 = np.where((ab ** 2).sum(1) == 0, 1.0, (ab ** 2).sum(1))
     out = np.empty(len(p))

@@ -206,9 +206,16 @@ def _grad_psi_integrals(mesh):
     return 0.5 * (nds + np.roll(nds, 1, axis=1))
 
 
+def _check_tank(tank, state):
+    if not isinstance(tank, Tank) or not isinstance(state, TankState):
+        raise GridError(f"need the (Tank, TankState) of sloshing_tank(), got "
+                        f"({type(tank).__name__}, {type(state).__name__})")
+
+
 def step(tank: Tank, state: TankState, tau: float, **grid_options) -> TankState:
     """One time step (module docstring); returns the new state."""
     from ..moving import move_boundary
+    _check_tank(tank, state)
     real_arg("the time step tau", tau, positive=True, error=GridError)
     surface = _new_surface(tank, state, tau)
     target = _boundary(tank, state.mesh, surface)
@@ -234,6 +241,7 @@ def step(tank: Tank, state: TankState, tau: float, **grid_options) -> TankState:
 def run(tank: Tank, state: TankState, tau: float, steps: int, *, probe=0):
     """``steps`` steps; returns (final state, times, surface elevation at the
     surface node ``probe`` (0: on the left wall), seconds)."""
+    _check_tank(tank, state)
     real_arg("the time step tau", tau, positive=True, error=GridError)
     count_arg("steps", steps, least=0, error=GridError)
     top, _ = _top_edges(state.mesh)

@@ -231,6 +231,11 @@ def wind_load(mesh, depth, wind, C_w=C_W):
 def _centre_depth(mesh, depth):
     """The cell centres x(1/2, 1/2) (m, 2) (the vertex mean of a bilinear cell) and
     the depth there."""
+    if not isinstance(mesh, QuadMesh):
+        raise LakeError(f"needs the lake's gridjax QuadMesh, got {type(mesh).__name__}")
+    if not callable(depth):
+        raise LakeError(f"depth must be a callable depth(x, y) (e.g. a Bathymetry), got "
+                        f"{type(depth).__name__}")
     _, X, Y = _cells_xy(mesh)
     xc = np.stack([X.mean(1), Y.mean(1)], 1)
     return xc, np.asarray(depth(xc[:, 0], xc[:, 1]))
@@ -339,12 +344,19 @@ def circulation(mesh: QuadMesh, depth, *, wind=(10.0, 0.0), latitude: float = 46
                        len(change), converged, float(dt), time.perf_counter() - t0)
 
 
+def _check_result(r, name):
+    if not isinstance(r, Circulation):
+        raise LakeError(f"{name} must be a Circulation (what circulation() returns), got "
+                        f"{type(r).__name__}")
+
+
 def boundary_flux(result: Circulation):
     """(net, gross): the net outflow oint h u . n ds through the shore of the
     recovered cell-centre velocities (each boundary edge with the velocity and
     depth of its cell), and the transport scale max Psi - min Psi (m^3/s).
     Exact mass conservation is net = 0; the recovered velocities meet it to
     discretisation error."""
+    _check_result(result, "result")
     mesh = result.mesh
     cells = np.asarray(mesh.cells)
     edges, left, right = edge_cells(mesh)
@@ -366,6 +378,8 @@ def compare(result: Circulation, reference: Circulation, depth):
     centres; the reference is evaluated by point location on its grid."""
     from ..fem.pointwise import evaluate
 
+    _check_result(result, "result")
+    _check_result(reference, "reference")
     ref_mesh = reference.mesh
     x = result.mesh.points
     ref_psi = evaluate(ref_mesh, reference.psi, x)

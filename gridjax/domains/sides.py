@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import BoundaryError, NonFiniteError, ShapeError, count_arg
+from ..errors import BoundaryError, NonFiniteError, ShapeError, count_arg, real_array
 
 __all__ = ["SIDES", "Polyline", "Curve"]
 
@@ -85,7 +85,7 @@ class Polyline:
         return float(np.hypot(*np.diff(self.points, axis=0).T).sum())
 
     def __call__(self, t) -> np.ndarray:
-        t = np.asarray(t, dtype=np.float64)
+        t = real_array("t", t)
         return np.stack([np.interp(t, self.knots, self.points[:, 0]),
                          np.interp(t, self.knots, self.points[:, 1])], axis=-1)
 
@@ -94,7 +94,7 @@ class Polyline:
     def native(self, u) -> np.ndarray:
         """The side at vertex-index parameter u: vertex k at u = k / (k* - 1)."""
         k = len(self.points) - 1
-        q = np.clip(np.asarray(u, dtype=np.float64), 0.0, 1.0) * k
+        q = np.clip(real_array("u", u), 0.0, 1.0) * k
         r = np.rint(q)
         q = np.where(np.abs(q - r) < 1e-9, r, q)      # vertices exactly
         j = np.minimum(np.floor(q).astype(np.int64), k - 1)
@@ -153,13 +153,13 @@ class Curve:
         return self._length
 
     def __call__(self, t) -> np.ndarray:
-        t = np.asarray(t, dtype=np.float64)
+        t = real_array("t", t)
         return np.asarray(self.func(t), dtype=np.float64)
 
     native = __call__
 
     def at_arclength(self, s) -> np.ndarray:
-        s = np.asarray(s, dtype=np.float64)
+        s = real_array("s", s)
         return self(np.interp(s, self._s, self._t))
 
     def vertices(self, n: int = 101) -> np.ndarray:

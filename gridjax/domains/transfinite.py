@@ -30,7 +30,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import BoundaryError, GridError, NonFiniteError, ShapeError, choice_arg, count_arg
+from ..errors import BoundaryError, GridError, NonFiniteError, ShapeError, choice_arg, count_arg, real_array
 from ..mesh import QuadMesh, _check_shape
 from .sides import SIDES, Polyline, _as_side
 
@@ -180,7 +180,7 @@ def coons(bottom, right, top, left, u=None, v=None) -> np.ndarray:
 
 
 def _check_spacing_array(s, n, which):
-    s = np.asarray(s, dtype=np.float64)
+    s = real_array("s", s)
     if s.shape != (n,):
         raise ShapeError(f"spacing along {which} must have shape ({n},), got {s.shape}")
     if not np.isfinite(s).all():
@@ -292,7 +292,7 @@ def mapped(domain_or_name, shape=(41, 41)) -> QuadMesh:
 def corner_jacobians_grid(grid) -> np.ndarray:
     """(i*-1, j*-1, 4) doubled corner-triangle areas J_k of a structured grid
     (numpy; the same numbers as :func:`gridjax.cells.corner_jacobians`)."""
-    g = np.asarray(grid, dtype=np.float64)
+    g = real_array("grid", grid)
     p = np.stack([g[:-1, :-1], g[1:, :-1], g[1:, 1:], g[:-1, 1:]], axis=2)  # ccw
     e_next = np.roll(p, -1, axis=2) - p
     e_prev = np.roll(p, 1, axis=2) - p

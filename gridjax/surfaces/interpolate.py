@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import NonFiniteError, ShapeError, choice_arg
+from ..errors import NonFiniteError, ShapeError, choice_arg, real_array
 from .surface import Surface
 
 #: the end conditions of :func:`bicubic_spline`
@@ -150,6 +150,8 @@ def _is_traced(a):
 
 def _check_axis(a, name, end):
     """A concrete, finite, strictly increasing axis with enough knots: (n,) float64."""
+    if np.iscomplexobj(a):
+        raise ShapeError(f"axis {name} must be real, got complex values")
     try:
         a = np.asarray(a, dtype=np.float64)
     except jax.errors.TracerArrayConversionError:
@@ -175,7 +177,7 @@ def _check_axis(a, name, end):
 def _check_values(values, n, name):
     """Values (nx, ny) or (nx, ny, q); finite when concrete."""
     if not _is_traced(values):
-        values = np.asarray(values, dtype=np.float64)
+        values = real_array("values", values)
     if values.ndim not in (2, 3) or tuple(values.shape[:2]) != n or (
             values.ndim == 3 and values.shape[2] == 0):
         raise ShapeError(f"{name} must have shape ({n[0]}, {n[1]}) or ({n[0]}, {n[1]}, q) "
@@ -243,7 +245,7 @@ def height_field(x, y, z, *, end="not-a-knot", name="height field") -> Surface:
     that spline (a pytree) and its ``uv`` the table's rectangle.
     """
     if not _is_traced(z):
-        z = np.asarray(z, dtype=np.float64)
+        z = real_array("z", z)
     if z.ndim != 2:
         raise ShapeError(f"heights z must have shape (nx, ny), got {tuple(z.shape)}")
     spline = _fit(x, y, z, end, ("x", "y", "z"))
@@ -261,7 +263,7 @@ def tabulated(points, *, u=None, v=None, end="not-a-knot",
     rectangle.
     """
     if not _is_traced(points):
-        points = np.asarray(points, dtype=np.float64)
+        points = real_array("points", points)
     if points.ndim != 3 or points.shape[2] < 3:
         raise ShapeError(f"points must have shape (ni, nj, k) with k >= 3, "
                          f"got {tuple(points.shape)}")

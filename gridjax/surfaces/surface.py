@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import NonFiniteError, OptionError, ShapeError, real_arg
+from ..errors import NonFiniteError, OptionError, ShapeError, real_arg, real_array
 from ..mesh import is_traced
 
 #: how the metric of r enters the functional (see :class:`Surface`)
@@ -175,7 +175,7 @@ def _check_uv(uv, d):
     """ShapeError unless ``uv`` is d finite intervals (lo, hi) with lo < hi."""
     form = "((t0, t1),)" if d == 1 else "((u0, u1), (v0, v1))"
     try:
-        a = np.asarray(uv, dtype=np.float64)
+        a = real_array("uv", uv)
     except (TypeError, ValueError):
         a = None
     if a is None or a.shape != (d, 2):
