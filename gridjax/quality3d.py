@@ -128,7 +128,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ShapeError, real_array
+from .errors import ShapeError, count_arg, flag_arg, real_array
 
 from . import hexahedra as _hexahedra
 
@@ -481,7 +481,7 @@ HEX_EDGES = np.array([[0, 1], [1, 2], [2, 3], [3, 0], [4, 5], [5, 6], [6, 7], [7
 
 def _uvw(uvw):
     p = real_array("(u, v, w) points", uvw)
-    if p.shape[-1] != 3:
+    if p.ndim == 0 or p.shape[-1] != 3:
         raise ShapeError(f"(u, v, w) points need a last axis of 3, got {p.shape}")
     return p
 
@@ -553,6 +553,7 @@ def hex_sufficient_condition(V, return_products: bool = False):
     and the products (m, 2, 2, 2, 2, 2, 2) indexed [i, j, k, l, m, n] with
     ``return_products``.  Sufficient, not necessary: the 8 corner Jacobians
     are 8 of the 64."""
+    flag_arg("return_products", return_products)
     g = _g_mn(_as_cells(V, 8))
     g1, g2, g3 = g[:, 0], g[:, 1], g[:, 2]
     cr = np.cross(g2[:, :, :, None, None, :], g3[:, None, None, :, :, :])  # (m,k,l,m,n,3)
@@ -601,6 +602,7 @@ def metric_aspect_ratio(g, normalized: bool = True) -> np.ndarray:
     """Aspect ratio of 8.4.1: Q = g11/g22 + g22/g11 + g11/g33 + g33/g11 + g22/g33
     + g33/g22 (ideal 6); ``normalized`` (default) the book's ~Q = 6 / Q in (0, 1],
     ideal 1 (all three coordinate lines equally long)."""
+    flag_arg("normalized", normalized)
     a, b, c = _diag(_as_metric(g))
     q = a / b + b / a + a / c + c / a + b / c + c / b
     return 6.0 / q if normalized else q
@@ -612,6 +614,7 @@ def metric_skewness(g, kind: int = 1) -> np.ndarray:
     1: sum g_ij^2 / (g_ii g_jj) (in [0, 3]; the book's ~Q_sk,1 = 1 - Q/3);
     2: sum g_ij^2 / (g_ii g_jj - g_ij^2) (~Q = 1 / (Q + 1));
     3, 4: the same with the contravariant g^{ij}."""
+    kind = count_arg("skewness kind", kind, least=1, most=4, error=ShapeError)
     g = _as_metric(g)
     if kind in (3, 4):
         g = contravariant_metric(g)
@@ -631,6 +634,7 @@ def metric_orthogonality(g, kind: int = 1) -> np.ndarray:
     2: Q_o,2 = g^11 g^22 g^33 g (>= 1, ideal 1);
     3: Q_o,3 = g12^2 + g13^2 + g23^2 (ideal 0, not scale invariant);
     4: Q_o,4 = (g^12)^2 + (g^13)^2 + (g^23)^2 (ideal 0)."""
+    kind = count_arg("orthogonality kind", kind, least=1, most=4, error=ShapeError)
     g = _as_metric(g)
     det = np.linalg.det(g)
     if kind == 1:
@@ -650,6 +654,7 @@ def metric_conformality(g, kind: int = 2) -> np.ndarray:
     invariant) = e^+ of 9.7 with the cube as target; kind 1: g^{1/3} (g^11 +
     g^22 + g^33) / 3 = e^-.  The 2D analogue (g11 + g22) / (2 sqrt g) is
     :func:`gridjax.quality.conformality`."""
+    kind = count_arg("conformality kind", kind, least=1, most=2, error=ShapeError)
     g = real_array("g", g)
     det = np.linalg.det(g)
     if kind == 2:
@@ -687,8 +692,7 @@ def hex_curvature_warping(V, uvw, kind: int = 1) -> np.ndarray:
     2: sum of the squared Gaussian curvature ((b11 b22 - b12^2) / g)^2 = b12^4 / g^2
     (b11 = b22 = 0 for (8.1)).  Q_w,3 and Q_w,4 (torsion, eccentricity) are
     0 identically.  Lengths^-2 and ^-4: not scale invariant."""
-    if kind not in (1, 2):
-        raise ShapeError(f"curvature warping kind must be 1 or 2, got {kind}")
+    count_arg("curvature warping kind", kind, least=1, most=2, error=ShapeError)
     g = trilinear_jacobian(V, uvw)
     d2 = hex_second_derivatives(V, uvw)
     q = 0.0

@@ -80,7 +80,12 @@ class Surface:
     # -- evaluation --------------------------------------------------------
     def __call__(self, uv):
         """Points r(uv): (..., d) -> (..., k)."""
+        if not is_traced(uv):
+            real_array("parameters", uv)            # strings, complex: refused
         uv = jnp.asarray(uv, jnp.float64)
+        if uv.shape[-1:] != (self.param_dim,):
+            raise ShapeError(f"parameters must have shape (..., {self.param_dim}), got "
+                             f"{uv.shape}")
         out = self.r(uv) if self.params is None else self.r(uv, self.params)
         return jnp.asarray(out, jnp.float64)
 
