@@ -358,7 +358,7 @@ def _target_map(V, target):
     (edge matrix C) onto the cell (edge matrix A); target None = regular."""
     V = _as_cells(V, 4)
     A = _edge_matrix(V)
-    T = REGULAR if target is None else np.asarray(target, dtype=np.float64)
+    T = REGULAR if target is None else real_array("target", target)
     if T.shape not in ((4, 3), (V.shape[0], 4, 3)):
         raise ShapeError(f"target must have shape (4, 3) or ({V.shape[0]}, 4, 3), "
                          f"got {T.shape}")

@@ -341,6 +341,18 @@ CLASS_4_AND_8 = {
         "x", np.ones(16), lambda x, y: 1 + 0 * x), "QuadMesh"),
     "lake boundary_flux of a string": (lambda: _apps("lake").boundary_flux("x"),
                                        "must be a Circulation"),
+    "coons of strings": (lambda: gj.domains.coons(*[np.array([["a", "b"]] * 3)] * 4),
+                         "coons bottom must be real numbers"),
+    "coons u of the wrong length": (lambda: gj.domains.coons(
+        *[np.zeros((3, 2)) + np.arange(3)[:, None]] * 4, u=[0.0, 1.0]), "one value per node"),
+    "Spline points a string": (lambda: gj.boundary.Spline("x"), "Spline points must be real"),
+    "Spline bc an array": (lambda: gj.boundary.Spline([[0, 0], [1, 0], [1, 1.0]],
+                                                      bc=np.ones(2)), "bc must be one of"),
+    "Plane normal a string": (lambda: gj.boundary.Plane((0, 0, 0), "x"), "normal must be real"),
+    "Segment closed an array": (lambda: gj.boundary.Segment([0, 1, 2], gj.boundary.Line(
+        (0, 0), (1, 0)), closed=np.ones(2)), "closed must be True or False"),
+    "SurfaceMesh cells 2.5": (lambda: gj.SurfaceMesh(gj.surfaces.bump(), np.zeros((4, 2)), 2.5),
+                              r"\(m, k\) integer array"),
     "segment out of order": (_slide([[0, 2, 1, 3]]), "nodes 0 and 2 follow each other"),
     "segment skips a node": (_slide([[0, 2, 3]]), "nodes 0 and 2 follow each other"),
     "segments overlap": (_slide([[0, 1, 2], [1, 2, 3]]), "both contain the boundary edge 1-2"),

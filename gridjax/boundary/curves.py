@@ -20,7 +20,8 @@ from typing import Any, Callable
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import BoundaryError, GridError, NonFiniteError, ShapeError, flag_arg, real_arg
+from ..errors import (BoundaryError, GridError, NonFiniteError, ShapeError, choice_arg, flag_arg,
+                      real_arg, real_array)
 
 __all__ = ["Curve", "Line", "Circle", "Implicit", "Explicit", "Parametric", "Spline"]
 
@@ -253,15 +254,13 @@ class Spline(Curve):
     _arr: dict = field(init=False, repr=False, default=None)
 
     def __post_init__(self):
-        p = np.asarray(self.points, dtype=np.float64)
+        p = real_array("Spline points", self.points)
         if p.ndim != 2 or p.shape[1] != 2:
             raise ShapeError(f"Spline points must have shape (k, 2), got {p.shape}")
         if not np.isfinite(p).all():
             raise BoundaryError(f"Spline point {int(np.flatnonzero(~np.isfinite(p).all(1))[0])}"
                                 " is not finite")
-        if self.bc not in ("clamped", "natural", "periodic"):
-            raise GridError(f"Spline bc must be 'clamped', 'natural' or 'periodic', "
-                            f"got {self.bc!r}")
+        choice_arg("Spline bc", self.bc, ("clamped", "natural", "periodic"), error=GridError)
         per = self.bc == "periodic"
         if per and np.hypot(*(p[0] - p[-1])) <= 1e-14 * np.ptp(p):
             p = p[:-1]
@@ -273,8 +272,8 @@ class Spline(Curve):
                                 f"{int(np.flatnonzero(seg <= 0)[0]) + 1} coincide")
         if len(p) < 3:
             raise BoundaryError("a Spline needs at least 3 points (use Line for 2)")
-        d0 = None if self.d0 is None else np.asarray(self.d0, float)
-        d1 = None if self.d1 is None else np.asarray(self.d1, float)
+        d0, d1 = (None if d is None else _point(d, f"Spline end derivative {k}")
+                  for k, d in (("d0", self.d0), ("d1", self.d1)))
         object.__setattr__(self, "_arr", spline_arrays(jnp.asarray(p), self.bc, d0, d1))
 
     def kernel(self):

@@ -47,6 +47,7 @@ class Segment:
     curve_nodes: Any = None
 
     def __post_init__(self):
+        flag_arg("Segment closed", self.closed)
         n = np.asarray(self.nodes)
         if n.ndim != 1 or not np.issubdtype(n.dtype, np.integer):
             raise ShapeError(f"Segment nodes must be a 1-D integer array, got {n.shape} "
@@ -59,14 +60,16 @@ class Segment:
         if (cnt > 1).any():
             raise BoundaryError(f"Segment lists node {int(u[cnt > 1][0])} twice: a segment "
                                 "is a chain of distinct boundary nodes in order")
-        flag_arg("Segment closed", self.closed)
         if not isinstance(self.curve, Curve):
             raise GridError(f"Segment curve must be a gridjax.boundary curve, got "
                             f"{type(self.curve).__name__}")
         object.__setattr__(self, "nodes", n.astype(np.int64).copy())
         if self.curve_nodes is not None:
-            object.__setattr__(self, "curve_nodes",
-                               np.asarray(self.curve_nodes).astype(np.int64).copy())
+            c = np.asarray(self.curve_nodes)
+            if c.ndim != 1 or c.dtype.kind not in "iu" or (c < 0).any():
+                raise ShapeError(f"Segment curve_nodes must be 1-D node ids >= 0, got "
+                                 f"{self.curve_nodes!r:.60}")
+            object.__setattr__(self, "curve_nodes", c.astype(np.int64).copy())
 
     @property
     def sliding(self) -> np.ndarray:

@@ -39,7 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import BoundaryError, GridError, ShapeError, UnknownMethodError, \
-    UnsupportedBoundaryError, flag_arg
+    UnsupportedBoundaryError, flag_arg, real_array
 from .projection import _NEWTON
 from .segments import METHODS
 
@@ -100,8 +100,8 @@ class Plane(Surface):
     normal: Any
 
     def __post_init__(self):
-        p = np.asarray(self.point, np.float64).reshape(-1)
-        n = np.asarray(self.normal, np.float64).reshape(-1)
+        p = real_array("Plane point", self.point).reshape(-1)
+        n = real_array("Plane normal", self.normal).reshape(-1)
         if p.shape != (3,) or n.shape != (3,):
             raise ShapeError(f"Plane point and normal must have 3 entries, got {p.shape}, "
                              f"{n.shape}")

@@ -156,19 +156,25 @@ def coons(bottom, right, top, left, u=None, v=None) -> np.ndarray:
     bottom[0], bottom[-1], top[0], top[-1].  (Transfinite interpolation is not in
     the book; see the module docstring.)
     """
-    B, T = np.asarray(bottom, float), np.asarray(top, float)
-    L, R = np.asarray(left, float), np.asarray(right, float)
+    B, T = real_array("coons bottom", bottom), real_array("coons top", top)
+    L, R = real_array("coons left", left), real_array("coons right", right)
     for name, a in (("bottom", B), ("right", R), ("top", T), ("left", L)):
         bad = np.flatnonzero(~np.isfinite(a).all(axis=-1)) if a.ndim == 2 else []
         if len(bad):
             raise NonFiniteError(f"coons: {name} node {int(bad[0])} is not finite "
                                  f"({a[bad[0]].tolist()})")
+    if B.ndim != 2 or L.ndim != 2:
+        raise ShapeError(f"coons sides must be (k, 2) node arrays, got bottom {B.shape}, "
+                         f"left {L.shape}")
     istar, jstar = B.shape[0], L.shape[0]
     if T.shape != B.shape or R.shape != L.shape or B.shape[1:] != (2,) or L.shape[1:] != (2,):
         raise ShapeError(f"opposite sides need the same number of nodes: bottom {B.shape}, "
                          f"top {T.shape}, left {L.shape}, right {R.shape}")
-    u = np.linspace(0.0, 1.0, istar) if u is None else np.asarray(u, float)
-    v = np.linspace(0.0, 1.0, jstar) if v is None else np.asarray(v, float)
+    u = np.linspace(0.0, 1.0, istar) if u is None else real_array("coons u", u)
+    v = np.linspace(0.0, 1.0, jstar) if v is None else real_array("coons v", v)
+    if u.shape != (istar,) or v.shape != (jstar,):
+        raise ShapeError(f"coons u, v must have one value per node of the sides: ({istar},) "
+                         f"and ({jstar},), got {u.shape} and {v.shape}")
     U, V = u[:, None, None], v[None, :, None]
     x00, x10, x01, x11 = B[0], B[-1], T[0], T[-1]
     grid = ((1 - V) * B[:, None] + V * T[:, None] + (1 - U) * L[None] + U * R[None]

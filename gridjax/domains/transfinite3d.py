@@ -37,7 +37,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import BoundaryError, GridError, NonFiniteError, ShapeError
+from ..errors import BoundaryError, GridError, NonFiniteError, ShapeError, real_array
 from ..mesh import HexMesh, _check_shape
 from .transfinite import _check_spacing_array
 
@@ -85,7 +85,7 @@ def transfinite3(grid, u=None, v=None, w=None):
     in, NumPy out; a JAX array in, a JAX array out (differentiable).
     """
     xp = _xp(grid)
-    x = xp.asarray(grid, dtype=xp.float64)
+    x = real_array("transfinite3 grid", grid) if xp is np else xp.asarray(grid, xp.float64)
     if x.ndim != 4 or min(x.shape[:3]) < 2:
         raise ShapeError(f"transfinite3 needs an (i*, j*, k*, d) array with i*, j*, k* "
                          f">= 2, got shape {x.shape}")

@@ -306,7 +306,7 @@ def shape_size(control, volume, *, w: float = 10.0, c_a: float = 1.0, scale: boo
         raise ShapeError("shape_size() needs a control function or nodal values")
     for name, v in (("volume", volume), ("w", w)):
         a = np.asarray(v)
-        if a.shape != () or not np.issubdtype(a.dtype, np.number) or not np.isfinite(a) \
+        if a.shape != () or a.dtype.kind not in "iuf" or not np.isfinite(a) \
                 or (name == "volume" and not a > 0) or (name == "w" and a < 0):
             raise ShapeError(f"shape_size(): {name} must be a finite "
                              f"{'positive' if name == 'volume' else 'non-negative'} number, "

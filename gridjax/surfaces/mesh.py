@@ -37,7 +37,11 @@ class SurfaceMesh:
 
     def __new__(cls, surface=None, points=None, cells=None, *args, **kw):
         if cls is SurfaceMesh:
-            k = _cell_array(cells).shape[-1] if cells is not None else 4
+            c = _cell_array(cells) if cells is not None else np.zeros((0, 4), int)
+            k = c.shape[-1] if c.ndim == 2 else -1         # not (m, k): the checks name it
+            if k == -1:
+                raise ShapeError(f"SurfaceMesh cells must be an (m, k) integer array, got "
+                                 f"shape {c.shape}")
             cls = {4: SurfaceQuadMesh, 3: SurfaceTriMesh, 2: CurveMesh}.get(k)
             if cls is None:
                 raise ShapeError(f"a SurfaceMesh has quads (m, 4), triangles (m, 3) or, on "
