@@ -75,10 +75,12 @@ def _check_interval(a, b):
     return a, b
 
 
-def _check_scalar(name, v, *, positive=False, nonneg=False):
+def _check_scalar(name, v, *, positive=False, nonneg=False, scalar=False):
     if isinstance(v, (bool, np.bool_, str, bytes)) or np.asarray(v).dtype == np.bool_:
         raise ParameterError(f"parameter {name} must be a number, got {v!r}")
     arr = real_array(f"parameter {name}", v)
+    if scalar and arr.ndim:
+        raise ParameterError(f"parameter {name} must be one number, got shape {arr.shape}")
     if not np.isfinite(arr).all():
         raise NonFiniteError(f"parameter {name} = {v!r} is not finite")
     if nonneg and (arr < 0).any():
@@ -477,13 +479,13 @@ def de_boor(u, n: int, a: float = 0.0, b: float = 1.0, *, eps: float = 1e-3,
     """
     n = _check_n(n, 3)
     a, b = _check_interval(a, b)
-    eps = float(_check_scalar("eps", eps, positive=True))
-    exponent = float(_check_scalar("exponent", exponent, positive=True))
-    relax = float(_check_scalar("relax", relax, positive=True))
+    eps = float(_check_scalar("eps", eps, positive=True, scalar=True))
+    exponent = float(_check_scalar("exponent", exponent, positive=True, scalar=True))
+    relax = float(_check_scalar("relax", relax, positive=True, scalar=True))
     if relax > 1:
         raise ParameterError(f"parameter relax must be in (0, 1], got {relax}")
     max_iter = count_arg("max_iter", max_iter, 1, most=2 ** 31 - 1)   # an int32 loop count
-    tol = float(_check_scalar("tol", tol, positive=True))
+    tol = float(_check_scalar("tol", tol, positive=True, scalar=True))
     fn, params = _as_function(u, n, a, b, name="u", params=params)
     x0 = np.linspace(a, b, n) if start is None else _check_start(start, n, a, b)
     _check_values("u", np.asarray(_evaluate(fn, params, jnp.asarray(x0))), x0)

@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from .cells import count_folded, folded_cells
-from .errors import ShapeError, real_array
+from .errors import ShapeError, flag_arg, real_arg, real_array
 from .mesh import Mesh
 
 __all__ = ["plot_mesh", "compare", "plot_history", "volume_faces", "FOLDED_GID",
@@ -45,6 +45,25 @@ CELLS_GID = "gridjax-cells"
 #: polygon per boundary face of the cells shown)
 FACES_GID = "gridjax-faces"
 
+
+
+def _save(fig, path, dpi):
+    """``fig.savefig(path, dpi=dpi)`` with the arguments checked first: a file
+    path (str or os.PathLike) whose extension matplotlib writes, or an open
+    binary file; dpi a number > 0 (matplotlib's own errors for these were a
+    FreeType RuntimeError or an AttributeError)."""
+    import os
+    real_arg("dpi", dpi, positive=True, error=ShapeError)
+    if isinstance(path, (str, os.PathLike)):
+        ext = os.path.splitext(os.fspath(path))[1].lower().lstrip(".")
+        supported = fig.canvas.get_supported_filetypes()
+        if ext and ext not in supported:
+            raise ShapeError(f"cannot write a picture as .{ext}; matplotlib writes "
+                             f"{', '.join('.' + e for e in sorted(supported))}")
+    elif not hasattr(path, "write"):
+        raise ShapeError(f"path must be a file path or an open binary file, got "
+                         f"{type(path).__name__}")
+    fig.savefig(path, dpi=dpi)
 
 def _new_figure(figsize):
     try:
@@ -342,6 +361,13 @@ def plot_mesh(mesh: Mesh, ax=None, *, folded: bool = True, color="k", linewidth=
     """
     if not isinstance(mesh, Mesh):
         raise ShapeError(f"plot_mesh expects a gridjax Mesh, got {type(mesh).__name__}")
+    if mesh.dim == 1 and not _is_surface(mesh):
+        raise ShapeError("plot_mesh draws 2D and 3D meshes and grids on surfaces; a "
+                         "LineMesh's nodes are gridjax.oned.points(mesh)")
+    if ax is not None and not hasattr(ax, "add_collection"):
+        raise ShapeError(f"ax must be matplotlib axes, got {type(ax).__name__}")
+    for k, v in (("folded", folded), ("colorbar", colorbar)):
+        flag_arg(k, v)
     style = dict(folded=folded, color=color, linewidth=linewidth, folded_color=folded_color,
                  title=title, measure=measure, cmap=cmap, colorbar=colorbar,
                  facecolor=facecolor)
@@ -417,7 +443,7 @@ def compare(before: Mesh, after: Mesh, path, titles=("before", "after"), suptitl
             a.set_ylim(yl)
     if suptitle is not None:
         fig.suptitle(suptitle)
-    fig.savefig(path, dpi=dpi)
+    _save(fig, path, dpi)
     return path
 
 
@@ -494,7 +520,7 @@ def plot_history(history: dict, path, *, title=None, dpi=120):
     axes[-1].set_xlabel("iteration")
     if title is not None:
         fig.suptitle(title)
-    fig.savefig(path, dpi=dpi)
+    _save(fig, path, dpi)
     return path
 
 
@@ -617,7 +643,7 @@ def plot_quality_histogram(mesh: Mesh, measures=None, path=None, *, bins=40, dpi
     fig.suptitle(f"{mesh.n_cells} {mesh.cell_type} cells, "
                  f"{folded_cells(mesh).size} folded")
     if path is not None:
-        fig.savefig(path, dpi=dpi)
+        _save(fig, path, dpi)
     return fig
 
 
@@ -750,7 +776,7 @@ def barrier_surface(mesh: Mesh | None = None, node: int | None = None, functiona
     ax3.set_ylabel("y")
     ax3.set_title("(b) I^h as a surface (cut at zmax)", fontsize=9)
     if path is not None:
-        fig.savefig(path, dpi=dpi)
+        _save(fig, path, dpi)
     return fig, (ax, ax3)
 
 
