@@ -90,7 +90,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .cells import corner_triangles, hexahedron_tetrahedra, simplex_jacobians
-from .errors import GridError, NonFiniteError, ShapeError, count_arg, real_arg
+from .errors import GridError, NonFiniteError, ShapeError, count_arg, real_arg, real_array
 from .mesh import HexMesh, Mesh, QuadMesh, structured_cells
 
 __all__ = ["FDResult", "winslow", "laplace", "nodal_derivatives", "winslow_step"]
@@ -363,6 +363,18 @@ def winslow_step(grid, movable, *, tau=0.5, control=None, values=None, c_a=1.0):
     of (n, d) points in n(i, j[, k]) order or None; ``values`` fixed nodal f as
     an (i*, j*[, k*]) array (used when ``control`` is None).
     """
+    from .mesh import is_traced
+    if not is_traced(grid):
+        g = real_array("grid", grid)
+        if g.ndim not in (3, 4) or g.shape[-1] != g.ndim - 1 or min(g.shape[:-1]) < 3:
+            raise ShapeError(f"grid must be (i*, j*, 2) or (i*, j*, k*, 3) with every size "
+                             f">= 3, got {g.shape}")
+    if not is_traced(movable):
+        m = np.asarray(movable)
+        if m.dtype != np.bool_ or m.shape != np.shape(grid)[:-1]:
+            raise ShapeError(f"movable must be a bool mask of shape {np.shape(grid)[:-1]}, "
+                             f"got {m.dtype} {m.shape}")
+    tau, _ = check_iteration(tau, 0)
     grid = jnp.asarray(grid, dtype=jnp.float64)
     f = _nodal_f(grid, control, values, c_a)
     return grid + _update(grid, f, jnp.asarray(movable, bool), tau)

@@ -53,7 +53,7 @@ from . import assemble as asm
 from . import functionals as F
 from .functionals.metric import graph_metric
 from .errors import (GridError, NonFiniteError, ParameterError, ShapeError, WeightError,
-                     count_arg, real_arg, real_array)
+                     count_arg, flag_arg, real_arg, real_array)
 from .mesh import LineMesh
 from .solvers.result import OptimizeResult
 
@@ -61,8 +61,9 @@ from .solvers.result import OptimizeResult
 # ---------------------------------------------------------------------------
 # validation
 # ---------------------------------------------------------------------------
-def _check_n(n, least=2):
-    return count_arg("n (number of nodes)", n, least)
+def _check_n(n, least=2, name="n (number of nodes)"):
+    # at most int32 ids (a mesh) and arrays that fit in memory
+    return count_arg(name, n, least, most=2 ** 31 - 1)
 
 
 def _check_interval(a, b):
@@ -327,8 +328,9 @@ def equidistribute(weight, n: int, a: float = 0.0, b: float = 1.0, *, panels: in
     """
     n = _check_n(n)
     a, b = _check_interval(a, b)
-    panels = _check_n(panels, 1) if not isinstance(panels, bool) else panels
-    order = _check_n(order, 1)
+    panels = count_arg("panels", panels, 1, most=10 ** 7)
+    order = count_arg("order", order, 1, most=64)
+    flag_arg("return_integral", return_integral)
     fn, params = _as_function(weight, n, a, b, name="weight", params=params)
     if params is not None and not callable(weight):
         xs, ws = params

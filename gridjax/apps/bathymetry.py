@@ -196,6 +196,10 @@ def synthetic_bathymetry(contour, *, n: int = 129, h_shore: float = 1.0,
     The raster is square, ``n`` nodes along the longer side, with a margin of two
     steps around the contour.
     """
+    for k, v in (("h_shore", h_shore), ("h_max", h_max), ("width", width), ("tilt", tilt),
+                 ("tilt_direction", tilt_direction)):
+        real_arg(k, v, error=BathymetryError)
+    n = count_arg("n (raster nodes)", n, least=2, error=ShapeError, most=10 ** 5)
     if not (np.isfinite(h_shore) and np.isfinite(h_max) and 0 < h_shore <= h_max):
         raise BathymetryError(f"need 0 < h_shore <= h_max, got {h_shore}, {h_max}")
     if not 0 <= tilt < 1:

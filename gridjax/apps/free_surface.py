@@ -40,7 +40,7 @@ import time
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from ..errors import GridError, ShapeError, count_arg, real_arg
+from ..errors import GridError, ShapeError, count_arg, real_arg, real_array
 from ..fem.assembly import assemble_system
 from ..fem.pointwise import cell_areas, centres, edge_cells, gradient_at
 from ..mesh import QuadMesh
@@ -260,6 +260,9 @@ def run(tank: Tank, state: TankState, tau: float, steps: int, *, probe=0):
 def measured_period(t, eta):
     """The mean period of ``eta`` from its upward zero crossings (linear
     interpolation between samples)."""
+    t, eta = real_array("t", t), real_array("eta", eta)
+    if t.ndim != 1 or t.shape != eta.shape:
+        raise ShapeError(f"t and eta must be 1-D of one length, got {t.shape}, {eta.shape}")
     s = eta - 0.0
     k = np.flatnonzero((s[:-1] < 0) & (s[1:] >= 0))
     if len(k) < 2:

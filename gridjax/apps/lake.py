@@ -300,6 +300,8 @@ def circulation(mesh: QuadMesh, depth, *, wind=(10.0, 0.0), latitude: float = 46
     if not callable(depth):
         raise LakeError("depth must be a Bathymetry or a callable h(x, y)")
     _check_params(dt, max_steps, tol, latitude, C_f, C_w, omega)
+    # Python ints (2**70) would overflow as jit arguments; floats do not
+    dt, tol, latitude, C_f, C_w, omega = map(float, (dt, tol, latitude, C_f, C_w, omega))
     t0 = time.perf_counter()
     x = np.asarray(mesh.points)
     h = np.asarray(depth(jnp.asarray(x[:, 0]), jnp.asarray(x[:, 1])), np.float64)
@@ -316,7 +318,7 @@ def circulation(mesh: QuadMesh, depth, *, wind=(10.0, 0.0), latitude: float = 46
     dirichlet = np.asarray(first.dirichlet)
     b_wind = wind_load(mesh, depth, wind, C_w)
     psi = (np.zeros(mesh.n_nodes) if psi0 is None
-           else np.array(psi0, dtype=np.float64).reshape(-1))
+           else real_array("psi0", psi0).reshape(-1).copy())
     if psi.shape != (mesh.n_nodes,) or not np.isfinite(psi).all():
         raise LakeError(f"psi0 must be {mesh.n_nodes} finite nodal values")
     psi = np.where(dirichlet, 0.0, psi)
