@@ -227,7 +227,8 @@ def choice_arg(name, v, choices, error=None):
 def flag_arg(name, v):
     """``v`` as a bool, or an :class:`OptionError` naming ``name`` unless it is
     True or False (a truthy string such as ``"no"`` or a 0/1 is not a flag)."""
-    if not isinstance(v, (bool, np.bool_)):
+    if not (isinstance(v, (bool, np.bool_)) or (
+            getattr(v, "shape", None) == () and getattr(v, "dtype", None) == np.bool_)):
         raise OptionError(f"{name} must be True or False, got {v!r}")
     return bool(v)
 
@@ -236,10 +237,14 @@ def count_arg(name, n, least=2, error=None, most=None):
     """``n`` as an int: an integer (not a bool, not a float: 2.5 is an error, not
     2) >= ``least`` (and <= ``most`` if given), else ``error`` (default
     :class:`ParameterError`) naming ``name``."""
-    import numbers
+    import operator
     error = ParameterError if error is None else error
-    if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral):
+    if isinstance(n, (bool, np.bool_)) or np.asarray(n).dtype == np.bool_:
         raise error(f"{name} must be an integer, got {n!r}")
+    try:
+        n = operator.index(n)            # ints, NumPy/JAX integer scalars and 0-d arrays
+    except TypeError:
+        raise error(f"{name} must be an integer, got {n!r}") from None
     if n < least:
         raise error(f"{name} must be >= {least}, got {n!r}")
     if most is not None and n > most:

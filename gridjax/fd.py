@@ -374,7 +374,8 @@ def winslow_step(grid, movable, *, tau=0.5, control=None, values=None, c_a=1.0):
         if m.dtype != np.bool_ or m.shape != np.shape(grid)[:-1]:
             raise ShapeError(f"movable must be a bool mask of shape {np.shape(grid)[:-1]}, "
                              f"got {m.dtype} {m.shape}")
-    tau, _ = check_iteration(tau, 0)
+    if not is_traced(tau):
+        tau, _ = check_iteration(tau, 0)
     grid = jnp.asarray(grid, dtype=jnp.float64)
     f = _nodal_f(grid, control, values, c_a)
     return grid + _update(grid, f, jnp.asarray(movable, bool), tau)
@@ -498,7 +499,7 @@ def _iterate(mesh, *, tau, max_iter, tol, control, c_a, direct, name):
     _check_mesh(mesh, name, (QuadMesh, HexMesh))
     tau, max_iter = check_iteration(tau, max_iter)
     real_arg("c_a", c_a, nonneg=True, error=GridError)
-    real_arg("tol", tol, positive=True, error=GridError)
+    real_arg("tol", tol, nonneg=True, error=GridError)      # 0: run to max_iter
     shape = mesh.shape
     grid = mesh.grid()
     section, leaves = (("7.1.2", "will leave the boundary surface") if mesh.dim == 3 else

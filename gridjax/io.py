@@ -729,7 +729,7 @@ def _group_nodes(m, path, groups, top, option="fixed_groups"):
     (given as ``option``, which the messages name)."""
     if isinstance(groups, (str, int, np.integer)) and not isinstance(groups, (bool, np.bool_)):
         groups = (groups,)
-    if not isinstance(groups, (list, tuple, set, frozenset)):    # entries: checked below
+    if isinstance(groups, (bytes, dict)) or not hasattr(groups, "__iter__"):  # entries: below
         raise GridError(f"{path}: {option} must be a physical group name or tag, or a list "
                         f"of them, got {groups!r:.60}")
     groups = list(groups)

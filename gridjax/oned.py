@@ -68,9 +68,6 @@ def _check_n(n, least=2, name="n (number of nodes)"):
 
 def _check_interval(a, b):
     a, b = (float(real_arg(f"interval end {k}", v)) for k, v in (("a", a), ("b", b)))
-    for name, v in (("a", a), ("b", b)):
-        if not np.isfinite(v):
-            raise NonFiniteError(f"interval end {name} = {v} is not finite")
     if not a < b:
         raise ParameterError(f"interval needs a < b, got a = {a}, b = {b}")
     return a, b
@@ -487,7 +484,7 @@ def de_boor(u, n: int, a: float = 0.0, b: float = 1.0, *, eps: float = 1e-3,
     if relax > 1:
         raise ParameterError(f"parameter relax must be in (0, 1], got {relax}")
     max_iter = count_arg("max_iter", max_iter, 1, most=2 ** 31 - 1)   # an int32 loop count
-    tol = float(_check_scalar("tol", tol, positive=True, scalar=True))
+    tol = float(_check_scalar("tol", tol, nonneg=True, scalar=True))   # 0: run to max_iter
     fn, params = _as_function(u, n, a, b, name="u", params=params)
     x0 = np.linspace(a, b, n) if start is None else _check_start(start, n, a, b)
     _check_values("u", np.asarray(_evaluate(fn, params, jnp.asarray(x0))), x0)

@@ -98,7 +98,11 @@ def test_bad_time_steps_are_named():
             F.run(tank, state, **kw)
     with pytest.raises(gj.GridError, match="tau must be > 0"):
         F.step(tank, state, -0.01)
-    for args, says in (((-1.0, 0.5), "length must be > 0"), ((1.0, 0.5, 0), "mode must be >= 1"),
-                       ((1.0, "0.5"), "depth must be a real number")):
+    for args, says in (((-1.0, 0.5), "length must be > 0"), ((1.0, 0.5, 0), "mode must be > 0"),
+                       ((1.0, 0.5, 1.5), "mode must be an integer"),
+                       ((1.0, "0.5"), "depth must be real numbers")):
         with pytest.raises(gj.GridError, match=says):
             F.linear_sloshing_period(*args)
+    np.testing.assert_allclose(F.linear_sloshing_period(np.array([1.0, 2.0]), 0.5),
+                               [F.linear_sloshing_period(1.0, 0.5),
+                                F.linear_sloshing_period(2.0, 0.5)])    # element-wise

@@ -54,9 +54,12 @@ COS_LIMIT = 0.01
 
 def linear_sloshing_period(length, depth, mode=1, g=G):
     """Linear theory: omega^2 = g k tanh(k H), k = mode pi / L; the period 2 pi/omega."""
-    for name, v in (("length", length), ("depth", depth), ("g", g)):
-        real_arg(f"the tank's {name}", v, positive=True, error=GridError)
-    count_arg("mode", mode, least=1, error=GridError)
+    for name, v in (("length", length), ("depth", depth), ("g", g), ("mode", mode)):
+        a = real_array(f"the tank's {name}", v)        # arrays: element-wise
+        if isinstance(v, (bool, np.bool_)) or not (np.isfinite(a) & (a > 0)).all():
+            raise GridError(f"the tank's {name} must be > 0 and finite, got {v!r}")
+    if not np.array_equal(np.asarray(mode), np.round(mode)):
+        raise GridError(f"mode must be an integer >= 1, got {mode!r}")
     k = mode * np.pi / length
     return 2 * np.pi / np.sqrt(g * k * np.tanh(k * depth))
 

@@ -129,10 +129,10 @@ def lake_grid(contour, shape=(33, 33), *, adapt: bool = False, control=None,
     Measured on the 15 shipped outlines at 25 x 25 (median angle off orthogonal
     at the shore): the 9.4 rounds are a proximal-point iteration that reaches
     its targets slowly (Jyvasjarvi: 3.3 deg after 3 rounds, 1.1 after 10); the
-    9.5 round took grijalva_channel from 2.1 to 8.8 deg and the 10 polishing
-    rounds back to 2.1; on Jyvasjarvi at 17 x 17 the polish changed the error
-    of Psi against a 49 x 49 reference from 0.271 to 0.272 (L2).  Returns the
-    mesh.
+    9.5 round took grijalva_channel from 2.1 to 8.8 deg, 10 polishing rounds
+    back to 2.1 and the default 20 to 1.9; on Jyvasjarvi at 17 x 17 the polish
+    changed the error of Psi against a 49 x 49 reference from 0.271 to 0.272
+    (L2).  Returns the mesh.
     """
     from .. import domains, functionals, is_unfolded, optimize, untangle
     from ..solvers.sparse_newton import backends

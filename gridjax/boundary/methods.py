@@ -374,28 +374,19 @@ def _check_chains(bnd, mesh):
     methods take a node's curve neighbours from it): every consecutive pair must
     be a boundary edge of the mesh, and no boundary edge may lie on two segments.
     A BoundaryError names the segment and the nodes."""
-    e = np.sort(mesh.boundary_facets(), axis=1)
-    key = e[:, 0] * mesh.n_nodes + e[:, 1]
-    owner = np.full(len(e), -1)
-    order = np.argsort(key)
+    owner = {tuple(e): -1 for e in np.sort(mesh.boundary_facets(), axis=1).tolist()}
     for k, s in enumerate(bnd.segments):
-        p = np.sort(_segment_edges(s), axis=1)
-        q = p[:, 0] * mesh.n_nodes + p[:, 1]
-        at = np.minimum(np.searchsorted(key, q, sorter=order), len(e) - 1)
-        hit = order[at]
-        bad = key[hit] != q
-        if bad.any():
-            a, b = _segment_edges(s)[np.flatnonzero(bad)[0]]
-            raise BoundaryError(
-                f"segment {k}: nodes {a} and {b} follow each other in the segment but are "
-                "not the two ends of a boundary edge of the mesh; a segment lists boundary "
-                "nodes in order along the boundary, each next to the one before")
-        if (owner[hit] >= 0).any():
-            j = np.flatnonzero(owner[hit] >= 0)[0]
-            a, b = _segment_edges(s)[j]
-            raise BoundaryError(f"segments {owner[hit[j]]} and {k} both contain the boundary "
-                                f"edge {a}-{b}: segments must not overlap")
-        owner[hit] = k
+        for a, b in _segment_edges(s).tolist():
+            key = (min(a, b), max(a, b))
+            if key not in owner:
+                raise BoundaryError(
+                    f"segment {k}: nodes {a} and {b} follow each other in the segment but "
+                    "are not the two ends of a boundary edge of the mesh; a segment lists "
+                    "boundary nodes in order along the boundary, each next to the one before")
+            if owner[key] >= 0:
+                raise BoundaryError(f"segments {owner[key]} and {k} both contain the "
+                                    f"boundary edge {a}-{b}: segments must not overlap")
+            owner[key] = k
 
 
 def _warn_off_curve(bnd, before, after, rtol=1e-3):
@@ -404,13 +395,14 @@ def _warn_off_curve(bnd, before, after, rtol=1e-3):
     import warnings
 
     from ..errors import MeshWarning
-    x = np.asarray(before, np.float64)
+    from ..solvers.drive import _user_stacklevel
+    x, after = np.asarray(before, np.float64), np.asarray(after)
     worst = (0.0, None, None)
     for k, s in enumerate(bnd.segments):
         e = _segment_edges(s)
         h = np.hypot(*(x[e[:, 1]] - x[e[:, 0]]).T)
-        hmin = h[h > 0].min() if (h > 0).any() else 1.0
-        d = np.hypot(*(np.asarray(after)[s.nodes] - x[s.nodes]).T) / hmin
+        hmin = h[h > 0].min() if (h > 0).any() else np.inf   # all edges of zero length: no scale
+        d = np.hypot(*(after[s.nodes] - x[s.nodes]).T) / hmin
         if d.max() > worst[0]:
             worst = (float(d.max()), int(s.nodes[np.argmax(d)]), k)
     if worst[0] > rtol:
@@ -418,7 +410,7 @@ def _warn_off_curve(bnd, before, after, rtol=1e-3):
         warnings.warn(MeshWarning(
             f"node {node} lies {r:.3g} edge lengths off the curve of segment {k}; it and "
             "the other segment nodes were moved onto their curves. Give the curve the "
-            "boundary nodes lie on, or move them onto it first"), stacklevel=4)
+            "boundary nodes lie on, or move them onto it first"), stacklevel=_user_stacklevel())
 
 
 def _boundary_mask(mesh, slide, what):

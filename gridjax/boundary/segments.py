@@ -141,10 +141,10 @@ class Boundary:
     def with_method(self, method, **kw) -> "Boundary":
         """The same segments with another method (``kw``: c_a, tau, barrier,
         parabola; c_a and tau are kept only for ``"oned"``, the method they are of)."""
-        own = self if method == "oned" else None
-        return Boundary(self.segments, method, kw.get("c_a", own and self.c_a),
-                        kw.get("tau", own and self.tau), kw.get("barrier", self.barrier),
-                        kw.get("parabola", self.parabola))
+        oned = method == "oned"
+        return Boundary(self.segments, method, kw.get("c_a", self.c_a if oned else None),
+                        kw.get("tau", self.tau if oned else None),
+                        kw.get("barrier", self.barrier), kw.get("parabola", self.parabola))
 
 
 def resolve(boundary, mesh) -> Boundary:

@@ -140,6 +140,9 @@ def domains_cmd(args) -> int:
             # listing, said in its line, not a warning about the user's input
             warnings.simplefilter("always", MeshWarning)
             mesh = gj.domains.structured(name, shape=shape)
+        for w in seen:
+            if not issubclass(w.category, MeshWarning):      # anything else: as it came
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         folded = gj.count_folded(mesh)
         state = f"TFI {'x'.join(map(str, shape))}: " + (
             f"{folded} folded" if folded else "unfolded") + (

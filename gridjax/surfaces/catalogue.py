@@ -137,7 +137,8 @@ def torus(major=2.0, minor=1.0, uv=((0.0, np.pi / 2), (0.0, np.pi))) -> Surface:
     finite, > 0."""
     major = real_arg("torus major", major, positive=True)
     minor = real_arg("torus minor", minor, positive=True)
-    if not is_traced(major, minor, uv):
+    if uv is not None and not is_traced(major, minor, uv):
+        _check_uv(uv, 2)                   # first: the check below reads uv's v range
         _check_torus_patch(float(major), float(minor), np.asarray(uv, np.float64)[1])
     return Surface(_torus, params={"a": jnp.float64(major), "b": jnp.float64(minor)},
                    name="torus", uv=uv)
