@@ -250,3 +250,15 @@ def count_arg(name, n, least=2, error=None, most=None):
     if most is not None and n > most:
         raise error(f"{name} must be <= {most}, got {n!r}")
     return int(n)
+
+
+def user_stacklevel() -> int:
+    """warnings' stacklevel of the first caller outside the gridjax package (the
+    entry points reach a warning at different depths)."""
+    import os
+    import sys
+    root = os.path.dirname(os.path.abspath(__file__))
+    f, level = sys._getframe(1), 1
+    while f is not None and os.path.abspath(f.f_code.co_filename).startswith(root + os.sep):
+        f, level = f.f_back, level + 1
+    return level

@@ -394,8 +394,7 @@ def _warn_off_curve(bnd, before, after, rtol=1e-3):
     segment's shortest edge: the curve given is not the one the nodes lie on."""
     import warnings
 
-    from ..errors import MeshWarning
-    from ..solvers.drive import _user_stacklevel
+    from ..errors import MeshWarning, user_stacklevel
     x, after = np.asarray(before, np.float64), np.asarray(after)
     worst = (0.0, None, None)
     for k, s in enumerate(bnd.segments):
@@ -410,7 +409,7 @@ def _warn_off_curve(bnd, before, after, rtol=1e-3):
         warnings.warn(MeshWarning(
             f"node {node} lies {r:.3g} edge lengths off the curve of segment {k}; it and "
             "the other segment nodes were moved onto their curves. Give the curve the "
-            "boundary nodes lie on, or move them onto it first"), stacklevel=_user_stacklevel())
+            "boundary nodes lie on, or move them onto it first"), stacklevel=user_stacklevel())
 
 
 def _boundary_mask(mesh, slide, what):

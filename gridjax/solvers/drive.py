@@ -8,7 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import assemble as asm
-from ..errors import FoldedMeshError, GridError, NonFiniteEnergyError, ScaleError, choice_arg
+from ..errors import (FoldedMeshError, GridError, NonFiniteEnergyError, ScaleError, choice_arg,
+                      user_stacklevel)
 from ..sharding import to_host
 from .block_jacobi import COLUMNS, run_chunk
 from .driver import Chunk, run_chunks
@@ -107,19 +108,7 @@ def warn_fixed_folds(mesh):
             f"the interior can unfold it, so the result keeps it (gj.is_unfolded is False, "
             f"is_unfolded(active_only=True) True). The fixed boundary turns the wrong way "
             f"there: pick other corners (from_contour(corners=...)), more boundary nodes, "
-            f"or let the boundary slide (boundary=...)"), stacklevel=_user_stacklevel())
-
-
-def _user_stacklevel() -> int:
-    """warnings' stacklevel of the first caller outside the gridjax package (the
-    entry points call the solvers at different depths)."""
-    import os
-    import sys
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    f, level = sys._getframe(1), 1
-    while f is not None and os.path.abspath(f.f_code.co_filename).startswith(root + os.sep):
-        f, level = f.f_back, level + 1
-    return level
+            f"or let the boundary slide (boundary=...)"), stacklevel=user_stacklevel())
 
 
 def iterate(x, prob, spec, *, max_iter, tol, accept="energy", mode="barrier",
