@@ -319,7 +319,7 @@ CLASS_4_AND_8 = {
     "Parametric periodic 'no'": (lambda: gj.boundary.Parametric(
         lambda t: t, 0.0, 1.0, periodic="no"), "periodic must be True or False"),
     "fem.gradient_at of a string": (lambda: gj.fem.gradient_at("x", np.ones(16), [[.5, .5]]),
-                                    "needs a QuadMesh"),
+                                    "must be a gridjax.QuadMesh"),
     "fem.evaluate complex values": (lambda: gj.fem.evaluate(BASE, np.ones(16) + 1e-3j,
                                                             [[.5, .5]]), "complex"),
     "fem.locate neighbours 2.5": (lambda: gj.fem.locate(BASE, [[.5, .5]], neighbours=2.5),

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..errors import NonFiniteError, ShapeError, count_arg, real_array
 from ..mesh import QuadMesh
+from .assembly import _check_mesh
 from .reference import _shape
 
 __all__ = ["Location", "locate", "evaluate", "gradient_at"]
@@ -82,7 +83,7 @@ def locate(mesh: QuadMesh, points, *, neighbours: int = 8) -> Location:
     """
     from scipy.spatial import cKDTree
 
-    _check_quads(mesh, "locate")
+    _check_mesh(mesh)
     k = count_arg("neighbours", neighbours, least=1, error=ShapeError)
     p = real_array("points", points)
     if p.ndim != 2 or p.shape[1] != 2:
@@ -107,11 +108,6 @@ def locate(mesh: QuadMesh, points, *, neighbours: int = 8) -> Location:
                     out[r, best])
 
 
-def _check_quads(mesh, who):
-    if not isinstance(mesh, QuadMesh):
-        raise ShapeError(f"{who} needs a QuadMesh, got {type(mesh).__name__}")
-
-
 def _where(mesh, points, where):
     """A :class:`Location`: ``where`` if given (checked), else ``locate(points)``."""
     if where is None:
@@ -133,7 +129,7 @@ def _nodal(mesh, values):
 def evaluate(mesh: QuadMesh, values, points=None, *, where: Location | None = None):
     """The bilinear interpolant of nodal ``values`` (n, ...) at ``points`` (or at a
     :class:`Location` from :func:`locate`)."""
-    _check_quads(mesh, "evaluate")
+    _check_mesh(mesh)
     v = _nodal(mesh, values)
     loc = _where(mesh, points, where)
     N, _, _ = _shape(loc.xi, loc.eta)                                  # (p, 4)
@@ -145,7 +141,7 @@ def gradient_at(mesh: QuadMesh, values, points=None, *, where: Location | None =
     """(p, 2) physical gradient (u_x, u_y) of the bilinear interpolant of nodal
     ``values`` (n,) at ``points`` (or a :class:`Location`), by the formulas of 11.1:
     u_x = (u_xi y_eta - u_eta y_xi) / J, u_y = (-u_xi x_eta + u_eta x_xi) / J."""
-    _check_quads(mesh, "gradient_at")
+    _check_mesh(mesh)
     v = _nodal(mesh, values)
     if v.ndim != 1:
         raise ShapeError(f"gradient_at takes one value per node, got shape {v.shape}")

@@ -11,7 +11,7 @@ import jax
 import numpy as np
 
 from ..cells import REFERENCE, Simplices  # noqa: F401
-from ..errors import ShapeError, real_array
+from ..errors import ShapeError, choice_arg, real_array
 from .densities import energy_density as _energy_density_fn
 from .densities import energy_minus as _energy_minus_fn
 from .densities import energy_rho as _energy_rho_fn
@@ -50,11 +50,14 @@ def _control_shape(fn, xshape):
     return shape
 
 
+def _check_metric(metric):
+    choice_arg("metric", metric, METRIC_MODES, error=ShapeError)
+
+
 def _metric_mode(metric, control):
     """``metric`` checked (an unknown name was ignored without a control), then
     "frozen" when there is no control: the metric is the identity either way."""
-    if not isinstance(metric, str) or metric not in METRIC_MODES:
-        raise ShapeError(f"metric must be one of {METRIC_MODES}, got {metric!r}")
+    _check_metric(metric)
     return metric if control is not None else "frozen"
 
 
@@ -65,7 +68,7 @@ def check_c_a(c_a, q=None):
     if isinstance(c_a, (bool, np.bool_, str, bytes)):
         raise ShapeError(f"c_a must be a number or one number per control component, "
                          f"got {c_a!r}")
-    c = real_array("c_a", c_a)
+    c = real_array("c_a", c_a)           # ragged nesting, objects, complex: refused here
     if np.asarray(c_a).dtype == np.bool_:
         raise ShapeError(f"c_a must be numbers, got booleans {c_a!r}")
     if c.ndim > 1 or (q is not None and c.ndim == 1 and c.shape[0] not in (1, max(q, 1))):
@@ -115,8 +118,7 @@ class Functional:
         if not callable(self.density):
             raise ShapeError(f"density must be a callable density(J, gbar, detJ), got "
                              f"{type(self.density).__name__}")
-        if not isinstance(self.metric, str) or self.metric not in METRIC_MODES:
-            raise ShapeError(f"metric must be one of {METRIC_MODES}, got {self.metric!r}")
+        _check_metric(self.metric)
         if not isinstance(self.scale, (bool, np.bool_)):
             raise ShapeError(f"scale must be True or False (the 9.5 scaling of f), got "
                              f"{self.scale!r}")
