@@ -227,7 +227,11 @@ _transfinite._named_domain = _get2    # tfi("swan") etc. resolve names through g
 def structured(name, shape=None, spacing=None) -> QuadMesh | HexMesh:
     """The TFI grid of a named domain: :func:`tfi` of a planar one (or of a
     :class:`Domain`; default shape (41, 41)), :func:`tfi3` of a 3D block (or of
-    a :class:`Block`; default shape (17, 17, 17)), boundary nodes fixed."""
+    a :class:`Block`; default shape (17, 17, 17)), boundary nodes fixed.
+    ``spacing``: of :func:`~gridjax.domains.boundary_nodes` for a planar domain,
+    e.g. ``structured("horseshoe", (41, 21), spacing=("curvature", 1.0))`` for
+    the boundary nodes placed by curvature (book 6.3); of :func:`tfi3` for a
+    block."""
     if isinstance(name, Block) or (isinstance(name, str) and name in names3()):
         return tfi3(name, (17, 17, 17) if shape is None else shape, spacing)
     return tfi(_as_domain(name), (41, 41) if shape is None else shape, spacing)

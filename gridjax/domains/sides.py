@@ -9,6 +9,12 @@ of the four sides of the parametric square 0 <= xi, eta <= 1, named
 Sides are :class:`Polyline` (tabulated contours, parametrised by normalised arc
 length with linear interpolation) or :class:`Curve` (analytic curves, in their own
 parameter, with an arc-length table for redistributing nodes).
+
+Both give their curvature |K| on their table (:meth:`Polyline.curvature`,
+:meth:`Curve.curvature`) and the lifted arc length int sqrt(1 + c^2 K^2) ds
+(:meth:`Polyline.lifted_fractions`), with which
+:func:`~gridjax.domains.boundary_nodes` places nodes by curvature
+(``spacing=("curvature", c)``, book 6.3).
 """
 from __future__ import annotations
 
@@ -42,6 +48,41 @@ def _as_xy(points, what: str) -> np.ndarray:
         raise NonFiniteError(f"{what}: point {k} is not finite: {arr[k].tolist()}"
                              + (f" ({int(bad.sum())} such points)" if bad.sum() > 1 else ""))
     return arr
+
+
+def _menger(p: np.ndarray) -> np.ndarray:
+    """|K| at the points p (k, 2) of a polyline: the curvature of the circle through
+    each point and its two neighbours, 2 |a x b| / (|a| |b| |a + b|) with
+    a = p_k - p_{k-1}, b = p_{k+1} - p_k (exact on a circle, O(h^2) on a smooth
+    curve sampled at smoothly varying steps).  It is capped at 2 / max(|a|, |b|):
+    a circumradius is at least half the longest chord, so the cap changes only
+    the round-off of a near reversal (a + b ~ 0); coincident points give 0.  The
+    end points take their neighbour's value (the circle through the first or
+    last three points); a two-point side is straight (K = 0)."""
+    K = np.zeros(len(p))
+    if len(p) < 3:
+        return K
+    a, b = p[1:-1] - p[:-2], p[2:] - p[1:-1]
+    la, lb, lab = np.hypot(*a.T), np.hypot(*b.T), np.hypot(*(a + b).T)
+    cross = np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+    den, longest = la * lb * lab, np.maximum(la, lb)
+    k = np.divide(2.0 * cross, den, out=np.zeros_like(den), where=den > 0)
+    cap = np.divide(2.0, longest, out=np.zeros_like(den), where=longest > 0)
+    K[1:-1] = np.minimum(k, cap)
+    K[0], K[-1] = K[1], K[-2]
+    return K
+
+
+def _lifted_fractions(s: np.ndarray, K: np.ndarray, c: float) -> np.ndarray:
+    """Normalised lifted arc length L = int sqrt(1 + c^2 K^2) ds / total at table
+    points of arc-length fractions ``s`` (from 0 to 1) with curvature ``K`` there
+    (the trapezoidal rule per table interval; with c = 0 it is ``s`` to
+    round-off)."""
+    w = np.sqrt(1.0 + (c * K) ** 2)
+    L = np.concatenate([[0.0], np.cumsum(np.diff(s) * 0.5 * (w[:-1] + w[1:]))])
+    L /= L[-1]
+    L[-1] = 1.0
+    return L
 
 
 def _drop_repeats(pts: np.ndarray, tol: float):
@@ -107,6 +148,21 @@ class Polyline:
     def vertices(self) -> np.ndarray:
         return self.points
 
+    def curvature(self) -> np.ndarray:
+        """|K| at the vertices (at arc-length fractions :attr:`knots`): the
+        curvature of the circle through each vertex and its neighbours (the
+        polyline taken as samples of a smooth curve; a straight two-point side
+        has K = 0)."""
+        return _menger(self.points)
+
+    def lifted_fractions(self, c: float):
+        """``(s, L)``: the arc-length fractions of the table points and the
+        normalised lifted arc length int sqrt(1 + c^2 K^2) ds there (K of
+        :meth:`curvature`, trapezoidal rule); ``np.interp(l, L, s)`` is the
+        arc-length fraction of lifted fraction l.  ``c``: a length (the
+        domain's units), c >= 0."""
+        return self.knots, _lifted_fractions(self.knots, self.curvature(), c)
+
 
 @dataclass(frozen=True, eq=False)
 class Curve:
@@ -164,6 +220,27 @@ class Curve:
 
     def vertices(self, n: int = 101) -> np.ndarray:
         return self(np.linspace(0.0, 1.0, n))
+
+    def curvature(self) -> np.ndarray:
+        """|K| = |x' y'' - y' x''| / |x'|^3 on the arc-length table's parameters
+        (``samples`` equally spaced t), the derivatives of ``func`` by
+        second-order differences on that table (one-sided at the ends; the
+        callable has no derivatives of its own), error O(h^2) with
+        h = 1 / (samples - 1).  Where the parametrisation is stationary
+        (|x'| < 1e-8 max |x'|, e.g. t -> (t^3, t^2) at 0) the circle through
+        neighbouring samples is used instead."""
+        x = self(self._t)
+        d1 = np.gradient(x, self._t, axis=0, edge_order=2)
+        d2 = np.gradient(d1, self._t, axis=0, edge_order=2)
+        speed = np.hypot(*d1.T)
+        cross = np.abs(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+        ok = speed > 1e-8 * speed.max()
+        K = np.divide(cross, speed ** 3, out=np.zeros_like(speed), where=ok)
+        return K if ok.all() else np.where(ok, K, _menger(x))
+
+    def lifted_fractions(self, c: float):
+        """``(s, L)`` on the arc-length table, as :meth:`Polyline.lifted_fractions`."""
+        return self._s, _lifted_fractions(self._s, self.curvature(), c)
 
 
 def _as_side(side):

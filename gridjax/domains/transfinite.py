@@ -14,11 +14,15 @@ The sides are :mod:`gridjax.domains.sides`.
 
 :func:`tfi` builds the algebraic starting grid by transfinite interpolation (the
 bilinearly blended Coons patch), with the boundary nodes at equal arc-length
-steps on every side, at given arc-length fractions, or at equal steps of each
+steps on every side, at given arc-length fractions, at equal steps of each
 side's own parameter (``spacing="native"``; the default of the Roache regions,
-whose files tabulate every side at equal steps of its published parameter).  TFI is *not* in the book; it is the standard
-algebraic method (Gordon and Hall 1973; Knupp and Steinberg, *Fundamentals of
-Grid Generation*, 1993), used here only to make the initial grid, which may fold
+whose files tabulate every side at equal steps of its published parameter), or
+by curvature (``spacing=("curvature", c)``: equal steps of each side's lifted
+arc length int sqrt(1 + c^2 K^2) ds, the Euler equation of the
+curvature-adapted curve functional of the book's 6.3).  TFI is *not* in the
+book; it is the standard algebraic method (Gordon and Hall 1973; Knupp and
+Steinberg, *Fundamentals of Grid Generation*, 1993), used here only to make
+the initial grid, which may fold
 on the harder regions (swan3, tie, ...) -- which is what the book's barrier
 methods are for.  :func:`mapped` is the grid of a domain's analytic mapping
 instead (e.g. Prokopov's map, book 4.1).
@@ -30,7 +34,8 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import BoundaryError, GridError, NonFiniteError, ShapeError, choice_arg, count_arg, real_array
+from ..errors import (BoundaryError, GridError, NonFiniteError, ShapeError, choice_arg, count_arg,
+                      real_arg, real_array)
 from ..mesh import QuadMesh, _check_shape
 from .sides import SIDES, Polyline, _as_side
 
@@ -223,6 +228,33 @@ def _as_domain(domain_or_sides) -> Domain:
     return Domain("sides", b, r, t, l)
 
 
+_SPACINGS = "None, 'arc', 'native', 'curvature', ('curvature', c) or (s_i, s_j)"
+
+
+def _curvature_factor(spacing):
+    """c of ``spacing = ("curvature", c)``, or None when ``spacing`` is not of that
+    form (a pair of fraction arrays); GridError subclasses name bad values."""
+    try:
+        head, size = spacing[0], len(spacing)
+    except (TypeError, IndexError, KeyError):
+        return None                      # not a sequence: refused as a pair below
+    if not isinstance(head, str):
+        return None
+    if size != 2 or head != "curvature":
+        raise GridError(f"spacing must be {_SPACINGS}, got {spacing!r:.80}")
+    return float(real_arg("the curvature factor c of spacing=('curvature', c)", spacing[1],
+                          nonneg=True))
+
+
+def _by_curvature(side, n, c):
+    """Arc-length fractions (n,) of n nodes at equal steps of the side's lifted arc
+    length int sqrt(1 + c^2 K^2) ds (:meth:`Polyline.lifted_fractions`)."""
+    s, L = side.lifted_fractions(c)
+    f = np.interp(np.linspace(0.0, 1.0, n), L, s)
+    f[0], f[-1] = 0.0, 1.0
+    return f
+
+
 def boundary_nodes(domain_or_sides, shape=(41, 41), spacing=None):
     """Boundary nodes of the (i*, j*) grid and the blending coordinates.
 
@@ -234,32 +266,60 @@ def boundary_nodes(domain_or_sides, shape=(41, 41), spacing=None):
     * ``"arc"``: equal arc-length steps on every side (u, v equally spaced);
     * ``"native"``: equal steps of each side's own parameter (vertex index of a
       tabulated side: the published construction of the Roache regions);
+    * ``("curvature", c)``, or ``"curvature"`` for c = 1: the nodes of every side
+      at equal steps of its lifted arc length int sqrt(1 + c^2 K^2) ds, so that
+      s_xi sqrt(1 + c^2 K^2) = const along the side: the Euler equation of the
+      curvature-adapted curve functional int d xi / (s_xi |r_s|),
+      r = (x, y, c n_x, c n_y), of the book's section 6.3 (nodes cluster where
+      |K| is large; c K >> 1 gives s_xi K ~ const).  c >= 0 is a length in the
+      domain's units (c K is dimensionless); c = 0 is ``"arc"``.  K is the
+      side's own: from the derivatives of an analytic side's parametrisation
+      (:meth:`Curve.curvature`), from the circle through neighbouring vertices
+      on a tabulated one (:meth:`Polyline.curvature`).  Opposite sides keep
+      their own distributions (one shared distribution would break the
+      equidistribution on the side of the other curvature); the blending
+      coordinates are the mean of the two opposite sides' arc-length fractions,
+      u = (s_bottom + s_top) / 2, v = (s_left + s_right) / 2 -- the rule of the
+      cases below, where both sides share their fractions.  The Coons patch
+      interpolates any boundary nodes exactly, so u and v only shape the
+      interior;
     * ``(s_i, s_j)``: arc-length fractions of the nodes along the xi sides
       (bottom, top; length i*) and the eta sides (left, right; length j*),
       strictly increasing from 0 to 1; then u = s_i, v = s_j (the Coons patch of
       the arc-length parametrised sides evaluated at (s_i, s_j)).  Either entry
       may be None for equal arc length.
+
+    A spacing of none of these forms is a GridError naming it (ShapeError for
+    bad fraction arrays, ParameterError or NonFiniteError for a c that is not a
+    finite number >= 0).
     """
     dom = _as_domain(domain_or_sides)
     istar, jstar = _check_shape(shape)
     if spacing is None:
         spacing = dom.spacing
+    if isinstance(spacing, str) and spacing == "curvature":
+        spacing = ("curvature", 1.0)
     ui, vj = np.linspace(0.0, 1.0, istar), np.linspace(0.0, 1.0, jstar)
+    c = None if isinstance(spacing, str) else _curvature_factor(spacing)
+    if c is not None:
+        fb, fr, ft, fl = (_by_curvature(side, n, c) for side, n in
+                          zip(dom.sides, (istar, jstar, istar, jstar)))
+        return (dom.bottom.at_arclength(fb), dom.right.at_arclength(fr),
+                dom.top.at_arclength(ft), dom.left.at_arclength(fl),
+                0.5 * (fb + ft), 0.5 * (fl + fr))
     if isinstance(spacing, str):
         if spacing == "arc":
             ev = lambda side, t: side.at_arclength(t)  # noqa: E731
         elif spacing == "native":
             ev = lambda side, t: side.native(t)  # noqa: E731
         else:
-            raise GridError(f"spacing must be None, 'arc', 'native' or (s_i, s_j), "
-                             f"got {spacing!r}")
+            raise GridError(f"spacing must be {_SPACINGS}, got {spacing!r}")
         u, v = ui, vj
     else:
         try:
             si, sj = spacing
         except (TypeError, ValueError) as exc:
-            raise ShapeError(f"spacing must be None, 'arc', 'native' or a pair "
-                             f"(s_i, s_j), got {spacing!r}") from exc
+            raise ShapeError(f"spacing must be {_SPACINGS}, got {spacing!r}") from exc
         u = ui if si is None else _check_spacing_array(si, istar, "xi (bottom/top)")
         v = vj if sj is None else _check_spacing_array(sj, jstar, "eta (left/right)")
         ev = lambda side, t: side.at_arclength(t)  # noqa: E731
@@ -273,7 +333,8 @@ def tfi(domain_or_sides, shape=(41, 41), spacing=None) -> QuadMesh:
     (bottom, right, top, left) as callables or (k, 2) point arrays.
     shape: (i*, j*); i runs along the bottom (xi), j along the left side (eta).
     spacing: see :func:`boundary_nodes` (default: the domain's, equal arc length
-    unless the domain says otherwise).
+    unless the domain says otherwise; ``("curvature", c)`` places each side's
+    nodes by its curvature, book 6.3).
 
     Returns ``QuadMesh.structured(grid)`` with the boundary nodes fixed; the
     boundary nodes lie on their sides and the corners are exact.  The grid may

@@ -273,10 +273,12 @@ def curvature_nodes(curve: Curve, n: int, curvature=1.0, t=None):
     equation of the curvature-adapted functional int d xi / (s_xi |r_s|) of 6.3,
     r = (x, y, c n_x, c n_y), solved directly -- equal steps of the arc length of
     the lifted curve, int |r_t| sqrt(1 + c^2 K^2) dt (:func:`arc_length_nodes`).
-    Use it to place the boundary nodes of a planar domain by curvature
-    (``gj.domains.boundary_nodes(..., spacing=(s_i, s_j))`` takes the fractions)
-    or as the start of ``gj.optimize`` on a :class:`CurveMesh` (whose discrete
-    minimiser it approximates to O(h^2)).  ``n``: an integer >= 2;
+    The boundary nodes of a planar domain are placed the same way, from each
+    side's own geometry, by ``gj.domains.structured(name, shape,
+    spacing=("curvature", c))`` (:func:`gridjax.domains.boundary_nodes`; on
+    the same curve the nodes agree to ~1e-6).  Use it as the start of
+    ``gj.optimize`` on a :class:`CurveMesh` (whose discrete minimiser it
+    approximates to O(h^2)).  ``n``: an integer >= 2;
     ``curvature``: c, a finite number >= 0; ``t``: the parameter interval t0 < t1
     (default the curve's)."""
     if not isinstance(curve, Curve):
