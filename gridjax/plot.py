@@ -532,7 +532,8 @@ _QUALITY_LABELS = {
     "min_angle": "min angle (deg)", "max_angle": "max angle (deg)",
     "shape": "shape 1/e (9.2)", "aspect_ratio": "aspect ratio (8.4.1)",
     "skewness": "skewness (8.4.2)", "orthogonality": "orthogonality max|cos| (8.4.3)",
-    "conformality": "conformality (8.4.4)", "size_ratio": "neighbour size ratio (1.1)",
+    "conformality": "conformality (8.4.4)", "warping": "warping (8.4.5)",
+    "size_ratio": "neighbour size ratio (1.1)",
 }
 
 

@@ -74,17 +74,21 @@ from .errors import ShapeError, UnsupportedMeshError, real_array
 from .mesh import Mesh
 
 __all__ = ["angles", "min_angle", "max_angle", "shape", "aspect_ratio", "skewness",
-           "orthogonality", "conformality", "size_ratio", "measures", "report",
+           "orthogonality", "conformality", "warping", "size_ratio", "measures", "report",
            "format_report", "NAMES", "IDEAL"]
 
-#: every measure name, in report order (triangles have no ``orthogonality``)
+#: every measure name, in report order (triangles have no ``orthogonality`` or
+#: ``warping``)
 NAMES = ("min_angle", "max_angle", "shape", "aspect_ratio", "skewness", "orthogonality",
-         "conformality", "size_ratio")
+         "conformality", "warping", "size_ratio")
+
+#: the measures defined for quads only
+_QUAD_ONLY = ("orthogonality", "warping")
 
 #: the value of each measure on the ideal cell: (quad, triangle)
 IDEAL = {"min_angle": (90.0, 60.0), "max_angle": (90.0, 60.0), "shape": (1.0, 1.0),
          "aspect_ratio": (1.0, 1.0), "skewness": (0.0, 0.0), "orthogonality": (0.0, None),
-         "conformality": (1.0, 1.0), "size_ratio": (1.0, 1.0)}
+         "conformality": (1.0, 1.0), "warping": (0.0, None), "size_ratio": (1.0, 1.0)}
 
 _SQRT3 = np.sqrt(3.0)
 
@@ -383,6 +387,27 @@ def conformality(mesh: Mesh) -> np.ndarray:
     return np.where(bad | ~np.isfinite(e), np.inf, e)
 
 
+def warping(mesh: Mesh) -> np.ndarray:
+    """Warping of each quad (8.4.5), in [0, inf); 0 ideal.
+
+    :func:`gridjax.quality3d.quad_warping` of the cell's four vertices in
+    space: |b12| / |r_u x r_v|^{1/2} of the bilinear surface through them at
+    its centre, b12 = r_uv . n (sqrt(|K| dA), K the Gaussian curvature of that
+    surface).  It says how far a cell of a grid on a surface
+    (:class:`~gridjax.surfaces.SurfaceMesh`, measured at its nodes r(u, v)) is
+    from plane: a rectangle [u0, u0 + a] x [v0, v0 + b] of the hyperbolic
+    paraboloid z = k u v gives k sqrt(a b) / (1 + k^2 (u_c^2 + v_c^2))^{3/4} at
+    its centre (u_c, v_c).  0 for every cell whose four vertices are coplanar:
+    all quads of a planar mesh, and e.g. the cells of a uniform cylinder grid.
+    Quads only, like :func:`orthogonality`.
+    """
+    _check(mesh)
+    if mesh.cell_type != "quad":
+        raise UnsupportedMeshError("warping (8.4.5) is defined for quad cells only")
+    from .quality3d import quad_warping
+    return quad_warping(_vertices(mesh))
+
+
 def cell_areas(mesh: Mesh) -> np.ndarray:
     """Signed cell areas (negative for a cell turned over).
 
@@ -438,7 +463,7 @@ def size_ratio(mesh: Mesh) -> np.ndarray:
 
 _FUNCS = {"min_angle": min_angle, "max_angle": max_angle, "shape": shape,
           "aspect_ratio": aspect_ratio, "skewness": skewness, "orthogonality": orthogonality,
-          "conformality": conformality, "size_ratio": size_ratio}
+          "conformality": conformality, "warping": warping, "size_ratio": size_ratio}
 
 
 def names(mesh: Mesh | None = None) -> list[str]:
@@ -450,14 +475,15 @@ def names(mesh: Mesh | None = None) -> list[str]:
         from . import quality3d
         return list(quality3d.TET_NAMES if mesh.cell_type == "tetra"
                     else quality3d.HEX_NAMES)
-    return [n for n in NAMES if not (n == "orthogonality" and mesh.cell_type != "quad")]
+    return [n for n in NAMES if not (n in _QUAD_ONLY and mesh.cell_type != "quad")]
 
 
 def measures(mesh: Mesh, which=None) -> dict:
     """All quality measures of ``mesh``: name -> (m,) float64 array, one value per cell.
 
     ``which`` (optional) selects names from :data:`NAMES`; by default every
-    measure defined for the cell type (triangles have no ``orthogonality``;
+    measure defined for the cell type (triangles have no ``orthogonality`` or
+    ``warping``;
     tetrahedra and hexahedra have the names of :mod:`gridjax.quality3d`).
     """
     _check_any(mesh)

@@ -20,7 +20,7 @@ from gridjax.cli import main
 
 S = gj.surfaces
 GEOMETRIC = ("min_angle", "max_angle", "shape", "aspect_ratio", "skewness", "orthogonality",
-             "conformality", "size_ratio")
+             "conformality", "warping", "size_ratio")
 
 
 def wavy_params(n=7, amp=0.25, seed=3):
@@ -125,6 +125,7 @@ def test_cylinder_cells_are_chord_rectangles():
     np.testing.assert_allclose(ms["aspect_ratio"], max(a, b) / min(a, b), rtol=1e-12)
     np.testing.assert_allclose(ms["skewness"], 0.0, atol=1e-15)
     np.testing.assert_allclose(ms["orthogonality"], 0.0, atol=1e-12)
+    np.testing.assert_allclose(ms["warping"], 0.0, atol=1e-7)     # plane cells
     np.testing.assert_allclose(ms["size_ratio"], 1.0, rtol=1e-12)
     # the planar measures of the same (u, v) grid are different: du != chord
     assert abs(Q.shape(m.planar())[0] - ms["shape"][0]) > 1e-3
@@ -338,3 +339,25 @@ def test_cli_surface_bad_input(capsys, tmp_path, args, expect):
     rc, _, err = run_main(capsys, *[a.format(dir=tmp_path) for a in args])
     assert rc == 2
     assert len(err) == 1 and err[0].startswith("gridjax: error: ") and expect in err[0], err
+
+
+def test_warping_of_cells_on_a_hyperbolic_paraboloid():
+    """z = k u v is bilinear: the bilinear surface through a cell's four nodes is
+    the surface itself, so a rectangle [u0, u0 + a] x [v0, v0 + b] has the
+    warping (8.4.5) k sqrt(a b) / (1 + k^2 (u_c^2 + v_c^2))^{3/4} exactly; a
+    planar mesh has 0, a triangle mesh none."""
+    import jax.numpy as jnp
+    k = 1.3
+    surf = S.Surface(lambda p: jnp.stack([p[..., 0], p[..., 1], k * p[..., 0] * p[..., 1]], -1))
+    u, v = np.array([-0.4, -0.1, 0.3, 0.35, 0.9]), np.array([-0.7, 0.0, 0.2, 0.8])
+    planar = gj.QuadMesh.structured(np.stack(np.meshgrid(u, v, indexing="ij"), -1))
+    m = S.on(surf, planar)
+    c = planar.points[planar.cells].mean(1)
+    side = planar.points[planar.cells].max(1) - planar.points[planar.cells].min(1)
+    want = k * np.sqrt(side.prod(1)) / (1 + k * k * (c ** 2).sum(1)) ** 0.75
+    np.testing.assert_allclose(Q.warping(m), want, rtol=1e-12)
+    assert Q.report(m)["measures"]["warping"]["max"] == pytest.approx(want.max(), rel=1e-12)
+    np.testing.assert_array_equal(Q.warping(planar), 0.0)
+    assert "warping" not in Q.measures(gj.TriMesh.from_quads(planar))
+    with pytest.raises(gj.errors.UnsupportedMeshError, match="warping"):
+        Q.warping(gj.TriMesh.from_quads(planar))

@@ -730,7 +730,8 @@ def build_parser() -> argparse.ArgumentParser:
     qu = sub.add_parser("quality", parents=[dbg, quiet], help="print the quality report of a mesh "
                         "file",
                         description="Print the per-cell quality measures of IN (angles, "
-                        "shape 1/e (9.2), aspect ratio, skewness, orthogonality, conformality "
+                        "shape 1/e (9.2), aspect ratio, skewness, orthogonality, conformality, "
+                        "warping "
                         "(8.4), neighbour size ratio (1.1)) as min/q05/median/mean/q95/max; "
                         "for tetrahedra and hexahedra the measures of gridjax.quality3d "
                         "(mean ratio, condition number, ... (8.1, 8.4, 9.7)). "
