@@ -295,7 +295,9 @@ def solid_angle(V) -> np.ndarray:
         prod = (((L[:, i, j] + L[:, i, k]) ** 2 - L[:, j, k] ** 2)
                 * ((L[:, i, j] + L[:, i, n]) ** 2 - L[:, j, n] ** 2)
                 * ((L[:, i, k] + L[:, i, n]) ** 2 - L[:, k, n] ** 2))
-        s.append(12.0 * np.abs(vol) / np.sqrt(prod))
+        # a flat tetrahedron has solid angle 0 at every vertex, also where two of
+        # its vertices coincide (then prod = 0 too: 0 / 0)
+        s.append(np.where(vol == 0.0, 0.0, 12.0 * np.abs(vol) / np.sqrt(prod)))
     return np.sign(vol) * np.min(s, axis=0) / _SIN_HALF_SOLID_REGULAR
 
 
@@ -304,13 +306,19 @@ def dihedral_angles(V) -> np.ndarray:
     """The six dihedral angles in radians (8.1.4), (m, 6), in the edge order
     (01, 02, 03, 12, 13, 23): pi - arccos(n_1 . n_2), n_1, n_2 the unit outward
     normals of the two faces at the edge.  Orientation-blind (the normals of an
-    inverted tetrahedron all point inward, which leaves n_1 . n_2 unchanged)."""
+    inverted tetrahedron all point inward, which leaves n_1 . n_2 unchanged).
+    0 at the edges of a face of zero area."""
     V = _as_cells(V, 4)
     n = _face_normals(V)
-    n = n / _norm(n)[..., None]
+    size = _norm(n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        n = n / size[..., None]
     # the faces at edge (i, j) are those opposite the two other vertices
     a, b = _PAIRS[_OPPOSITE, 0], _PAIRS[_OPPOSITE, 1]
     c = np.clip((n[:, a] * n[:, b]).sum(-1), -1.0, 1.0)
+    # a face of zero area (two vertices on one point, three on a line) has no
+    # normal: the angle at its edges is taken as 0, the degenerate limit
+    c = np.where((size[:, a] == 0.0) | (size[:, b] == 0.0), -1.0, c)
     return np.pi - np.arccos(c)
 
 

@@ -69,6 +69,11 @@ def test_degenerate_limit_goes_to_zero():
     assert q.dihedral_angle_max(flattened(1e-8))[0] == pytest.approx(180.0, abs=1e-5)
     # the edge ratio is not a shape measure (8.1.5): it stays away from 0
     assert q.edge_ratio(flattened(0.0))[0] > 0.5
+    # two vertices on one point: flat, every shape measure 0 (not 0/0)
+    T = q.REGULAR[None].copy()
+    T[0, 1] = T[0, 0]
+    for n in SHAPE:
+        assert shape_fn(n)(T)[0] == pytest.approx(0.0, abs=1e-12), n
     # energies and condition number are barriers
     for f in (q.energy_plus, q.energy_minus, q.condition_number):
         assert f(flattened(1e-6))[0] > 1e3
@@ -347,6 +352,28 @@ def test_cube_is_ideal_and_measures_invariant():
     for n in ("radius_ratio", "mean_ratio", "solid_angle", "aspect_ratio", "edge_ratio"):
         assert (a[n] < 1).all() and (a[n] > 0).all(), n
     assert (a["condition_number"] > 3).all() and (a["warping"] > 0).all()
+
+
+def test_hex_measures_degenerate_limit():
+    """The cube flattened to height eps: the shape measures of the hexahedron go to
+    0 with eps (and are 0 at eps = 0), its energies and condition number blow up
+    (+inf when flat), its dihedral angles stay right angles (the faces stay
+    orthogonal); a cube with one vertex pushed onto the opposite face's plane
+    degenerates its corner tetrahedron there."""
+    def flat(e):
+        return q.CUBE[None] * np.array([1.0, 1.0, e])
+    for n in ("radius_ratio", "mean_ratio", "solid_angle", "aspect_ratio"):
+        vals = [q.hex_measures(flat(e), [n])[n][0] for e in (1e-1, 1e-3, 1e-6)]
+        assert vals[0] > vals[1] > vals[2] > 0, (n, vals)
+        assert vals[2] < 1e-3, (n, vals)
+        assert q.hex_measures(flat(0.0), [n])[n][0] == pytest.approx(0.0, abs=1e-12), n
+    for n in ("energy_plus", "condition_number", "conformality"):
+        assert q.hex_measures(flat(1e-6), [n])[n][0] > 1e3, n
+        assert q.hex_measures(flat(0.0), [n])[n][0] == np.inf, n
+    pushed = q.CUBE[None].copy()
+    pushed[0, 0] = [0.5, 0.5, 1.0]          # vertex 0 onto the plane of the top face
+    m = q.hex_measures(pushed, ["mean_ratio", "energy_plus"])
+    assert m["mean_ratio"][0] < 1e-12 and m["energy_plus"][0] == np.inf
 
 
 def test_hex_curvilinear_measures():
