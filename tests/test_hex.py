@@ -244,13 +244,15 @@ def test_residual_and_blocks_equal_book_725(one_cell, c):
 
 def test_residual_and_blocks_equal_finite_differences(one_cell):
     """Five-point central differences (error O(h^4)) of the energy and of its
-    gradient, for the adaptive functional whose metric moves with the nodes."""
+    gradient, for the adaptive functional whose metric moves with the nodes.
+    At h = 5e-4 the stencil's error is ~2e-12 of the largest entry (1e-3: 2e-11,
+    2e-3: 4e-10), so 1e-10 relative has a margin of ~50."""
     F = FUNCTIONALS[C_LIN]
     prob, spec = assemble.build(one_cell, F)
     energy = jax.jit(jax.vmap(lambda x: assemble.energy(x, prob, spec)))
     residual = jax.jit(jax.vmap(jax.grad(lambda x: assemble.energy(x, prob, spec))))
     E, R, B = assemble.assemble(one_cell, F)
-    h = 1e-3
+    h = 5e-4
     steps = np.array([2.0, 1.0, -1.0, -2.0])
     shift = np.zeros((8, 3, 4, 8, 3))            # (vertex, coordinate, step) -> points
     for v, i in itertools.product(range(8), range(3)):
@@ -262,7 +264,7 @@ def test_residual_and_blocks_equal_finite_differences(one_cell):
     Rfd = stencil(e)
     Bfd = np.stack([stencil(r)[v, :, v] for v in range(8)])      # d R_v / d x_v
     np.testing.assert_allclose(R, Rfd, rtol=0, atol=1e-10 * np.abs(R).max())
-    np.testing.assert_allclose(B, Bfd, rtol=0, atol=1e-9 * np.abs(B).max())
+    np.testing.assert_allclose(B, Bfd, rtol=0, atol=1e-10 * np.abs(B).max())
 
 
 # -- the 3D harmonic functional on the unit cube --------------------------------

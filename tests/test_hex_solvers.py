@@ -4,6 +4,8 @@ value, adaptation to a planar layer and to a spherical front (where (7.2)
 alone stretches the cells along the front and a size term on the control
 surface doubles the density, slow).  One small shape (6^3) is shared by
 the untangling tests; 17^3 runs are marked slow."""
+import json
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -35,11 +37,16 @@ def _untangled(mesh):
 
 
 @pytest.mark.parametrize("name", gj.domains.names(dim=3))
-def test_every_block_ends_unfolded(name):
+def test_every_block_and_its_tangle_ends_unfolded(name):
+    """The TFI start and its random tangle (5 % of the interior nodes displaced by
+    about 1.5 cells), at 6^3; 17^3 below (slow)."""
     mesh = gj.domains.structured(name, shape=SMALL)
     if name == "dented_cube":
         assert gj.count_folded(mesh) > 0          # the TFI start folds
     _untangled(mesh)
+    t = tangle(mesh)
+    assert gj.count_folded(t) > gj.count_folded(mesh)
+    _untangled(t)
 
 
 def test_random_tangles_of_the_cube_end_unfolded():
@@ -48,15 +55,53 @@ def test_random_tangles_of_the_cube_end_unfolded():
     _untangled(mesh)
 
 
+def _run_main(capsys, *args):
+    from gridjax.cli import main
+    rc = main([str(a) for a in args])
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+# the CLI on 3D blocks, at the shape above: the same untangle programs
+def test_cli_demo_on_the_block_whose_tfi_folds(tmp_path, capsys):
+    rc, out, err = _run_main(capsys, "demo", "--domain", "dented_cube", "--shape",
+                             *SMALL, "--out", tmp_path, "--quiet")
+    assert rc == 0, err
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    start = gj.domains.structured("dented_cube", shape=SMALL)
+    assert summary["folded_before"] == gj.count_folded(start) > 0
+    assert summary["folded_after"] == 0 and summary["converged"]
+    assert "tetrahedra (7.5)" in out and "folded cells: " in out
+    res = gj.io.read(tmp_path / "dented_cube.vtu")
+    assert isinstance(res, gj.HexMesh) and res.shape == SMALL and gj.is_unfolded(res)
+    assert summary["min_jacobian_after"] == pytest.approx(gj.min_jacobian(res), rel=1e-12)
+    np.testing.assert_array_equal(res.points[start.fixed], start.points[start.fixed])
+    for png in ("dented_cube.png", "dented_cube_history.png"):
+        assert (tmp_path / png).stat().st_size > 0
+
+
+def test_cli_untangles_a_tangled_hex_file(tmp_path, capsys):
+    mesh = tangle(gj.domains.structured("cube", shape=SMALL))
+    src, out = tmp_path / "tangled.vtu", tmp_path / "untangled.msh"
+    gj.io.write(src, mesh)
+    rc, _, err = _run_main(capsys, "smooth", src, tmp_path / "o.vtu")
+    assert rc == 2 and "gridjax untangle" in err          # the barrier solver refuses it
+    rc, stdout, err = _run_main(capsys, "untangle", src, out, "--quiet")
+    assert rc == 0, err
+    assert f"folded cells {gj.folded_cells(mesh).size} -> 0" in stdout
+    res = gj.io.read(out)
+    assert isinstance(res, gj.HexMesh) and res.shape == SMALL and gj.is_unfolded(res)
+    np.testing.assert_array_equal(res.points[mesh.fixed], mesh.points[mesh.fixed])
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", gj.domains.names(dim=3))
 def test_every_block_and_its_tangle_ends_unfolded_at_17(name):
     mesh = gj.domains.structured(name, shape=(17, 17, 17))
     _untangled(mesh)
-    if name != "dented_cube":
-        t = tangle(mesh)
-        assert gj.count_folded(t) > 0
-        _untangled(t)
+    t = tangle(mesh)
+    assert gj.count_folded(t) > gj.count_folded(mesh)
+    _untangled(t)
 
 
 # -- 10.9: the two-metric energy density on the 24 tetrahedra --------------------
