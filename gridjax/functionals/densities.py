@@ -140,6 +140,22 @@ def energy_rho(J, gbar, detJ):
     conformal change of the target metric, the property 10.5 asks for (in 2D it
     is e of 9.3).  >= 1, equal to 1 iff the simplex has the target shape, and
     +inf at det J = 0 (a barrier, like e^+).
+
+    What the book leaves open, and how it is closed here.  10.9 sets up F_rho
+    (the metrics gbar of the graph of f, g, the normalised target metric G with
+    det G = 1) and writes rho = alpha^{3/2} / (3 sqrt 3 J sqrt(det gbar)),
+    alpha = gbar_ij x^i_k x^j_l G^{kl}; then it breaks off while expanding alpha
+    term by term (81 terms), before any discrete form, derivative or solver.
+    Completed: alpha is tr(J^T gbar J) with J = A C^{-1} the Jacobian of the
+    affine map from the target simplex C (so G = C^T C enters through J, with no
+    expansion), evaluated on each of the 24 tetrahedra of a hexahedron (7.5)
+    with weight 1/24 -- the discretisation (7.9) of the 3D harmonic functional
+    -- or on the simplices of a tetrahedral mesh; gbar at the corner node
+    (frozen, 7.2.5) or at the moving vertices (consistent); residuals and 3 x 3
+    blocks by autodiff, the derivation the book could not finish.  Checked:
+    the discrete value converges to the continuous F_rho (Gauss quadrature of
+    the same map) at second order, measured 1.91, 1.98, 1.99 from 5^3 to 33^3
+    (tests/test_hex_solvers.py).
     """
     J, gbar = _lists(J, gbar)
     d = len(J)
