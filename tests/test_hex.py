@@ -225,9 +225,14 @@ def one_cell():
     return gj.HexMesh(CELL, np.arange(8)[None], fixed=np.zeros(8, bool))
 
 
-@pytest.mark.parametrize("c", [pytest.param(0.0, marks=pytest.mark.slow), C_LIN])  # 0.9: the full case
-def test_residual_and_blocks_equal_book_725(one_cell, c):
-    F = FUNCTIONALS[c]
+@pytest.mark.parametrize("c,metric", [pytest.param(0.0, "consistent", marks=pytest.mark.slow),
+                                      (C_LIN, "consistent"), (C_LIN, "frozen")])  # 0.9: the full case
+def test_residual_and_blocks_equal_book_725(one_cell, c, metric):
+    """7.2.5 for a linear f (grad f constant): the metric frozen at the corner
+    node (as the book's algorithm) and the consistent one give the same
+    numbers, those of the book's formulas."""
+    F = FUNCTIONALS[c] if metric == "consistent" or c == 0.0 else \
+        gj.functionals.adaptive(_linear, c_a=C_LIN, scale=False, metric="frozen")
     E, R, B = assemble.assemble(one_cell, F)
     Eb, Rb, Bb = _book_cell(CELL, A_LIN, c)
     assert E == pytest.approx(Eb, rel=1e-13)
@@ -302,6 +307,33 @@ def test_perturbed_cube_returns_to_uniform(cube5, solver):
     np.testing.assert_allclose(res.mesh.points, cube5.points, atol=1e-9)
     np.testing.assert_array_equal(start.points, p)                  # input untouched
     assert np.all(np.diff(res.history["energy"]) <= 1e-12)
+
+
+# each kind compiles its own 3D Newton program (~14 s CPU): e^+ is slow here (the
+# default run has it through the size-adaptive and rho tests)
+@pytest.mark.parametrize("kind", [pytest.param("plus", marks=pytest.mark.slow), "minus"])
+def test_energy_densities_with_hexahedral_targets_return_to_their_target(cube5, kind):
+    """e^+ and e^- of 9.7 through a 3D solver, each tetrahedron of (7.5) measured
+    against the matching tetrahedron of its target hexahedron: with the uniform
+    grid as target every density is >= 1 with equality on the target shape, so
+    from a perturbed start the optimum is the uniform grid, every density 1."""
+    rng = np.random.default_rng(1)
+    p = np.array(cube5.points)
+    p[cube5.movable] += 0.03 * rng.standard_normal((int(cube5.movable.sum()), 3))
+    start = cube5.with_points(p)
+    fn = gj.functionals.energy_density(target=cube5, kind=kind)
+    res = gj.optimize(start, fn, solver="newton", tol=1e-10, max_iter=100)
+    assert res.converged and gj.is_unfolded(res.mesh)
+    np.testing.assert_allclose(res.mesh.points, cube5.points, atol=1e-9)
+    V = res.mesh.points[res.mesh.cells]
+    T = cube5.points[cube5.cells]
+    from gridjax import quality3d
+    e = {"plus": quality3d.energy_plus, "minus": quality3d.energy_minus}[kind]
+    tets = V[:, hexahedra.TETRAHEDRA].reshape(-1, 4, 3)
+    targets = T[:, hexahedra.TETRAHEDRA].reshape(-1, 4, 3)
+    np.testing.assert_allclose(e(tets, targets), 1.0, atol=1e-12)
+    assert e(start.points[start.cells][:, hexahedra.TETRAHEDRA].reshape(-1, 4, 3),
+             targets).max() > 1.01
 
 
 def test_gradient_through_the_optimised_hex_grid(cube5):

@@ -55,6 +55,17 @@ def test_random_tangles_of_the_cube_end_unfolded():
     _untangled(mesh)
 
 
+def test_garanzha_kaporin_stage_alone_untangles_in_3d():
+    """The chi fallback of untangling (Garanzha-Kaporin, after the book's rule
+    of 4.5 stalls) on hexahedra: alone, on a random tangle of the twisted cube."""
+    mesh = tangle(gj.domains.structured("twisted_cube", shape=SMALL), frac=0.2)
+    assert gj.count_folded(mesh) > 0
+    res = gj.untangle(mesh, method="gk", optimize=False)
+    assert res.converged and gj.is_unfolded(res.mesh)
+    assert set(np.unique(res.history["stage"])) == {1}
+    np.testing.assert_array_equal(res.mesh.points[mesh.fixed], mesh.points[mesh.fixed])
+
+
 def _run_main(capsys, *args):
     from gridjax.cli import main
     rc = main([str(a) for a in args])
