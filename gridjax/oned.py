@@ -108,6 +108,39 @@ def _check_start(start, n, a, b):
     return x
 
 
+def _check_nodes(name, x, least=2):
+    """Grid nodes ``x`` given by a user: a 1-D array of >= ``least`` finite, strictly
+    increasing reals (float64), else a GridError naming the node or cell."""
+    x = real_array(name, x)
+    if x.ndim != 1 or x.size < least:
+        raise ShapeError(f"{name} must be a 1-D array of at least {least} nodes, got shape "
+                         f"{x.shape}")
+    bad = ~np.isfinite(x)
+    if bad.any():
+        raise NonFiniteError(f"{name}: node {np.flatnonzero(bad)[0]} is not finite")
+    dx = np.diff(x)
+    if (dx <= 0).any():
+        i = int(np.flatnonzero(dx <= 0)[0])
+        from .errors import FoldedMeshError
+        raise FoldedMeshError(f"{name} is folded: cell {i} has length {dx[i]:.3g} <= 0 "
+                              f"(nodes {i}, {i + 1})")
+    return x
+
+
+def _check_samples(x, u):
+    """Nodes x and values u of :func:`second_differences` / :func:`de_boor_weight`:
+    1-D, the same length >= 3 (shapes are checked inside jit too; values only
+    outside it, where they are known)."""
+    if not any(isinstance(v, jax.core.Tracer) for v in (x, u)):
+        x = _check_nodes("x", x, least=3)
+        u = real_array("u", u)
+        _check_values("u", u.reshape(u.shape[0], -1) if u.ndim else u.reshape(1), x)
+    if np.ndim(x) != 1 or np.ndim(u) != 1 or np.shape(u) != np.shape(x) or np.shape(x)[0] < 3:
+        raise ShapeError(f"x and u must be 1-D of the same length >= 3, got shapes "
+                         f"{np.shape(x)} and {np.shape(u)}")
+    return jnp.asarray(x, jnp.float64), jnp.asarray(u, jnp.float64)
+
+
 def _check_values(name, vals, where):
     """Raise NonFiniteError naming the first non-finite sample of ``vals``."""
     v = np.asarray(vals)
@@ -361,7 +394,9 @@ def equidistribution_error(x, weight, *, order: int = 8, subdivide: int = 32,
     """max_i |(n-1) int_{x_i}^{x_{i+1}} w dx / W - 1| on the nodes x (an
     ``order``-point Gauss-Legendre rule on ``subdivide`` equal parts of every
     cell): 0 for an equidistributed grid."""
-    x = np.asarray(x, dtype=np.float64).reshape(-1)
+    x = _check_nodes("x", x)
+    order = count_arg("order", order, least=1)
+    subdivide = count_arg("subdivide", subdivide, least=1)
     fn, params = _as_function(weight, x.size, x[0], x[-1], name="weight", params=params)
     t, gw = _gl(order)
     s = np.linspace(0.0, 1.0, subdivide + 1)
@@ -384,6 +419,7 @@ def second_differences(x, u):
     it gives x_{i+1} - x_{i-1} instead of 2); the factor is the one of the
     finite-difference scheme of 1.4 and makes D^2 exact for quadratics.
     """
+    x, u = _check_samples(x, u)
     h = x[1:] - x[:-1]
     s = (u[1:] - u[:-1]) / h
     return 2.0 * (s[1:] - s[:-1]) / (x[2:] - x[:-2])

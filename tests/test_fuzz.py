@@ -446,6 +446,28 @@ CLASS_4_AND_8 = {
                             "unknown measure 'x'"),
     "metric tensors 2x2": (lambda: gj.quality3d.metric_aspect_ratio(np.eye(2)[None]),
                            r"\(\.\.\., 3, 3\)"),
+    # the sweep's long tail (tests/scripts/fuzz)
+    "second_differences of a string": (lambda: gj.oned.second_differences(
+        "abc", np.linspace(0, 1, 3)), "x must be real numbers"),
+    "second_differences lengths": (lambda: gj.oned.second_differences(
+        np.linspace(0, 1, 5), np.zeros(4)), r"same length >= 3, got shapes \(5,\) and \(4,\)"),
+    "second_differences NaN u": (lambda: gj.oned.second_differences(
+        np.linspace(0, 1, 3), np.array([0, np.nan, 1.0])), "u is not finite"),
+    "de_boor_weight folded x": (lambda: gj.oned.de_boor_weight(
+        np.array([0, 0.6, 0.5, 1.0]), np.zeros(4), 0.1), "x is folded: cell 1"),
+    "equidistribution_error 2D x": (lambda: gj.oned.equidistribution_error(
+        np.zeros((3, 3)), lambda x: 1 + 0 * x), "1-D array of at least 2 nodes"),
+    "equidistribution_error order 0": (lambda: gj.oned.equidistribution_error(
+        np.linspace(0, 1, 3), lambda x: 1 + 0 * x, order=0), "order must be >= 1"),
+    "mapped3 of an object": (lambda: gj.domains.mapped3(object()), "needs a 3D block"),
+    "mapped3 of a planar domain": (lambda: gj.domains.mapped3(gj.domains.get("square")),
+                                   "needs a 3D block.*got Domain"),
+    "from_mesh3 of a QuadMesh": (lambda: gj.boundary.surfaces3d.from_mesh3(BASE),
+                                 "TetMesh or HexMesh, got QuadMesh in 2D"),
+    "orthogonal_targets interior object": (lambda: gj.functionals.orthogonal_targets(
+        BASE, 0.1, interior=object()), "interior .* must be real numbers"),
+    "lake wind_load C_w string": (lambda: _apps("lake").wind_load(
+        BASE, lambda x, y: 1 + 0 * x, (1.0, 0.0), C_w="x"), "C_w .* must be a real number"),
 }
 
 

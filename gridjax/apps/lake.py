@@ -215,6 +215,7 @@ def wind_load(mesh, depth, wind, C_w=C_W):
     """(n,) load of the wind curl: int (tau_x/h) v_y - (tau_y/h) v_x for every
     nodal shape function v (the weak form of (tau_x/h)_y - (tau_y/h)_x with v = 0
     on the shore), by 2 x 2 Gauss points, h and W at those points."""
+    C_w = real_arg("C_w (wind stress coefficient)", C_w, nonneg=True, error=LakeError)
     cells, X, Y = _cells_xy(mesh)
     xi, eta, w = QUADRATURES["gauss"]
     N = _shape(xi, eta)[0]                                              # (G, 4)

@@ -348,6 +348,11 @@ def from_mesh3(mesh, given=None) -> list:
     dict side -> surface overriding them), each a :class:`Plane` when its nodes
     are coplanar (relative deviation <= PLANAR_RTOL), else fixed; other meshes:
     the boundary facets grouped by plane (:func:`_planar_patches`)."""
+    from ..mesh import Mesh
+    if not isinstance(mesh, Mesh) or mesh.dim != 3:
+        raise ShapeError(f"faces of a 3D mesh need a gridjax TetMesh or HexMesh, got "
+                         f"{type(mesh).__name__}"
+                         + (f" in {mesh.dim}D" if isinstance(mesh, Mesh) else ""))
     sides = _structured_sides3(mesh)
     if sides is None:
         if given:

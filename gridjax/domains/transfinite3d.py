@@ -301,6 +301,9 @@ def mapped3(block, shape=(17, 17, 17)) -> HexMesh:
     spaced parameters."""
     if isinstance(block, str):
         block = _named_block(block)
+    if not isinstance(block, Block):
+        raise ShapeError(f"mapped3 needs a 3D block (gridjax.domains.Block or a name of "
+                         f"gj.domains.names(dim=3)), got {type(block).__name__}")
     if block.mapping is None:
         raise GridError(f"block {block.name!r} has no analytic mapping")
     shape = _check_shape(shape, 3)

@@ -61,7 +61,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ..errors import NonFiniteError, ShapeError, UnsupportedMeshError, real_arg
+from ..errors import NonFiniteError, ShapeError, UnsupportedMeshError, real_arg, real_array
 
 SIDES = ("bottom", "right", "top", "left")
 
@@ -229,7 +229,7 @@ def _interior(mesh, interior):
             raise ShapeError("interior: target mesh must have the same cells as the mesh")
         v = np.asarray(interior.points)[interior.cells]
     else:
-        v = np.asarray(interior, dtype=np.float64)
+        v = real_array("interior (target cell vertices)", interior)
         if v.shape != (m, 4, 2):
             raise ShapeError(f"interior must be a Mesh or ({m}, 4, 2) cell vertices, "
                              f"got shape {v.shape}")
