@@ -254,18 +254,27 @@ def has_frozen_metric(prob: Problem, spec: Spec) -> bool:
     return prob.surface is not None or (spec.has_control and not spec.consistent)
 
 
-def nodal_metric(x, prob: Problem, spec: Spec):
+def nodal_metric(x, prob: Problem, spec: Spec, jet=False):
     """Per-simplex frozen metric (d, d, S) (entry-major), or None without a control.
 
     None as well for the consistent metric: the energy then evaluates the
     metric from the vertex positions it is given (see :func:`_pointwise_metric`).
     On a surface: a :class:`~gridjax.surfaces.metric.SurfaceMetric` of the
     frozen parts (the nodal surface metric, the frozen control part).
+
+    ``jet=True`` (a solver step that differentiates the energy at x only: the
+    block-Jacobi and Newton steps): the exact surface metric enters as its
+    second-order Taylor model about x (:func:`gridjax.surfaces.metric.jet`),
+    so the energy, residual, blocks and Hessian at x are those of the exact
+    metric, energy values are exact at every grid, and the simplex loop no
+    longer differentiates r three times per vertex.  Other derivatives (at
+    grids other than x) are the model's; ``jet=False`` keeps autodiff of r
+    inside the energy (exact everywhere).  No effect off surfaces.
     """
     if not has_frozen_metric(prob, spec):
         return None
     if prob.surface is not None:
-        return _surface_nodal_metric(x, prob, spec)
+        return _surface_nodal_metric(x, prob, spec, jet)
     f = control_at_nodes(x, prob, spec)
     g = control_metric(x, f, prob.c, prob.deriv_nodes, prob.deriv_owners,
                        x.shape[0], scale=spec.scale)                 # (n, d, d)
@@ -273,10 +282,12 @@ def nodal_metric(x, prob: Problem, spec: Spec):
     return jnp.moveaxis(gs, 0, -1)
 
 
-def _surface_nodal_metric(x, prob: Problem, spec: Spec):
+def _surface_nodal_metric(x, prob: Problem, spec: Spec, jet=False):
     from .surfaces import metric as sm
     n = x.shape[0]
-    G = M = None
+    G = M = J = None
+    if jet and not spec.surface_nodal:
+        J = sm.jet(prob.surface, x)
     if spec.surface_nodal:
         G = sm.per_simplex(sm.nodal(prob.surface, x, prob.deriv_nodes, prob.deriv_owners, n),
                            prob.metric_nodes)
@@ -286,7 +297,7 @@ def _surface_nodal_metric(x, prob: Problem, spec: Spec):
         g = control_metric(x, f, prob.c, prob.deriv_nodes, prob.deriv_owners, n,
                            scale=False, identity=False)
         M = sm.per_simplex(g, prob.metric_nodes)
-    return sm.SurfaceMetric(G, M)
+    return sm.SurfaceMetric(G, M, J)
 
 
 def _vertices(x, prob):
@@ -317,7 +328,15 @@ def _context(x, prob, metric):
     cinv = None if prob.cinv is None else small.as_lists(_entry_major(prob.cinv))
     # the metric is an input, computed at the start of a step (frozen, 5.3.3):
     # derivatives with respect to x never see it
-    if metric is None or hasattr(metric, "G"):    # a SurfaceMetric: see _surface_gbar
+    if metric is None:
+        return cinv, metric
+    if hasattr(metric, "G"):    # a SurfaceMetric: see _surface_gbar
+        if metric.jet is not None:
+            # the Taylor model's data per simplex vertex, gathered once outside
+            # the per-simplex function its derivatives are taken of
+            from .surfaces import metric as sm
+            metric = metric._replace(jet=sm.vertex_models(
+                prob.surface, metric.jet, x, prob.nodes, _metric_verts(x.shape[1], prob)))
         return cinv, metric
     gbar = small.as_lists(metric)
     return cinv, gbar
@@ -358,14 +377,22 @@ def _gbar(X, prob, spec, gbar):
     return _pointwise_metric(X, prob, spec) if spec.consistent else gbar
 
 
+def _metric_verts(d, prob):
+    """The simplex vertices whose metric a simplex averages: the corner (quads)
+    or all d + 1."""
+    return range(1) if prob.metric_nodes.shape[1] == 1 else range(d + 1)
+
+
 def _surface_gbar(X, prob, spec, frozen):
     """g^{ru} (+ the control part) of a surface (6.3, 6.7), with its det bound."""
     from .surfaces import metric as sm
     if spec.surface_nodal:
         G = sm.lists(frozen.G)
+    elif frozen is not None and frozen.jet is not None:   # the per-step Taylor model
+        G = sm.modelled(frozen.jet, X)
     else:      # exact: at the corner node (quads) or averaged over the vertices
         d = len(X[0])
-        verts = range(1) if prob.metric_nodes.shape[1] == 1 else range(d + 1)
+        verts = _metric_verts(d, prob)
         acc = None
         for v in verts:
             g = sm.exact(prob.surface, jnp.stack(X[v], axis=1))

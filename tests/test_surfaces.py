@@ -266,6 +266,48 @@ def test_exact_metric_blocks_equal_finite_differences(bumpy_cells):
     assert rel_err(B, Bfd) < 1e-6
 
 
+def _jet_case(kind):
+    mesh = perturbed_grid(3, n=7)
+    bumpy = S.Surface(_bumpy, curvature=0.7)
+    if kind == "quads, frozen control":
+        return (gj.SurfaceMesh(bumpy, mesh.points, mesh.cells, shape=mesh.shape),
+                gj.functionals.adaptive(_FRONT, 0.3))
+    if kind == "triangles, consistent control":
+        tri = np.concatenate([mesh.cells[:, [0, 1, 2]], mesh.cells[:, [0, 2, 3]]])
+        return (gj.SurfaceMesh(bumpy, mesh.points, tri),
+                gj.functionals.adaptive(_FRONT, 0.3, metric="consistent"))
+    cm = S.structured(S.ellipse(1.0, 0.1).replace(curvature=1.0), 41)      # a curve
+    t = np.asarray(cm.points) + 0.003 * np.sin(np.arange(cm.n_nodes))[:, None] * cm.movable[:, None]
+    return cm.with_points(t), gj.functionals.harmonic()
+
+
+@pytest.mark.parametrize("kind", ["quads, frozen control", "triangles, consistent control",
+                                  "curve"])
+def test_per_step_metric_jet_is_exact_at_the_step_start(kind):
+    """The solvers' per-step Taylor model of the exact metric (nodal_metric(jet=True))
+    gives the energy, residual, nodal blocks and Hessian-vector products of the
+    exact metric (autodiff of r inside the energy) at the step's
+    grid, and the exact energy at a trial grid -- curvature term and control included."""
+    sm, fn = _jet_case(kind)
+    prob, spec = asm.build(sm, fn)
+    x = jnp.asarray(sm.points)
+    v = jax.random.normal(jax.random.PRNGKey(0), x.shape)
+    xt = x + 0.1 * prob.h * v * prob.movable[:, None]
+
+    @jax.jit
+    def outputs(x, v, xt):
+        out = []
+        for m in (asm.nodal_metric(x, prob, spec, jet=True), asm.nodal_metric(x, prob, spec)):
+            hvp = jax.jvp(lambda y: jax.grad(asm.energy)(y, prob, spec, m), (x,), (v,))[1]
+            out.append((m.jet is not None, *asm.energy_residual_blocks(x, prob, spec, m),
+                        hvp, asm.energy(xt, prob, spec, m)))
+        return out
+    jet, old = outputs(x, v, xt)
+    assert jet[0] and not old[0]
+    for a, b in zip(jet[1:], old[1:]):      # E, R, B, H v, E(trial)
+        assert rel_err(a, b) < 1e-12
+
+
 # -- gradients through the surface grid ---------------------------------------------
 def test_grad_wrt_bump_height_matches_finite_differences():
     b = S.bump(0.5, 0.4)

@@ -143,7 +143,9 @@ def run_chunk(x, tau, prob, spec, n_iter, tol, tau_max, eps, alpha, eps1,
         it, x, tau, eps, hist, conv, stall, bst, tau_cap, pw, v, R0, B0 = s
         if eps_rule == "book":
             eps = _book_eps(simplex_jacobians(x, prob.nodes), alpha, eps1)
-        metric = asm.nodal_metric(x, prob, spec)
+        # jet: an exact surface metric as its Taylor model about x (the blocks at
+        # x, the power steps at x + 1e-7 h v; trial energies exact)
+        metric = asm.nodal_metric(x, prob, spec, jet=True)
         # Each chunk first caps tau so that tau lambda_max(B^-1 H) <= 1.8 (a
         # fixed-tau Jacobi sweep is stable for tau lambda_max < 2, see the
         # module docstring) by POWER_STEPS power steps at the chunk's start grid

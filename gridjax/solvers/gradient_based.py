@@ -302,7 +302,7 @@ def newton_iteration(x, prob, spec, tol, cg_steps=200, cg_rtol=1e-2):
     the book's block-Jacobi step is used instead.
     """
     mov = prob.movable[:, None]
-    metric = asm.nodal_metric(x, prob, spec)
+    metric = asm.nodal_metric(x, prob, spec, jet=True)   # HVPs at x only
     # R from the block assembly (a separate jax.grad here would be one more copy
     # of the reverse pass for XLA to compile; the HVPs below need their own)
     E, R, rel, maxr, jmin, folded, B = _residual_row(x, prob, spec, metric)

@@ -133,7 +133,7 @@ def newton_system(x, prob, spec, blocks, *, n_blocks):
     """
     n, d = x.shape
     k = d + 1
-    metric = asm.nodal_metric(x, prob, spec)
+    metric = asm.nodal_metric(x, prob, spec, jet=True)     # H at x; line-search energies exact
     E, g, H = asm.simplex_hessians(x, prob, spec, metric)
     S = H.shape[0]
     ids = prob.nodes.reshape(-1)                                  # simplex-major

@@ -53,11 +53,106 @@ class SurfaceMetric(NamedTuple):
     """The frozen (per-step) part of a surface metric, per simplex, entry-major.
 
     G: (d, d, S) the nodal surface metric (``metric="nodal"``) or None (exact:
-    evaluated inside the energy); M: (d, d, S) the frozen control part or None.
+    evaluated inside the energy); M: (d, d, S) the frozen control part or None;
+    jet: the exact metric's per-step :class:`MetricJet` (see :func:`jet`) or
+    None (exact: autodiff of r inside the energy at every vertex).
     """
 
     G: object
     M: object
+    jet: object = None
+
+
+class MetricJet(NamedTuple):
+    """The exact metric g^{ru} and its first and second derivatives at every
+    node of the step's start grid x0 (:func:`jet`), entries a <= b of g.
+
+    x0: (n, d); g: (n, U) with U = d(d+1)/2; dg: (n, U, d); hg: (n, U, d, d).
+    """
+
+    x0: object
+    g: object
+    dg: object
+    hg: object
+
+
+def _pairs(d):
+    return [(a, b) for a in range(d) for b in range(a, d)]
+
+
+def jet(surface, x):
+    """g, its first and second derivatives at every node x (n, d): a
+    :class:`MetricJet` -- n evaluations of the third derivatives of r (fourth
+    with the curvature term) per step, instead of ~(d+1) per node in every
+    derivative pass of the simplex loop (see :func:`vertex_models`)."""
+    m = surface._metric_point
+    d1 = jax.jacfwd(m)
+    d2 = jax.jacfwd(d1)
+    g, dg, hg = jax.vmap(lambda p: (m(p), d1(p), d2(p)))(x)
+    up = tuple(zip(*_pairs(x.shape[1])))
+    return MetricJet(x, g[:, up[0], up[1]], dg[:, up[0], up[1]], hg[:, up[0], up[1]])
+
+
+def vertex_models(surface, jet_, x, nodes, verts):
+    """Per simplex vertex v in ``verts``: (v, (value (S, U), first (S, U, d),
+    second (S, U, d, d) derivatives)) of the metric at the node ``nodes[:, v]``
+    of the evaluation grid x: the value exact (g^{ru} at x, one evaluation per
+    node), the derivatives those of the second-order Taylor model about the
+    step's start x0, g0 + Dg delta + 1/2 delta^T D^2g delta, delta = x - x0.
+    At x0 all three are the exact metric's, so the energy, residual, nodal
+    blocks and Hessian(-vector) products of a step are exact there, and energy
+    values are exact at every grid (the trial energies of a line search).
+    Constants for the derivatives in x (``stop_gradient``): only the vertex
+    coordinates the energy is differentiated in carry them (:func:`modelled`)."""
+    x = jax.lax.stop_gradient(x)
+    gx = surface.metric_tensor(x)
+    up = tuple(zip(*_pairs(x.shape[1])))
+    value = gx[:, up[0], up[1]]
+    first = jet_.dg + jnp.einsum("nuij,nj->nui", jet_.hg, x - jet_.x0)
+    data = jax.lax.stop_gradient((value, first, jet_.hg))
+    return [(v, tuple(a[nodes[:, v]] for a in data)) for v in verts]
+
+
+def _vertex_metric(value, first, second):
+    """The metric entries at one simplex vertex as a function of its d
+    coordinates, evaluated at the grid the data were taken at: value ``value``,
+    derivative ``first``, second derivative ``second`` (custom JVP rules, so a
+    derivative pass that does not move this vertex reads the values only)."""
+    U, d = first.shape[1], first.shape[2]
+
+    @jax.custom_jvp
+    def g(*X):
+        return tuple(value[:, u] for u in range(U))
+
+    @jax.custom_jvp
+    def dg(*X):
+        return tuple(tuple(first[:, u, i] for i in range(d)) for u in range(U))
+
+    @g.defjvp
+    def _g_jvp(X, T):
+        D = dg(*X)
+        return g(*X), tuple(sum(D[u][i] * T[i] for i in range(d)) for u in range(U))
+
+    @dg.defjvp
+    def _dg_jvp(X, T):
+        return dg(*X), tuple(tuple(sum(second[:, u, i, j] * T[j] for j in range(d))
+                                   for i in range(d)) for u in range(U))
+
+    return g
+
+
+def modelled(vertex_data, X):
+    """The vertex-averaged metric (nested lists of (S,)) from :func:`vertex_models`
+    at the vertex coordinates X[v][i] (the arguments the energy is differentiated in)."""
+    d = len(X[0])
+    acc = None
+    for v, data in vertex_data:
+        g = list(_vertex_metric(*data)(*X[v]))
+        acc = g if acc is None else [a + b for a, b in zip(acc, g)]
+    k = len(vertex_data)
+    acc = acc if k == 1 else [e / k for e in acc]
+    idx = {ab: u for u, ab in enumerate(_pairs(d))}
+    return [[acc[idx[min(a, b), max(a, b)]] for b in range(d)] for a in range(d)]
 
 
 def exact(surface, P):
