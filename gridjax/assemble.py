@@ -263,13 +263,18 @@ def nodal_metric(x, prob: Problem, spec: Spec, jet=False):
     frozen parts (the nodal surface metric, the frozen control part).
 
     ``jet=True`` (a solver step that differentiates the energy at x only: the
-    block-Jacobi and Newton steps): the exact surface metric enters as its
-    second-order Taylor model about x (:func:`gridjax.surfaces.metric.jet`),
-    so the energy, residual, blocks and Hessian at x are those of the exact
-    metric, energy values are exact at every grid, and the simplex loop no
-    longer differentiates r three times per vertex.  Other derivatives (at
-    grids other than x) are the model's; ``jet=False`` keeps autodiff of r
-    inside the energy (exact everywhere).  No effect off surfaces.
+    block-Jacobi and Newton steps): the exact surface metric is taken with its
+    first and second derivatives once per node at x
+    (:func:`gridjax.surfaces.metric.jet`); inside the energy each vertex's
+    metric is its exact value at the grid evaluated (one evaluation per node)
+    with the derivatives of the second-order Taylor model about x (custom JVP
+    rules, :func:`gridjax.surfaces.metric.vertex_models`).  So the energy,
+    residual, blocks and Hessian(-vector products) at x are those of the exact
+    metric, energy values are exact at every grid (the line searches), and the
+    simplex loop no longer differentiates r; first derivatives at another grid
+    y are the model's (error O(|y - x|^2)).  ``jet=False`` keeps autodiff of r
+    inside the energy (exact everywhere, every order: the adjoint, ``jax.grad``
+    w.r.t. surface parameters).  No effect off surfaces.
     """
     if not has_frozen_metric(prob, spec):
         return None
@@ -332,8 +337,8 @@ def _context(x, prob, metric):
         return cinv, metric
     if hasattr(metric, "G"):    # a SurfaceMetric: see _surface_gbar
         if metric.jet is not None:
-            # the Taylor model's data per simplex vertex, gathered once outside
-            # the per-simplex function its derivatives are taken of
+            # the metric's value at x and the model's derivatives per simplex
+            # vertex, gathered once outside the per-simplex function
             from .surfaces import metric as sm
             metric = metric._replace(jet=sm.vertex_models(
                 prob.surface, metric.jet, x, prob.nodes, _metric_verts(x.shape[1], prob)))
@@ -388,7 +393,7 @@ def _surface_gbar(X, prob, spec, frozen):
     from .surfaces import metric as sm
     if spec.surface_nodal:
         G = sm.lists(frozen.G)
-    elif frozen is not None and frozen.jet is not None:   # the per-step Taylor model
+    elif frozen is not None and frozen.jet is not None:   # the per-step jet
         G = sm.modelled(frozen.jet, X)
     else:      # exact: at the corner node (quads) or averaged over the vertices
         d = len(X[0])
