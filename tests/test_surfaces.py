@@ -281,8 +281,11 @@ def _jet_case(kind):
     return cm.with_points(t), gj.functionals.harmonic()
 
 
-@pytest.mark.parametrize("kind", ["quads, frozen control", "triangles, consistent control",
-                                  "curve"])
+# triangles with a consistent control compile ~40 s (the metric and the control
+# averaged over three vertices, both paths in one program): slow
+@pytest.mark.parametrize("kind", ["quads, frozen control",
+                                  pytest.param("triangles, consistent control",
+                                               marks=pytest.mark.slow), "curve"])
 def test_per_step_metric_jet_is_exact_at_the_step_start(kind):
     """The solvers' per-step Taylor model of the exact metric (nodal_metric(jet=True))
     gives the energy, residual, nodal blocks and Hessian-vector products of the
