@@ -77,6 +77,23 @@ def adjugate(a):
     return [[m(j, i) for j in range(3)] for i in range(3)]
 
 
+def solve(B, r):
+    """B^{-1} r for a batch of d x d matrices B (..., d, d), d <= 3, r (..., d), by
+    the adjugate: adj(B) r / det(B) (inf/NaN where det B = 0, as from LU).
+
+    Not ``jnp.linalg.solve``: on CPU that is a LAPACK getrf call which splits a
+    large batch over XLA's intra-op thread pool and waits for the parts; two
+    such calls run side by side by XLA take every thread of a 2-core machine
+    and wait for each other for ever (seen: the 3D block-Jacobi program at 25^3
+    hung in ``jax::ParallelBatchMap``).  The closed form is also a few fused
+    multiply-adds per node instead of a library call."""
+    d = B.shape[-1]
+    a = [[B[..., i, j] for j in range(d)] for i in range(d)]
+    adj = adjugate(a) if d > 1 else [[jnp.ones_like(a[0][0])]]
+    x = [sum(adj[i][j] * r[..., j] for j in range(d)) for i in range(d)]
+    return jnp.stack(x, axis=-1) / det(a)[..., None]
+
+
 def tr_adj(g):
     """tr(adj g) = det(g) tr(g^{-1}): 1 in 1D, tr g in 2D, principal minors in 3D."""
     d = len(g)

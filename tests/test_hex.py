@@ -272,6 +272,40 @@ def test_residual_and_blocks_equal_finite_differences(one_cell):
     np.testing.assert_allclose(B, Bfd, rtol=0, atol=1e-10 * np.abs(B).max())
 
 
+# -- the nodal 3 x 3 solves: closed form, no LAPACK call ---------------------------
+
+def test_small_solve_equals_lapack_and_flags_singular_blocks():
+    from gridjax import small
+    rng = np.random.default_rng(3)
+    for d in (1, 2, 3):
+        A = rng.standard_normal((50, d, d))
+        B = A @ np.swapaxes(A, 1, 2) + 0.5 * np.eye(d)          # SPD, like the blocks
+        r = rng.standard_normal((50, d))
+        want = np.linalg.solve(B, r[..., None])[..., 0]
+        np.testing.assert_allclose(np.asarray(small.solve(jnp.asarray(B), jnp.asarray(r))),
+                                   want, rtol=1e-11, atol=1e-12)
+    sing = jnp.asarray(np.ones((1, 3, 3)))
+    assert not np.isfinite(np.asarray(small.solve(sing, jnp.ones((1, 3))))).all()
+
+
+def test_3d_solver_programs_call_no_lapack(cube5):
+    """jaxlib's batched LU (getrf) splits a large batch over XLA's intra-op
+    threads and waits for the parts: two at once deadlocked the 3D block-Jacobi
+    program on 2 cores from 25^3 on (both threads in ParallelBatchMap).  The
+    nodal 3 x 3 solves are closed-form (gridjax.small.solve): no LAPACK custom
+    call in the block-Jacobi chunk or in a Newton-Krylov chunk."""
+    from gridjax.solvers.block_jacobi import run_chunk
+    from gridjax.solvers.gradient_based import _newton_chunk
+    prob, spec = assemble.build(cube5, FUNCTIONALS[0.0])
+    x = jnp.asarray(cube5.points)
+    a = jnp.asarray
+    texts = [run_chunk.lower(x, a(0.5), prob, spec, a(4), a(0.0), a(1.0), a(0.0), a(0.5),
+                             a(0.0), chunk=8).as_text(),
+             _newton_chunk.lower(x, prob, spec, a(1), a(0.0), chunk=2).as_text()]
+    for t in texts:
+        assert "lapack" not in t.lower() and "getrf" not in t.lower()
+
+
 # -- the 3D harmonic functional on the unit cube --------------------------------
 
 @pytest.fixture(scope="module")

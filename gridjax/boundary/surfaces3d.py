@@ -38,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import small
 from ..errors import BoundaryError, GridError, ShapeError, UnknownMethodError, \
     UnsupportedBoundaryError, flag_arg, real_array
 from .projection import _NEWTON
@@ -182,7 +183,7 @@ def _onto(kernels, arrs, q, steps=_NEWTON):
             return q - (gs[0] / jnp.where(n2 > 0, n2, 1.0))[:, None] * a
         A = jnp.stack(As, 1)                                   # (m, s, 3)
         M = jnp.einsum("msi,mti->mst", A, A)
-        lam = jnp.linalg.solve(M, jnp.stack(gs, 1)[..., None])[..., 0]
+        lam = small.solve(M, jnp.stack(gs, 1))                 # not LAPACK: small.solve
         return q - jnp.einsum("ms,msi->mi", lam, A)
     return jax.lax.fori_loop(0, steps, body, q)
 
@@ -213,7 +214,7 @@ def _tangent_step(kernels, arrs, p, R, B):
     P, N = _tangent_projector(kernels, arrs, p)
     PR = jnp.einsum("mij,mj->mi", P, R)
     K = jnp.einsum("mij,mjk,mkl->mil", P, B, P) + N
-    s = -jnp.linalg.solve(K, PR[..., None])[..., 0]
+    s = -small.solve(K, PR)                                    # not LAPACK: small.solve
     s = jnp.einsum("mij,mj->mi", P, s)
     ok = jnp.all(jnp.isfinite(s), 1) & (jnp.sum(s * PR, 1) < 0)
     scale = jnp.trace(jnp.abs(B), axis1=1, axis2=2) / 3

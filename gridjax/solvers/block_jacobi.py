@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import assemble as asm
+from .. import small
 from ..cells import simplex_jacobians
 from .line_search import MAX_HALVINGS, halve_until  # noqa: F401
 
@@ -79,7 +80,7 @@ def _block_solve(B, r):
         det = jnp.where(det == 0, 1.0, det)
         return jnp.stack([(r[:, 0] * B[:, 1, 1] - r[:, 1] * B[:, 0, 1]) / det,
                           (r[:, 1] * B[:, 0, 0] - r[:, 0] * B[:, 1, 0]) / det], axis=1)
-    return jnp.linalg.solve(B, r[..., None])[..., 0]
+    return small.solve(B, r)          # not LAPACK: see small.solve
 
 
 def residual_numbers(x, prob, R, B):
