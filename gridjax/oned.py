@@ -52,9 +52,9 @@ import numpy as np
 from . import assemble as asm
 from . import functionals as F
 from .functionals.metric import graph_metric
-from .errors import (GridError, NonFiniteError, ParameterError, ShapeError, WeightError,
-                     count_arg, flag_arg, real_arg, real_array)
-from .mesh import LineMesh
+from .errors import (FoldedMeshError, GridError, NonFiniteError, ParameterError, ShapeError,
+                     WeightError, count_arg, flag_arg, real_arg, real_array)
+from .mesh import LineMesh, is_traced
 from .solvers.result import OptimizeResult
 
 
@@ -89,21 +89,12 @@ def _check_scalar(name, v, *, positive=False, nonneg=False, scalar=False):
 
 
 def _check_start(start, n, a, b):
-    x = np.array(start, dtype=np.float64).reshape(-1)
+    x = _check_nodes("start", np.reshape(real_array("start", start), -1))
     if x.shape != (n,):
         raise ShapeError(f"start must have {n} nodes, got shape {np.shape(start)}")
-    bad = ~np.isfinite(x)
-    if bad.any():
-        raise NonFiniteError(f"start node {np.flatnonzero(bad)[0]} is not finite")
     if not (np.isclose(x[0], a, rtol=0, atol=1e-14 * (b - a))
             and np.isclose(x[-1], b, rtol=0, atol=1e-14 * (b - a))):
         raise ShapeError(f"start must run from a = {a} to b = {b}, got {x[0]} .. {x[-1]}")
-    dx = np.diff(x)
-    if (dx <= 0).any():
-        i = int(np.flatnonzero(dx <= 0)[0])
-        from .errors import FoldedMeshError
-        raise FoldedMeshError(f"start is folded: cell {i} has length {dx[i]:.3g} <= 0 "
-                              f"(nodes {i}, {i + 1})")
     x[0], x[-1] = a, b
     return x
 
@@ -117,11 +108,10 @@ def _check_nodes(name, x, least=2):
                          f"{x.shape}")
     bad = ~np.isfinite(x)
     if bad.any():
-        raise NonFiniteError(f"{name}: node {np.flatnonzero(bad)[0]} is not finite")
+        raise NonFiniteError(f"{name} node {np.flatnonzero(bad)[0]} is not finite")
     dx = np.diff(x)
     if (dx <= 0).any():
         i = int(np.flatnonzero(dx <= 0)[0])
-        from .errors import FoldedMeshError
         raise FoldedMeshError(f"{name} is folded: cell {i} has length {dx[i]:.3g} <= 0 "
                               f"(nodes {i}, {i + 1})")
     return x
@@ -131,13 +121,14 @@ def _check_samples(x, u):
     """Nodes x and values u of :func:`second_differences` / :func:`de_boor_weight`:
     1-D, the same length >= 3 (shapes are checked inside jit too; values only
     outside it, where they are known)."""
-    if not any(isinstance(v, jax.core.Tracer) for v in (x, u)):
-        x = _check_nodes("x", x, least=3)
-        u = real_array("u", u)
-        _check_values("u", u.reshape(u.shape[0], -1) if u.ndim else u.reshape(1), x)
+    if not is_traced(x, u):
+        x, u = real_array("x", x), real_array("u", u)
     if np.ndim(x) != 1 or np.ndim(u) != 1 or np.shape(u) != np.shape(x) or np.shape(x)[0] < 3:
         raise ShapeError(f"x and u must be 1-D of the same length >= 3, got shapes "
                          f"{np.shape(x)} and {np.shape(u)}")
+    if not is_traced(x, u):
+        x = _check_nodes("x", x, least=3)
+        _check_values("u", u, x)
     return jnp.asarray(x, jnp.float64), jnp.asarray(u, jnp.float64)
 
 
@@ -394,7 +385,8 @@ def equidistribution_error(x, weight, *, order: int = 8, subdivide: int = 32,
     """max_i |(n-1) int_{x_i}^{x_{i+1}} w dx / W - 1| on the nodes x (an
     ``order``-point Gauss-Legendre rule on ``subdivide`` equal parts of every
     cell): 0 for an equidistributed grid."""
-    x = _check_nodes("x", x)
+    x = real_array("x", x)
+    x = _check_nodes("x", x.reshape(-1) if x.ndim == 2 and x.shape[1] == 1 else x)  # (n, 1): LineMesh.points
     order = count_arg("order", order, least=1)
     subdivide = count_arg("subdivide", subdivide, least=1)
     fn, params = _as_function(weight, x.size, x[0], x[-1], name="weight", params=params)

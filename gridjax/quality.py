@@ -16,6 +16,7 @@ measure            what                                     ideal        section
                    equiangle skewness (triangles)
 ``orthogonality``  max_k |cos theta_k| (quads only)         0            8.4.3
 ``conformality``   (lam1+lam2)/(2 sqrt(lam1 lam2)), max_k   1            8.4.4
+``warping``        |b12| / |r_u x r_v|^{1/2} (quads only)   0            8.4.5
 ``size_ratio``     max area ratio to edge neighbours        1            1.1
 =================  =======================================  ===========  ========
 
@@ -32,7 +33,8 @@ triangle (the reference of :mod:`gridjax.cells`).
 
 Folded cells (a corner Jacobian J_k <= 0, 3.10) get ``shape`` 0 and
 ``conformality`` +inf; the purely geometric measures (angles, aspect ratio,
-skewness, orthogonality, size ratio) are still computed for them.
+skewness, orthogonality, warping, size ratio) are still computed for them
+(a cell of zero area has warping +inf).
 :func:`report` summarises the finite values of each measure and counts the
 folded cells with :func:`gridjax.count_folded` / :func:`gridjax.folded_cells`.
 
@@ -405,7 +407,9 @@ def warping(mesh: Mesh) -> np.ndarray:
     if mesh.cell_type != "quad":
         raise UnsupportedMeshError("warping (8.4.5) is defined for quad cells only")
     from .quality3d import quad_warping
-    return quad_warping(_vertices(mesh))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = quad_warping(_vertices(mesh))
+    return np.where(np.isnan(w), np.inf, w)       # |r_u x r_v| = 0: no tangent plane
 
 
 def cell_areas(mesh: Mesh) -> np.ndarray:

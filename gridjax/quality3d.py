@@ -316,7 +316,7 @@ def dihedral_angles(V) -> np.ndarray:
     # the faces at edge (i, j) are those opposite the two other vertices
     a, b = _PAIRS[_OPPOSITE, 0], _PAIRS[_OPPOSITE, 1]
     c = np.clip((n[:, a] * n[:, b]).sum(-1), -1.0, 1.0)
-    # a face of zero area (two vertices on one point, three on a line) has no
+    # a face of exactly zero area (e.g. two vertices on one point) has no
     # normal: the angle at its edges is taken as 0, the degenerate limit
     c = np.where((size[:, a] == 0.0) | (size[:, b] == 0.0), -1.0, c)
     return np.pi - np.arccos(c)

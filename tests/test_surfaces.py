@@ -303,11 +303,12 @@ def test_per_step_metric_jet_is_exact_at_the_step_start(kind):
         for m in (asm.nodal_metric(x, prob, spec, jet=True), asm.nodal_metric(x, prob, spec)):
             hvp = jax.jvp(lambda y: jax.grad(asm.energy)(y, prob, spec, m), (x,), (v,))[1]
             out.append((m.jet is not None, *asm.energy_residual_blocks(x, prob, spec, m),
-                        hvp, asm.energy(xt, prob, spec, m)))
+                        hvp, asm.energy(xt, prob, spec, m),
+                        *asm.simplex_hessians(x, prob, spec, m)))   # sparse Newton's
         return out
     jet, old = outputs(x, v, xt)
     assert jet[0] and not old[0]
-    for a, b in zip(jet[1:], old[1:]):      # E, R, B, H v, E(trial)
+    for a, b in zip(jet[1:], old[1:]):  # E, R, B, H v, E(trial); per-simplex E, g, H
         assert rel_err(a, b) < 1e-12
 
 

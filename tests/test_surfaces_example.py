@@ -9,8 +9,8 @@ conformal factor); the shoreline-adapted terrain grid moves 4.6e-2 from its star
 The run is compile-bound (one XLA program per surface and functional): 40-75 s
 on 2 shared cores cold, ~32 s with the persistent compilation cache warm.
 """
+import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import pytest
@@ -20,14 +20,17 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 @pytest.fixture(scope="module")
 def example():
-    sys.path.insert(0, str(EXAMPLES))
-    try:
-        import surfaces
-    finally:
-        sys.path.pop(0)
-    return surfaces
+    # loaded from its file: not a top-level module "surfaces" left in sys.modules
+    spec = importlib.util.spec_from_file_location("gridjax_example_surfaces",
+                                                  EXAMPLES / "surfaces.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 
+# compile-bound (40-75 s cold on 2 cores): slow; its recipes run in the default
+# run through tests/test_surfaces*.py and the surfaces notebook's small size
+@pytest.mark.slow
 def test_surfaces_example_quick(example, tmp_path, capsys):
     rows = example.main(["--quick", "--out", str(tmp_path)])
     printed = capsys.readouterr().out

@@ -14,7 +14,10 @@ Two ways to evaluate g^{ru} (``Surface.metric``):
 * ``"exact"``: autodiff of r at the corner node of each corner triangle (at
   the vertices of a triangle, averaged), at the positions the energy is given
   -- one fixed function of the grid, so Newton, the adjoint and ``jax.grad``
-  see every derivative of the metric;
+  see every derivative of the metric.  The solvers' steps, which differentiate
+  the energy at the step's start only, take it as a per-step jet instead
+  (``nodal_metric(..., jet=True)``: g, Dg, D^2 g once per node, :func:`jet`),
+  with the same energy, residual, blocks and Hessian there;
 * ``"nodal"``: the book's algorithm 6.2.3: r (and the unit normal) at the
   nodes, their (u, v)-derivatives by the corner-triangle formula of 6.2.4
   (:func:`gridjax.functionals.metric.nodal_gradient`, exact for linear r),
@@ -116,8 +119,10 @@ def vertex_models(surface, jet_, x, nodes, verts):
 def _vertex_metric(value, first, second):
     """The metric entries at one simplex vertex as a function of its d
     coordinates, evaluated at the grid the data were taken at: value ``value``,
-    derivative ``first``, second derivative ``second`` (custom JVP rules, so a
-    derivative pass that does not move this vertex reads the values only)."""
+    derivative ``first``, second derivative ``second`` (custom JVP rules: no
+    derivative of r is taken inside the simplex loop; a pass that does not move
+    this vertex still multiplies its data by zero tangents: custom_jvp without
+    symbolic zeros)."""
     U, d = first.shape[1], first.shape[2]
 
     @jax.custom_jvp
