@@ -283,7 +283,7 @@ def _circle_front(x):
 
 
 def test_circular_front_doubles_the_cell_density_with_shape_size():
-    """The 2D case of the spherical front below, at 17^2 (the default run):
+    """The 2D case of the spherical front below, at 17^2:
     gj.functionals.shape_size (e^+ plus a size term on the graph of f, volume
     1.5 h^2, w = 10) makes the quads within delta of the circle
     tanh((|x - c| - R)/delta) on average 1/2 the uniform area or less
@@ -308,7 +308,9 @@ def test_circular_front_doubles_the_cell_density_with_shape_size():
     assert book.converged and uniform / mean_area_near_front(book.mesh)[0] < 1.2
 
 
-@pytest.mark.slow   # 9^3: ~1800 block-Jacobi iterations, 48 s alone on 2 cores
+# 9^3, the smallest size at which the front is resolved (7^3 does not converge):
+# ~1800 block-Jacobi iterations, 26 s on 2 cores since the nodal solves are
+# closed-form (48 s before), so it is in the default run
 def test_spherical_front_doubles_the_node_density_with_a_size_term():
     """Adaptation to the spherical front tanh((|x - c| - R)/delta), R = 0.3,
     delta = 0.1, at 9^3.  The book's adaptive harmonic functional (7.2)
@@ -320,7 +322,7 @@ def test_spherical_front_doubles_the_node_density_with_a_size_term():
     control surface (gj.functionals.shape_size: e^+ plus a size term) gives
     the density there x2 or more (measured 2.2 within delta, 2.4 within
     delta/2, with the same density written through gj.functionals.custom),
-    unfolded, converged.  The default run has the 2D case below."""
+    unfolded, converged.  The 2D case (17^2) is below."""
     m = gj.domains.structured("cube", shape=(9, 9, 9))
     v0, _ = _front_volumes(m)
     book = gj.adapt(m, _sphere_front, c_a=0.5, scale=False)
