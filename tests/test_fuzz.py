@@ -466,6 +466,14 @@ CLASS_4_AND_8 = {
                                  "TetMesh or HexMesh, got QuadMesh in 2D"),
     "orthogonal_targets interior object": (lambda: gj.functionals.orthogonal_targets(
         BASE, 0.1, interior=object()), "interior .* must be real numbers"),
+    "Surface metric an array": (lambda: gj.surfaces.Surface(lambda p: p, metric=np.ones((2, 2))),
+                                "metric must be one of 'exact', 'nodal'"),
+    "energy_density kind a list": (lambda: gj.functionals.energy_density(kind=[]),
+                                   "kind must be one of"),
+    "custom name an array": (lambda: gj.functionals.custom(lambda J, g, d: d, name=np.ones(2)),
+                             "name=...\\) must be a string"),
+    "orthogonalize normal an array": (lambda: gj.functionals.orthogonalize(
+        BASE, 0.1, normal=np.ones((2, 2))), "normal must be one of 'bisector', 'central'"),
     "lake wind_load C_w string": (lambda: _apps("lake").wind_load(
         BASE, lambda x, y: 1 + 0 * x, (1.0, 0.0), C_w="x"), "C_w .* must be a real number"),
 }

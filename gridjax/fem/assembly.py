@@ -344,8 +344,7 @@ class FEMSystem:
     def _vals(self, which):
         d = {"system": self.values, "A": self.A, "B": self.B, "C": self.C,
              "K": self.A + self.B + self.C}
-        if which not in d:
-            raise FEMParameterError(f"which must be one of {tuple(d)}, got {which!r}")
+        choice_arg("which", which, tuple(d), error=FEMParameterError)
         return d[which]
 
     def bcoo(self, which="system"):

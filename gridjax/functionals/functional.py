@@ -279,8 +279,7 @@ def energy_density(target=None, *, control=None, c_a: float = 0.3,
     (7.9), the one positivity condition the solvers check -- and a hexahedral
     ``target`` gives each tetrahedron the matching tetrahedron of its target cell.
     """
-    if kind not in ENERGY_KINDS:
-        raise ShapeError(f"kind must be one of {sorted(ENERGY_KINDS)}, got {kind!r}")
+    choice_arg("kind", kind, sorted(ENERGY_KINDS), error=ShapeError)
     name = "energy_density" if kind == "plus" else f"energy_density_{kind}"
     return Functional(name, ENERGY_KINDS[kind], control=control,
                       c_a=c_a, scale=scale, target=target,
@@ -339,6 +338,8 @@ def custom(density, *, name: str | None = None, params=None, control=None,
         fn = gj.functionals.custom(shape_size, params={"w": 0.5})
     """
     from .densities import takes_params
+    if name is not None and not isinstance(name, str):
+        raise ShapeError(f"custom(name=...) must be a string, got {type(name).__name__}")
     if not callable(density):
         raise ShapeError(f"custom() needs a callable density(J, gbar, detJ), got "
                          f"{type(density).__name__}")

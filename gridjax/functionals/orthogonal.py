@@ -61,7 +61,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ..errors import NonFiniteError, ShapeError, UnsupportedMeshError, real_arg, real_array
+from ..errors import (NonFiniteError, ShapeError, UnsupportedMeshError, choice_arg, real_arg,
+                      real_array)
 
 SIDES = ("bottom", "right", "top", "left")
 
@@ -182,8 +183,7 @@ def boundary_vectors(mesh, side: str, d0: float, *, normal: str = "bisector") ->
     """
     shape = _check_structured(mesh, "boundary_vectors")
     (side,) = _check_sides(side)
-    if normal not in ("bisector", "central"):
-        raise ShapeError(f"normal must be 'bisector' or 'central', got {normal!r}")
+    choice_arg("normal", normal, ("bisector", "central"), error=ShapeError)
     z = _as_complex(mesh.grid())                             # (I, J)
     ia, ja = _view(shape, side)
     P = z[ia[:, 0], ja[:, 0]]                                # boundary polyline

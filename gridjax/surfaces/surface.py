@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import NonFiniteError, OptionError, ShapeError, real_arg, real_array
+from ..errors import NonFiniteError, OptionError, ShapeError, choice_arg, real_arg, real_array
 from ..mesh import is_traced
 
 #: how the metric of r enters the functional (see :class:`Surface`)
@@ -69,8 +69,7 @@ class Surface:
     def __post_init__(self):
         if not callable(self.r):
             raise ShapeError(f"a Surface needs a callable r(uv), got {type(self.r).__name__}")
-        if self.metric not in SURFACE_METRICS:
-            raise ShapeError(f"metric must be one of {SURFACE_METRICS}, got {self.metric!r}")
+        choice_arg("metric", self.metric, SURFACE_METRICS, error=ShapeError)
         if self.curvature is not None:
             real_arg("curvature", self.curvature, nonneg=True)
         if self.uv is not None:
