@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 from .cells import is_unfolded
-from .errors import FoldedMeshError, GridError, NonFiniteError, ShapeError, real_array
+from .errors import FoldedMeshError, GridError, NonFiniteError, ShapeError, count_arg, real_array
 from .mesh import Mesh
 from .solvers import optimize
 
@@ -116,6 +116,7 @@ def move_boundary(mesh: Mesh, boundary, functional=None, *, solver: str = "newto
     if not is_unfolded(mesh):
         raise FoldedMeshError("move_boundary needs an unfolded grid to start from: "
                               "use gj.untangle first")
+    max_halvings = count_arg("max_halvings", max_halvings, least=0, most=60)   # 2^-60: nothing left
     t0 = time.perf_counter()
     fixed = ~np.asarray(mesh.movable)
     target = _check_boundary(mesh, boundary)

@@ -474,6 +474,13 @@ CLASS_4_AND_8 = {
                              "name=...\\) must be a string"),
     "orthogonalize normal an array": (lambda: gj.functionals.orthogonalize(
         BASE, 0.1, normal=np.ones((2, 2))), "normal must be one of 'bisector', 'central'"),
+    "arc_length_nodes n 2**70": (lambda: gj.surfaces.arc_length_nodes(
+        lambda t: 1 + 0 * t, 0.0, 1.0, 2 ** 70), "must be <= 2147483647"),
+    "octant_grid n 2**70": (lambda: gj.surfaces.octant_grid(n=2 ** 70), "must be <= 32768"),
+    "curve grid shape []": (lambda: gj.surfaces.structured(gj.surfaces.ellipse(1, 0.5), []),
+                            "number of nodes .* must be an integer"),
+    "move_boundary max_halvings 'x'": (lambda: gj.moving.move_boundary(
+        BASE, BASE.points, max_halvings="x"), "max_halvings must be an integer"),
     "lake wind_load C_w string": (lambda: _apps("lake").wind_load(
         BASE, lambda x, y: 1 + 0 * x, (1.0, 0.0), C_w="x"), "C_w .* must be a real number"),
 }

@@ -21,6 +21,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import NonFiniteError, ParameterError, ShapeError, count_arg, real_arg
+
+#: node counts: the mesh's ids are int32 (gridjax.mesh.MAX_NODES); an octant
+#: block side n gives 3 n^2 nodes
+_MOST_NODES = 2 ** 31 - 1
+_MOST_SIDE = 2 ** 15
 from ..mesh import Mesh, QuadMesh, _check_shape, is_traced
 from .mesh import CurveMesh, SurfaceMesh
 from .surface import Curve, Surface, _check_uv
@@ -218,8 +223,8 @@ def arc_length_nodes(speed, t0, t1, n, samples=2048):
     t0, t1 = float(real_arg("t0", t0)), float(real_arg("t1", t1))
     if not t0 < t1:
         raise ParameterError(f"arc_length_nodes needs t0 < t1, got t0 = {t0}, t1 = {t1}")
-    n = count_arg("n (number of nodes)", n)
-    samples = count_arg("samples", samples, least=1)
+    n = count_arg("n (number of nodes)", n, most=_MOST_NODES)
+    samples = count_arg("samples", samples, least=1, most=10 ** 7)
     if not callable(speed):
         raise ParameterError(f"speed must be a callable speed(t), got {speed!r}")
     x, w = _GAUSS
@@ -284,7 +289,7 @@ def curvature_nodes(curve: Curve, n: int, curvature=1.0, t=None):
     if not isinstance(curve, Curve):
         raise ShapeError(f"curvature_nodes needs a gridjax.surfaces.Curve, got "
                          f"{type(curve).__name__}")
-    n = count_arg("n (number of nodes)", n)
+    n = count_arg("n (number of nodes)", n, most=_MOST_NODES)
     c = float(real_arg("curvature", curvature, nonneg=True))
     if t is None and curve.uv is None:
         raise ShapeError(f"curve {curve.name!r} has no parameter interval: pass t=(t0, t1)")
@@ -340,7 +345,8 @@ def structured(surface: Surface, shape=(33, 33), uv=None, *, fixed=None):
     from ..domains.transfinite import coons
     if isinstance(surface, Curve):
         n = count_arg("a curve grid's number of nodes (shape)",
-                   shape[0] if np.ndim(shape) else shape, error=ShapeError)
+                      shape[0] if np.ndim(shape) and np.size(shape) else shape,
+                      error=ShapeError, most=_MOST_NODES)
         uv = surface.uv if uv is None else uv
         if uv is None:
             raise ShapeError(f"curve {surface.name!r} has no parameter interval: pass "
@@ -387,7 +393,7 @@ def octant_grid(surface: Surface | None = None, n: int = 9):
     of the octant are valence-1 nodes and the centroid a valence-3 node."""
     from ..mesh import structured_cells
     surface = sphere_octant() if surface is None else surface
-    n = count_arg("octant_grid n", n, error=ShapeError)
+    n = count_arg("octant_grid n", n, error=ShapeError, most=_MOST_SIDE)
     A, B, C = np.array([1.0, 0.0]), np.array([0.0, 1.0]), np.array([0.0, 0.0])
     G = (A + B + C) / 3
     s = np.linspace(0.0, 1.0, n)
