@@ -67,14 +67,14 @@ class SurfaceMetric(NamedTuple):
 
 
 class MetricJet(NamedTuple):
-    """The exact metric g^{ru} and its first and second derivatives at every
-    node of the step's start grid x0 (:func:`jet`), entries a <= b of g.
+    """The first and second derivatives of the exact metric g^{ru} at every node
+    of the step's start grid x0 (:func:`jet`), entries a <= b of g (its value is
+    evaluated at whatever grid the energy is given, :func:`vertex_models`).
 
-    x0: (n, d); g: (n, U) with U = d(d+1)/2; dg: (n, U, d); hg: (n, U, d, d).
+    x0: (n, d); dg: (n, U, d) with U = d(d+1)/2; hg: (n, U, d, d).
     """
 
     x0: object
-    g: object
     dg: object
     hg: object
 
@@ -84,16 +84,15 @@ def _pairs(d):
 
 
 def jet(surface, x):
-    """g, its first and second derivatives at every node x (n, d): a
+    """The first and second derivatives of g at every node x (n, d): a
     :class:`MetricJet` -- n evaluations of the third derivatives of r (fourth
     with the curvature term) per step, instead of ~(d+1) per node in every
     derivative pass of the simplex loop (see :func:`vertex_models`)."""
-    m = surface._metric_point
-    d1 = jax.jacfwd(m)
+    d1 = jax.jacfwd(surface._metric_point)
     d2 = jax.jacfwd(d1)
-    g, dg, hg = jax.vmap(lambda p: (m(p), d1(p), d2(p)))(x)
+    dg, hg = jax.vmap(lambda p: (d1(p), d2(p)))(x)
     up = tuple(zip(*_pairs(x.shape[1])))
-    return MetricJet(x, g[:, up[0], up[1]], dg[:, up[0], up[1]], hg[:, up[0], up[1]])
+    return MetricJet(x, dg[:, up[0], up[1]], hg[:, up[0], up[1]])
 
 
 def vertex_models(surface, jet_, x, nodes, verts):
