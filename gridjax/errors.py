@@ -166,10 +166,11 @@ class LakeError(GridError):
     depth at a node); :mod:`gridjax.apps.lake`."""
 
 
-def real_array(what, a):
+def real_array(what, a, *, finite=False):
     """``a`` as a float64 NumPy array, or a ShapeError naming ``what``: complex
     values are refused (NumPy would keep only their real part), and so are
-    strings and other objects that are not numbers."""
+    strings and other objects that are not numbers.  ``finite``: a NaN or an
+    infinity is a :class:`NonFiniteError` naming ``what`` and its first index."""
     try:
         arr = np.asarray(a)
     except (ValueError, TypeError) as e:       # ragged nesting
@@ -180,7 +181,11 @@ def real_array(what, a):
         raise ShapeError(f"{what} must be real numbers, got {type(a).__name__} "
                          f"{a!r:.60}" if arr.dtype.kind in "OSU" else
                          f"{what} must be real numbers, got dtype {arr.dtype}")
-    return arr.astype(np.float64)
+    arr = arr.astype(np.float64)
+    if finite and not np.isfinite(arr).all():
+        k = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
+        raise NonFiniteError(f"{what}{list(k) if k else ''} is {arr[k]} (not finite)")
+    return arr
 
 
 def real_arg(name, v, *, positive=False, nonneg=False, error=None):

@@ -663,7 +663,7 @@ def metric_conformality(g, kind: int = 2) -> np.ndarray:
     g^22 + g^33) / 3 = e^-.  The 2D analogue (g11 + g22) / (2 sqrt g) is
     :func:`gridjax.quality.conformality`."""
     kind = count_arg("conformality kind", kind, least=1, most=2, error=ShapeError)
-    g = real_array("g", g)
+    g = _as_metric(g)
     det = np.linalg.det(g)
     if kind == 2:
         return np.trace(g, axis1=-2, axis2=-1) / (3.0 * np.cbrt(det))
@@ -721,9 +721,12 @@ def quad_warping(Q) -> np.ndarray:
     defines warping for surfaces of (8.1) only); the unit square with one
     vertex lifted by h out of its plane gives h / (1 + h^2/2)^{3/4} ~ h.
     """
-    Q = np.asarray(Q, dtype=np.float64)
+    Q = real_array("Q", Q)
     if Q.ndim == 2:
         Q = Q[None]
+    if Q.ndim != 3 or Q.shape[1:] not in ((4, 2), (4, 3)):
+        raise ShapeError(f"Q must be quadrilaterals of shape (m, 4, 2) or (m, 4, 3), got "
+                         f"{Q.shape}")
     if Q.shape[-1] == 2:
         return np.zeros(Q.shape[0])
     ru = 0.5 * ((Q[:, 1] - Q[:, 0]) + (Q[:, 2] - Q[:, 3]))

@@ -483,6 +483,59 @@ CLASS_4_AND_8 = {
         BASE, BASE.points, max_halvings="x"), "max_halvings must be an integer"),
     "lake wind_load C_w string": (lambda: _apps("lake").wind_load(
         BASE, lambda x, y: 1 + 0 * x, (1.0, 0.0), C_w="x"), "C_w .* must be a real number"),
+    # array arguments of the small helpers (were converted unchecked: raw
+    # ValueError/TypeError/IndexError from NumPy)
+    "prokopov_map xi a string": (lambda: gj.domains.prokopov_map("x", 0.5),
+                                 "xi must be real numbers"),
+    "prokopov_jacobian shapes": (lambda: gj.domains.prokopov_jacobian(np.ones(3), np.ones(2)),
+                                 r"xi and eta must broadcast.*\(3,\) and \(2,\)"),
+    "names dim an array": (lambda: gj.domains.names(dim=np.ones((2, 2))),
+                           "dim must be an integer"),
+    "corner_jacobians_grid of 2.5": (lambda: gj.domains.corner_jacobians_grid(2.5),
+                                     r"grid must have shape \(i\*, j\*, 2\)"),
+    "transfinite3 of None": (lambda: gj.domains.transfinite3(None),
+                             "transfinite3 grid must be real numbers"),
+    "face_nodes of a string": (lambda: gj.domains.face_nodes("x", (3, 3, 3)),
+                               "face_nodes needs a Block or six face callables"),
+    "face_nodes check an array": (lambda: gj.domains.face_nodes(
+        gj.domains.get("cube"), (3, 3, 3), check=np.ones((2, 2))), "check must be True or False"),
+    "tfi3 faces of strings": (lambda: gj.domains.tfi3([np.array([["a", "b"]] * 3)] * 6),
+                              "tfi3 face 'left' must be real numbers"),
+    "Polyline.native nan": (lambda: gj.domains.Polyline([[0, 0], [1, 0.0]]).native(
+        np.array([0.5, np.nan])), r"u\[1\] is nan"),
+    "Curve.vertices n 'x'": (lambda: gj.domains.Curve(
+        lambda t: np.stack([t, 0 * t], -1)).vertices("x"), "n must be an integer"),
+    "Curve.vertices n 2**70": (lambda: gj.domains.Curve(
+        lambda t: np.stack([t, 0 * t], -1)).vertices(2 ** 70), "n must be <="),
+    "ImplicitSurface params 'x'": (lambda: gj.boundary.ImplicitSurface(
+        lambda p, q: p[:, 0], params="x"), "ImplicitSurface params must be real numbers"),
+    "Surfaces faces 2.5": (lambda: gj.boundary.Surfaces(faces=2.5),
+                           "Surfaces faces must be None, a dict"),
+    "Surfaces faces [3]": (lambda: gj.boundary.Surfaces(faces=[3]),
+                           "Surfaces face 0 must be a Face"),
+    "Surfaces method an array": (lambda: gj.boundary.Surfaces(method=np.ones((2, 2))),
+                                 "unknown boundary method array"),
+    "with_method an array": (lambda: gj.boundary.Boundary(None, "project").with_method(
+        np.ones((2, 2))), "unknown boundary method array"),
+    "from_mesh3 given 2.5": (lambda: gj.boundary.surfaces3d.from_mesh3(
+        gj.domains.structured("cube", (3, 3, 3)), 2.5), "given must be None or a dict"),
+    "control_values n_nodes an array": (lambda: gj.functionals.adaptive(
+        np.ones(16)).control_values(np.ones((2, 2))), "n_nodes must be an integer"),
+    "target_references simp 'x'": (lambda: gj.functionals.target_references(BASE, "x", None),
+                                   "needs the mesh's Simplices"),
+    "quad_warping of '0.3'": (lambda: gj.quality3d.quad_warping("0.3"), "Q must be real"),
+    "quad_warping of []": (lambda: gj.quality3d.quad_warping([]), r"Q must be quadrilaterals"),
+    "metric_conformality of 2.5": (lambda: gj.quality3d.metric_conformality(2.5),
+                                   r"metric tensors must have shape \(\.\.\., 3, 3\)"),
+    "Surface.normal uv 'x'": (lambda: gj.surfaces.bump().normal("x"), "uv must be real"),
+    "Surface.metric_tensor uv complex": (lambda: gj.surfaces.bump().metric_tensor(
+        np.array([0.5, 0.5 + 1j])), "uv must be real"),
+    "bicubic_spline x 'x'": (lambda: gj.surfaces.bicubic_spline(
+        "x", np.linspace(0, 1, 5), np.ones((5, 5))), "axis x must be real numbers"),
+    "height_field y {}": (lambda: gj.surfaces.height_field(
+        np.linspace(0, 1, 5), {}, np.ones((5, 5))), "axis y must be real numbers"),
+    "tabulated u of strings": (lambda: gj.surfaces.tabulated(
+        np.ones((5, 5, 3)), u=np.array(list("abcde"))), "axis u must be real numbers"),
 }
 
 

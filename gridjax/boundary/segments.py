@@ -141,7 +141,7 @@ class Boundary:
     def with_method(self, method, **kw) -> "Boundary":
         """The same segments with another method (``kw``: c_a, tau, barrier,
         parabola; c_a and tau are kept only for ``"oned"``, the method they are of)."""
-        oned = method == "oned"
+        oned = isinstance(method, str) and method == "oned"
         return Boundary(self.segments, method, kw.get("c_a", self.c_a if oned else None),
                         kw.get("tau", self.tau if oned else None),
                         kw.get("barrier", self.barrier), kw.get("parabola", self.parabola))

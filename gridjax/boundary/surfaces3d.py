@@ -137,7 +137,7 @@ class ImplicitSurface(Surface):
                             f"{type(self.G).__name__}")
         if self.params is not None:
             object.__setattr__(self, "params", jax.tree_util.tree_map(
-                lambda a: np.asarray(a, np.float64), self.params))
+                lambda a: real_array("ImplicitSurface params", a), self.params))
 
     def kernel(self):
         return _ImplicitSK(self.G, self.params is not None)
@@ -246,13 +246,13 @@ class Face:
 def check_method3(method):
     """UnknownMethodError / UnsupportedBoundaryError (naming it) unless ``method``
     runs in 3D."""
-    if method in METHODS3:
+    if isinstance(method, str) and method in METHODS3:
         return
-    if method in METHODS:
+    if isinstance(method, str) and method in METHODS:
         raise UnsupportedBoundaryError(
             f"boundary method {method!r} is not supported on 3D meshes (it is 2D only); "
             f"3D supports: {', '.join(METHODS3)}")
-    raise UnknownMethodError(f"unknown boundary method {method!r}; known in 3D: "
+    raise UnknownMethodError(f"unknown boundary method {method!r:.80}; known in 3D: "
                              f"{', '.join(METHODS3)}")
 
 
@@ -287,8 +287,17 @@ class Surfaces:
                 raise GridError(f"unknown side {bad[0]!r}; the sides: {', '.join(SIDES3)}")
             object.__setattr__(self, "faces", {k: _as_surface(v) for k, v in f.items()})
         elif f is not None:
-            object.__setattr__(self, "faces", tuple(
-                x if isinstance(x, Face) else Face(*x) for x in f))
+            if isinstance(f, (str, bytes)) or not hasattr(f, "__iter__"):
+                raise GridError(f"Surfaces faces must be None, a dict side -> surface or a "
+                                f"list of Face, got {type(f).__name__} {f!r:.60}")
+            faces = []
+            for k, x in enumerate(f):
+                if not isinstance(x, (Face, tuple, list)) or (
+                        not isinstance(x, Face) and not 1 <= len(x) <= 2):
+                    raise GridError(f"Surfaces face {k} must be a Face or a (nodes, surface) "
+                                    f"pair, got {type(x).__name__}")
+                faces.append(x if isinstance(x, Face) else Face(*x))
+            object.__setattr__(self, "faces", tuple(faces))
 
 
 def _plane_fit(p, rtol=PLANAR_RTOL):
@@ -354,6 +363,9 @@ def from_mesh3(mesh, given=None) -> list:
         raise ShapeError(f"faces of a 3D mesh need a gridjax TetMesh or HexMesh, got "
                          f"{type(mesh).__name__}"
                          + (f" in {mesh.dim}D" if isinstance(mesh, Mesh) else ""))
+    if given is not None and not isinstance(given, dict):
+        raise GridError(f"from_mesh3 given must be None or a dict side name -> surface, got "
+                        f"{type(given).__name__}")
     sides = _structured_sides3(mesh)
     if sides is None:
         if given:

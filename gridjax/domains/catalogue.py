@@ -26,7 +26,7 @@ import functools
 
 import numpy as np
 
-from ..errors import BoundaryError, GridError, UnknownNameError
+from ..errors import BoundaryError, GridError, ShapeError, UnknownNameError, count_arg, real_array
 from ..mesh import HexMesh, QuadMesh
 from .blocks import get_block, names3
 from .contours import _signed_area, _split_sides
@@ -44,10 +44,22 @@ __all__ = ["names", "get", "structured", "contour", "roache_regions", "prokopov_
 # analytic domains
 # ---------------------------------------------------------------------------
 
+def _xi_eta(xi, eta):
+    """The parameters of a domain map as broadcast float64 arrays, or a
+    ShapeError naming ``xi`` or ``eta`` (strings, complex, shapes that do not
+    broadcast)."""
+    xi, eta = real_array("xi", xi), real_array("eta", eta)
+    try:
+        return np.broadcast_arrays(xi, eta)
+    except ValueError:
+        raise ShapeError(f"xi and eta must broadcast together, got shapes {xi.shape} "
+                         f"and {eta.shape}") from None
+
+
 def prokopov_map(xi, eta) -> np.ndarray:
     """Prokopov's harmonic map of the unit square (book 4.1):
     x = (xi^2 - eta^2)/2 - 2 xi/3,  y = xi eta + xi/2 - eta/3.  Returns (..., 2)."""
-    xi, eta = np.broadcast_arrays(np.asarray(xi, np.float64), np.asarray(eta, np.float64))
+    xi, eta = _xi_eta(xi, eta)
     return np.stack([0.5 * (xi ** 2 - eta ** 2) - 2.0 * xi / 3.0,
                      xi * eta + 0.5 * xi - eta / 3.0], axis=-1)
 
@@ -55,7 +67,7 @@ def prokopov_map(xi, eta) -> np.ndarray:
 def prokopov_jacobian(xi, eta):
     """J = x_xi y_eta - x_eta y_xi = (xi - 2/3)(xi - 1/3) + (eta + 1/2) eta (book 4.1);
     negative on eta = 0, 1/3 < xi < 2/3."""
-    xi, eta = np.asarray(xi, np.float64), np.asarray(eta, np.float64)
+    xi, eta = _xi_eta(xi, eta)
     return (xi - 2.0 / 3.0) * (xi - 1.0 / 3.0) + (eta + 0.5) * eta
 
 
@@ -65,12 +77,12 @@ def _sides_of_map(f):
 
 
 def _identity_map(xi, eta):
-    xi, eta = np.broadcast_arrays(np.asarray(xi, np.float64), np.asarray(eta, np.float64))
+    xi, eta = _xi_eta(xi, eta)
     return np.stack([xi, eta], axis=-1)
 
 
 def _quarter_annulus_map(xi, eta):
-    xi, eta = np.broadcast_arrays(np.asarray(xi, np.float64), np.asarray(eta, np.float64))
+    xi, eta = _xi_eta(xi, eta)
     r, a = 1.0 + xi, 0.5 * np.pi * eta
     return np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
 
@@ -192,8 +204,8 @@ def names(dim: int | None = None) -> list[str]:
     """Names of the built-in domains, for :func:`get` and :func:`structured`:
     the planar ones (``dim=2``), the 3D blocks of :mod:`~gridjax.domains.blocks`
     (``dim=3``), or both (the default; the planar ones first)."""
-    if dim not in (None, 2, 3):
-        raise GridError(f"dim must be None, 2 or 3, got {dim!r}")
+    if dim is not None:
+        dim = count_arg("dim", dim, least=2, most=3, error=GridError)
     return (list(_REGISTRY) if dim in (None, 2) else []) + (names3() if dim in (None, 3) else [])
 
 

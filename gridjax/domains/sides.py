@@ -24,6 +24,7 @@ from typing import Callable
 import numpy as np
 
 from ..errors import BoundaryError, NonFiniteError, ShapeError, count_arg, real_array
+from ..mesh import MAX_NODES
 
 __all__ = ["SIDES", "Polyline", "Curve"]
 
@@ -135,7 +136,7 @@ class Polyline:
     def native(self, u) -> np.ndarray:
         """The side at vertex-index parameter u: vertex k at u = k / (k* - 1)."""
         k = len(self.points) - 1
-        q = np.clip(real_array("u", u), 0.0, 1.0) * k
+        q = np.clip(real_array("u", u, finite=True), 0.0, 1.0) * k
         r = np.rint(q)
         q = np.where(np.abs(q - r) < 1e-9, r, q)      # vertices exactly
         j = np.minimum(np.floor(q).astype(np.int64), k - 1)
@@ -219,7 +220,7 @@ class Curve:
         return self(np.interp(s, self._s, self._t))
 
     def vertices(self, n: int = 101) -> np.ndarray:
-        return self(np.linspace(0.0, 1.0, n))
+        return self(np.linspace(0.0, 1.0, count_arg("n", n, most=MAX_NODES)))
 
     def curvature(self) -> np.ndarray:
         """|K| = |x' y'' - y' x''| / |x'|^3 on the arc-length table's parameters

@@ -360,6 +360,8 @@ def corner_jacobians_grid(grid) -> np.ndarray:
     """(i*-1, j*-1, 4) doubled corner-triangle areas J_k of a structured grid
     (numpy; the same numbers as :func:`gridjax.cells.corner_jacobians`)."""
     g = real_array("grid", grid)
+    if g.ndim != 3 or g.shape[2] != 2 or min(g.shape[:2]) < 2:
+        raise ShapeError(f"grid must have shape (i*, j*, 2) with i*, j* >= 2, got {g.shape}")
     p = np.stack([g[:-1, :-1], g[1:, :-1], g[1:, 1:], g[:-1, 1:]], axis=2)  # ccw
     e_next = np.roll(p, -1, axis=2) - p
     e_prev = np.roll(p, 1, axis=2) - p

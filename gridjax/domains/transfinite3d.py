@@ -37,7 +37,8 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import BoundaryError, GridError, NonFiniteError, ShapeError, real_array
+from ..errors import (BoundaryError, GridError, NonFiniteError, ShapeError, flag_arg,
+                      real_array)
 from ..mesh import HexMesh, _check_shape
 from .transfinite import _check_spacing_array
 
@@ -55,10 +56,9 @@ _EDGE_TOL = 1e-9          # relative (to the block's size) mismatch allowed on e
 
 def _xp(a):
     """numpy, or jax.numpy for a JAX array (the interpolation is array-generic)."""
-    if isinstance(a, np.ndarray) or np.isscalar(a):
-        return np
+    import jax
     import jax.numpy as jnp
-    return jnp
+    return jnp if isinstance(a, jax.Array) else np
 
 
 def _complement(x, axis, s):
@@ -212,9 +212,13 @@ def face_nodes(block, shape, spacing=None, check=True) -> dict:
     the order of :data:`FACES3`) on the (i*, j*, k*) grid: a dict face name ->
     (j*, k*, 3), (i*, k*, 3) or (i*, j*, 3) array, the face's parameters at the
     node parameters ``spacing`` (see :func:`tfi3`)."""
-    shape = _check_shape(shape, 3) if check else tuple(shape)
+    shape = _check_shape(shape, 3) if flag_arg("check", check) else tuple(shape)
     u, v, w = _params(shape, spacing)
-    fns = block.faces if isinstance(block, Block) else tuple(block)
+    fns = block.faces if isinstance(block, Block) else block
+    if not isinstance(block, Block) and not (
+            isinstance(fns, (list, tuple)) and len(fns) == 6 and all(map(callable, fns))):
+        raise ShapeError(f"face_nodes needs a Block or six face callables (left, right, "
+                         f"front, back, bottom, top), got {block!r:.80}")
     par = {"left": (v, w), "right": (v, w), "front": (u, w), "back": (u, w),
            "bottom": (u, v), "top": (u, v)}
     return {name: _eval_face(fn, *par[name], name) for name, fn in zip(FACES3, fns)}
@@ -243,7 +247,7 @@ def _as_faces(obj, shape, spacing):
         shape = _check_shape(shape, 3)
         return _assemble(face_nodes(obj, shape, spacing), shape), _params(shape, spacing)
     if isinstance(obj, np.ndarray) or hasattr(obj, "shape"):
-        x = np.asarray(obj, dtype=np.float64)
+        x = real_array("tfi3 boundary-node array", obj)
         if x.ndim != 4 or x.shape[3] != 3:
             raise ShapeError(f"a boundary-node array must have shape (i*, j*, k*, 3), "
                              f"got {x.shape}")
@@ -261,7 +265,7 @@ def _as_faces(obj, shape, spacing):
         shape = _check_shape(shape, 3)
         nodes = face_nodes(items, shape, spacing)
         return _assemble(nodes, shape), _params(shape, spacing)
-    arrs = [np.asarray(a, dtype=np.float64) for a in items]
+    arrs = [real_array(f"tfi3 face {name!r}", a) for name, a in zip(FACES3, items)]
     if any(a.ndim != 3 or a.shape[2] != 3 for a in arrs):
         raise ShapeError("face arrays must have shape (n1, n2, 3), got "
                          + ", ".join(str(a.shape) for a in arrs))

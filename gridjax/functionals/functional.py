@@ -11,7 +11,7 @@ import jax
 import numpy as np
 
 from ..cells import REFERENCE, Simplices  # noqa: F401
-from ..errors import ShapeError, choice_arg, real_array
+from ..errors import ShapeError, choice_arg, count_arg, real_array
 from .densities import energy_density as _energy_density_fn
 from .densities import energy_minus as _energy_minus_fn
 from .densities import energy_rho as _energy_rho_fn
@@ -148,6 +148,7 @@ class Functional:
         """Nodal control values (n, q) when given as an array, else None."""
         if self.control is None or callable(self.control):
             return None
+        n_nodes = count_arg("n_nodes", n_nodes, least=1)
         from ..mesh import is_traced
         if is_traced(self.control):      # a traced host solution: shape checks only
             import jax.numpy as jnp
@@ -360,6 +361,9 @@ def target_references(mesh, simp: Simplices, target):
     """
     import jax.numpy as jnp
     from ..mesh import Mesh, is_traced
+    if not isinstance(simp, Simplices):
+        raise ShapeError(f"target_references needs the mesh's Simplices (gridjax.simplices"
+                         f"(mesh)), got {type(simp).__name__}")
     d = simp.dim
     traced = is_traced(target.points if isinstance(target, Mesh) else target)
     xp = jnp if traced else np

@@ -150,13 +150,10 @@ def _is_traced(a):
 
 def _check_axis(a, name, end):
     """A concrete, finite, strictly increasing axis with enough knots: (n,) float64."""
-    if np.iscomplexobj(a):
-        raise ShapeError(f"axis {name} must be real, got complex values")
-    try:
-        a = np.asarray(a, dtype=np.float64)
-    except jax.errors.TracerArrayConversionError:
+    if _is_traced(a):
         raise ShapeError(f"axis {name} must be concrete (the knots are not "
-                         f"differentiable; trace the values instead)") from None
+                         f"differentiable; trace the values instead)")
+    a = real_array(f"axis {name}", a)
     if a.ndim != 1:
         raise ShapeError(f"axis {name} must be one-dimensional, got shape {a.shape}")
     need = MIN_POINTS[end]

@@ -211,6 +211,8 @@ def _curvature_on(c) -> bool:
 
 def _pointwise(fn, uv, d):
     """``fn`` of one point (d,) applied over the leading axes of uv (..., d)."""
+    if not is_traced(uv):
+        real_array("uv", uv)                    # strings, complex: refused
     uv = jnp.asarray(uv, jnp.float64)
     if uv.shape[-1:] != (d,):
         raise ShapeError(f"parameters must have shape (..., {d}), got {uv.shape}")
