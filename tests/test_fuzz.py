@@ -536,6 +536,22 @@ CLASS_4_AND_8 = {
         np.linspace(0, 1, 5), {}, np.ones((5, 5))), "axis y must be real numbers"),
     "tabulated u of strings": (lambda: gj.surfaces.tabulated(
         np.ones((5, 5, 3)), u=np.array(list("abcde"))), "axis u must be real numbers"),
+    # FEM: points converted unchecked; NaN or singular matrices were a runtime
+    # error from inside the host callback
+    "fem points a string": (lambda: gj.fem.assemble_system(BASE, points="x"),
+                            "points must be real numbers"),
+    "chapter12_errors points 2**70": (lambda: gj.fem.chapter12_errors(
+        BASE, np.zeros(16), lambda x, y: 0 * x, points=2 ** 70), "points must be real numbers"),
+    "sparse_solve NaN value": (lambda: gj.fem.sparse_solve(
+        np.array([0, 1]), np.array([0, 1]), np.array([1.0, np.nan]), np.ones(2)),
+        r"vals\[1\] is nan"),
+    "sparse_solve singular": (lambda: gj.fem.sparse_solve(
+        np.array([0, 1]), np.array([0, 1]), np.array([1.0, 0.0]), np.ones(2)),
+        "2 x 2 sparse matrix is singular"),
+    "fem.solve r 1e308": (lambda: gj.fem.solve(BASE, r=1e308),
+                          r"assembled FEM system's values\[\d+\] is inf"),
+    "fem.solve r 0": (lambda: gj.fem.solve(BASE, r=0.0), "16 x 16 sparse matrix is singular"),
+    "problem_12 eps 1e308": (lambda: gj.fem.problem_12(1e308), "eps must be <= 1e150"),
 }
 
 

@@ -71,10 +71,11 @@ import numpy as np
 import scipy.sparse as sp
 from jax.experimental import sparse as jsparse
 
-from ..errors import FEMParameterError, NonConvexCellError, NonFiniteError, ShapeError, choice_arg
-from ..mesh import QuadMesh
+from ..errors import (FEMParameterError, NonConvexCellError, NonFiniteError, ShapeError,
+                      choice_arg, real_array)
+from ..mesh import QuadMesh, is_traced
 from .reference import B_LOCAL, QUADRATURES, _cell_geometry, _interp, _shape, _shape_j
-from .sparse import _sparse_solve_jit
+from .sparse import solve_concrete
 
 SCHEMES = ("standard", "upstream")
 
@@ -165,7 +166,7 @@ def _check_option(name, value, allowed):
 def _points(mesh, points):
     if points is None:
         return jnp.asarray(mesh.points)
-    x = jnp.asarray(points)
+    x = jnp.asarray(points if is_traced(points) else real_array("points", points))
     if x.shape != (mesh.n_nodes, 2):
         raise ShapeError(f"points must have shape ({mesh.n_nodes}, 2), got {x.shape}")
     if not jnp.issubdtype(x.dtype, jnp.floating):
@@ -361,7 +362,8 @@ class FEMSystem:
 
     def solve(self):
         """Nodal u (n,) of the Dirichlet system (differentiable, jittable)."""
-        return _sparse_solve_jit(self.rows, self.cols, self.values, self.rhs)
+        return solve_concrete(self.rows, self.cols, self.values, self.rhs,
+                              "the FEM system's")
 
 
 jax.tree_util.register_pytree_node(
@@ -409,7 +411,7 @@ def solve(mesh, r=1.0, p=0.0, f=0.0, scheme="standard", *, boundary=0.0,
     differentiable in ``points`` and in the coefficient values (through the
     implicit-function rule of :func:`sparse_solve`)."""
     topo, vals, rhs = _run(mesh, r, p, f, boundary, scheme, quadrature, points)[:3]
-    return _sparse_solve_jit(topo.rows, topo.cols, vals, rhs)
+    return solve_concrete(topo.rows, topo.cols, vals, rhs, "the assembled FEM system's")
 
 
 def _run(mesh, r, p, f, boundary, scheme, quadrature, points):

@@ -47,6 +47,8 @@ def problem_12(eps) -> Problem12:
     """
     if not is_traced(eps):
         real_arg("eps", eps, positive=True, error=FEMParameterError)
+        if eps > 1e150:                                  # eps^2 overflows float64
+            raise FEMParameterError(f"eps must be <= 1e150, got {eps!r}")
     s = jnp.sqrt(1.0 + 4.0 * jnp.pi ** 2 * eps ** 2)
     a = (-1.0 + s) / (2.0 * eps)
     b = (-1.0 - s) / (2.0 * eps)

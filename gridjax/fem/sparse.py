@@ -5,7 +5,8 @@
 SciPy's sparse LU (``splu``) through :func:`jax.pure_callback` (CPU, host), so
 it is differentiable in the matrix values and the right-hand side (the
 implicit-function rule) and jittable; ``_sparse_solve_jit`` is its jitted form,
-used by :func:`gridjax.fem.solve` and :meth:`gridjax.fem.FEMSystem.solve`.
+used (through ``solve_concrete``, which checks concrete values first) by
+:func:`gridjax.fem.solve` and :meth:`gridjax.fem.FEMSystem.solve`.
 """
 from __future__ import annotations
 
@@ -33,11 +34,11 @@ def _check_coo(rows, cols, vals, rhs):
     from ..errors import ShapeError, real_array
     from ..mesh import is_traced
     if not is_traced(rhs):
-        r = real_array("rhs", rhs)
+        r = real_array("rhs", rhs, finite=True)
         if r.ndim != 1 or r.size == 0:
             raise ShapeError(f"rhs must be a non-empty 1-D array, got shape {r.shape}")
     if not is_traced(vals):
-        real_array("vals", vals)
+        real_array("vals", vals, finite=True)     # NaN: an error inside the host callback
     n = int(np.shape(rhs)[0]) if np.ndim(rhs) == 1 else 0
     if not is_traced(rows, cols):
         for name, a in (("rows", rows), ("cols", cols)):
@@ -78,7 +79,36 @@ def sparse_solve(rows, cols, vals, rhs):
                                      vmap_method="sequential")
         return s
 
-    return jax.lax.custom_linear_solve(matvec, rhs, _solve("N"), _solve("T"))
+    return refuse_singular(lambda: jax.lax.custom_linear_solve(matvec, rhs, _solve("N"),
+                                                               _solve("T")), n, vals, rhs)
+
+
+def refuse_singular(solve, n, vals, rhs):
+    """``solve()``; on concrete values, SciPy's refusal of a singular matrix
+    (raised inside the host callback: a JaxRuntimeError) is a GridError."""
+    from ..errors import GridError
+    from ..mesh import is_traced
+    if is_traced(vals, rhs):
+        return solve()
+    try:
+        return jax.block_until_ready(solve())
+    except jax.errors.JaxRuntimeError as e:
+        if "singular" not in str(e):
+            raise
+        raise GridError(f"the {n} x {n} sparse matrix is singular (SciPy's splu: factor is "
+                        f"exactly singular)") from None
 
 
 _sparse_solve_jit = jax.jit(sparse_solve)
+
+
+def solve_concrete(rows, cols, vals, rhs, what):
+    """``_sparse_solve_jit`` of an assembled system, its concrete values checked
+    first (inside the jit they are tracers): ``what`` names the system."""
+    from ..errors import real_array
+    from ..mesh import is_traced
+    for name, a in (("values", vals), ("right-hand side", rhs)):
+        if not is_traced(a):
+            real_array(f"{what} {name}", a, finite=True)
+    return refuse_singular(lambda: _sparse_solve_jit(rows, cols, vals, rhs),
+                           int(np.shape(rhs)[0]), vals, rhs)
