@@ -34,8 +34,8 @@ def test_surface_redistribution_and_the_breakdown_limit():
     assert np.hypot(*d) == pytest.approx(1.0, rel=1e-12)
 
 
-def _slosh(shape, periods, per_period=100):
-    tank, state = F.sloshing_tank(1.0, 0.5, 0.005, shape)
+def _slosh(shape, periods, per_period=100, kinematics="book"):
+    tank, state = F.sloshing_tank(1.0, 0.5, 0.005, shape, kinematics=kinematics)
     T = F.linear_sloshing_period(1.0, 0.5)
     tau = T / per_period
     top, _ = F._top_edges(state.mesh)
@@ -51,16 +51,24 @@ def _slosh(shape, periods, per_period=100):
         np.array(eta), np.array(vol), folded
 
 
-def test_sloshing_period_small_grid():
+@pytest.mark.parametrize("kinematics", ["book", "weak"])
+def test_sloshing_period_small_grid(kinematics):
     """21 x 11 nodes, tau = T/100, two periods: every grid unfolded, 2-3 Newton
-    iterations a step, the period 4.1 % long (measured; first order in h: 1.9 %
-    at 41 x 21), the amplitude kept within 2 %, the fluid area within 1e-3."""
-    state, err, eta, vol, folded = _slosh((21, 11), 2)
+    iterations a step, the amplitude kept within 2 %.  With the book's surface
+    nodes (14.5) the period is 4.1 % long (measured; first order in h: 1.9 % at
+    41 x 21) and the fluid area drifts by 3.6e-6; with the surface nodes that
+    absorb the weak divergence (``kinematics="weak"``) it is 0.13 % short
+    (-0.24 % at 41 x 21) and the area drifts by 3e-7."""
+    state, err, eta, vol, folded = _slosh((21, 11), 2, kinematics=kinematics)
     assert folded == 0
     assert max(state.iterations) <= 3
-    assert 0.0 < err < 0.05
     assert abs(np.abs(eta).max() / 0.005 - 1) < 0.02
-    assert np.abs(vol / vol[0] - 1).max() < 1e-3
+    if kinematics == "book":
+        assert 0.03 < err < 0.05
+        assert 1e-6 < np.abs(vol / vol[0] - 1).max() < 1e-5
+    else:
+        assert abs(err) < 0.003
+        assert np.abs(vol / vol[0] - 1).max() < 1e-6
 
 
 @pytest.mark.slow
@@ -72,6 +80,81 @@ def test_sloshing_period_within_two_percent():
     assert folded == 0
     assert abs(fine) < 0.02
     assert abs(fine) < 0.55 * abs(coarse)
+    _, weak, _, _, folded = _slosh((41, 21), 2, kinematics="weak")   # measured -0.24 %
+    assert folded == 0 and abs(weak) < 0.004
+
+
+def test_critical_depth_theory():
+    """q = sqrt(g) (2 H / 3)^{3/2}; the hydraulic depths solve the specific
+    energy equation y + q^2 / (2 g y^2) = E on their branches, which meet at the
+    critical depth y_c = (q^2 / g)^{1/3} = 2 E / 3 for the critical q."""
+    assert F.critical_depth_discharge(0.1) == pytest.approx(
+        np.sqrt(9.81) * (0.2 / 3) ** 1.5, rel=1e-15)
+    q = F.critical_depth_discharge(0.3)
+    yc = (q * q / 9.81) ** (1 / 3)
+    assert yc == pytest.approx(0.2, rel=1e-12)
+    E = np.array([0.31, 0.5, 2.0])
+    sub, sup = (F._hydraulic_depth(q, E, b, 9.81) for b in (True, False))
+    for y in (sub, sup):
+        np.testing.assert_allclose(y + q * q / (2 * 9.81 * y * y), E, rtol=1e-12)
+    assert (sub > yc).all() and (sup < yc).all()
+
+
+def _weir_run(shape, tau, steps, **kw):
+    """(tank, state, per-step inflow, outflow, fluid area, folded count)."""
+    tank, state = F.broad_crested_weir(shape=shape, tau=tau, **kw)
+    ni = shape[0]
+    qin, qout = [F.discharge(tank, state, 0)], [F.discharge(tank, state, ni - 1)]
+    area, folded = [F.cell_areas(state.mesh).sum()], 0
+    for _ in range(steps):
+        state = F.step(tank, state, tau)
+        folded += gj.count_folded(state.mesh)
+        qin.append(F.discharge(tank, state, 0))
+        qout.append(F.discharge(tank, state, ni - 1))
+        area.append(F.cell_areas(state.mesh).sum())
+    return tank, state, np.array(qin), np.array(qout), np.array(area), folded
+
+
+def test_weir_start_and_mass_balance():
+    """A broad-crested weir, 41 x 7 nodes, H = 0.1 m over a 0.3 m crest.  The
+    start carries the critical discharge of its energy head through every
+    column (the projection with the open ends (14.2b, c)); over 2 s (400 steps)
+    of the transient every grid is unfolded and the fluid's area changes by the
+    inflow minus the outflow (trapezoidal in time) to 1.5 % of the throughput
+    (measured 1.3 % from the 20 %-slow start)."""
+    tank, state = F.broad_crested_weir(shape=(41, 7), tau=0.005)
+    E = tank.inlet_level + (F.discharge(tank, state, 0) / tank.inlet_level) ** 2 / 19.62
+    q = F.critical_depth_discharge(E - 0.3)
+    for column in (0, 25, 40):                   # inlet, the crest, outlet
+        assert F.discharge(tank, state, column) == pytest.approx(q, rel=2e-3)
+    tank, state, qin, qout, area, folded = _weir_run((41, 7), 0.005, 400, start=0.8)
+    assert folded == 0 and max(state.iterations) <= 7
+    net = 0.005 * np.sum(0.5 * ((qin - qout)[1:] + (qin - qout)[:-1]))
+    through = 0.005 * qin[1:].sum()
+    assert abs(area[-1] - area[0] - net) < 0.015 * through
+
+
+@pytest.mark.slow
+def test_weir_discharge_within_five_percent_of_critical_depth_theory():
+    """15 s to a steady state at 61 x 9 nodes (tau = 4 ms): the discharge is the
+    same through every column (1 %) and within 5 % of q = sqrt(g) (2H/3)^{3/2}
+    (measured 0.982 of it, 0.969 with the approach velocity's head in H); a
+    start 20 % slow (41 x 7, 15 s) reaches the same discharge (0.1 %) as the
+    critical start; the book's surface nodes lose mass at the steady surface
+    (inflow 14 % below the outflow at 41 x 7, measured)."""
+    qc = F.critical_depth_discharge(0.1)
+    tank, state, qin, qout, _, folded = _weir_run((61, 9), 0.004, 3750)
+    assert folded == 0
+    cols = [F.discharge(tank, state, i) for i in range(0, 61, 5)]
+    assert np.ptp(cols) < 0.01 * qc
+    assert abs(qin[-1] / qc - 1) < 0.05
+    E = tank.inlet_level + (qin[-1] / tank.inlet_level) ** 2 / 19.62
+    assert abs(qin[-1] / F.critical_depth_discharge(E - 0.3) - 1) < 0.05
+    slow = _weir_run((41, 7), 0.005, 3000, start=0.8)[2][-1]
+    fast = _weir_run((41, 7), 0.005, 3000)[2][-1]
+    assert slow == pytest.approx(fast, rel=1e-3)
+    _, _, qin_b, qout_b, _, _ = _weir_run((41, 7), 0.005, 3000, kinematics="book")
+    assert qout_b[-1] - qin_b[-1] > 0.1 * qc
 
 
 @pytest.mark.parametrize("kw,says", [(dict(length=-1.0), "length must be > 0"),
