@@ -91,7 +91,7 @@ import numpy as np
 
 from .cells import corner_triangles, hexahedron_tetrahedra, simplex_jacobians
 from .errors import GridError, NonFiniteError, ShapeError, count_arg, real_arg, real_array
-from .mesh import HexMesh, Mesh, QuadMesh, structured_cells
+from .mesh import HexMesh, Mesh, QuadMesh, is_traced, structured_cells
 
 __all__ = ["FDResult", "winslow", "laplace", "nodal_derivatives", "winslow_step"]
 
@@ -175,10 +175,11 @@ def nodal_derivatives(grid, values):
     exact for a linear f on any grid where the denominator does not vanish.
     Returns the pair (f_x, f_y) of (i*, j*) arrays (3D: the triple).
     """
-    grid = jnp.asarray(grid, dtype=jnp.float64)
-    values = jnp.asarray(values, dtype=jnp.float64)
+    grid = jnp.asarray(grid if is_traced(grid) else real_array("grid", grid), jnp.float64)
+    values = jnp.asarray(values if is_traced(values) else real_array("values", values),
+                         jnp.float64)
     d = grid.shape[-1] if grid.ndim in (3, 4) else 0
-    if grid.ndim != d + 1 or min(grid.shape[:-1]) < 2:
+    if grid.ndim != d + 1 or d == 0 or min(grid.shape[:-1]) < 2:
         raise ShapeError(f"grid must have shape (i*, j*, 2) or (i*, j*, k*, 3), "
                          f"got {grid.shape}")
     if values.shape != grid.shape[:-1]:
@@ -363,7 +364,6 @@ def winslow_step(grid, movable, *, tau=0.5, control=None, values=None, c_a=1.0):
     of (n, d) points in n(i, j[, k]) order or None; ``values`` fixed nodal f as
     an (i*, j*[, k*]) array (used when ``control`` is None).
     """
-    from .mesh import is_traced
     if not is_traced(grid):
         g = real_array("grid", grid)
         if g.ndim not in (3, 4) or g.shape[-1] != g.ndim - 1 or min(g.shape[:-1]) < 3:
@@ -376,6 +376,13 @@ def winslow_step(grid, movable, *, tau=0.5, control=None, values=None, c_a=1.0):
                              f"got {m.dtype} {m.shape}")
     if not is_traced(tau):
         tau, _ = check_iteration(tau, 0)
+    if control is not None and not callable(control):
+        raise ShapeError(f"control must be None or a JAX callable of (n, d) points, got "
+                         f"{type(control).__name__}")
+    if control is None and values is not None and not is_traced(values):
+        v = real_array("values", values, finite=True)
+        if v.shape != np.shape(grid)[:-1]:
+            raise ShapeError(f"values must have shape {np.shape(grid)[:-1]}, got {v.shape}")
     grid = jnp.asarray(grid, dtype=jnp.float64)
     f = _nodal_f(grid, control, values, c_a)
     return grid + _update(grid, f, jnp.asarray(movable, bool), tau)

@@ -157,13 +157,16 @@ def _as_function(f, n, a, b, name="f", params=None):
     samples (xs, fs); returns (fn, args) with fn(x, *args) pure JAX and args a
     tuple of arrays (or None), so jit compiles once per shape and fn."""
     if callable(f):
-        return (_call_plain(f), None) if params is None else (_call_with(f), (params,))
+        if params is None:
+            return _call_plain(f), None
+        _check_params(name, f, params)
+        return _call_with(f), (params,)
     if params is not None:
         raise ShapeError(f"params= needs {name} to be a callable f(x, params)")
     if isinstance(f, tuple) and len(f) == 2:
-        xs, fs = (np.asarray(f[0], dtype=np.float64), np.asarray(f[1], dtype=np.float64))
+        xs, fs = real_array(f"{name} sample abscissae", f[0]), real_array(name, f[1])
     else:
-        fs = np.asarray(f, dtype=np.float64)
+        fs = real_array(f"{name} (a callable, nodal values or samples)", f)
         xs = np.linspace(a, b, fs.shape[0]) if fs.ndim >= 1 else None
         if fs.ndim == 0 or fs.shape[0] != n:
             raise ShapeError(f"{name} as nodal values must have shape ({n},) or ({n}, q), "
@@ -182,6 +185,23 @@ def _as_function(f, n, a, b, name="f", params=None):
         raise ShapeError(f"{name} samples cover [{xs[0]}, {xs[-1]}], not [a, b] = [{a}, {b}]")
     return (_interp_scalar if fs.ndim == 1 else _interp_columns), (jnp.asarray(xs),
                                                                     jnp.asarray(fs2))
+
+
+def _check_params(name, f, params):
+    """ShapeError unless ``f`` takes (x, params) and the concrete leaves of
+    ``params`` are real numbers (they are arguments of jitted kernels)."""
+    import inspect
+    try:
+        inspect.signature(f).bind(None, params)
+    except TypeError:
+        raise ShapeError(f"params= needs {name} to be a callable f(x, params); "
+                         f"{getattr(f, '__name__', type(f).__name__)} does not take two "
+                         f"arguments") from None
+    except ValueError:                       # no signature (a builtin): called as is
+        pass
+    for path, leaf in jax.tree_util.tree_flatten_with_path(params)[0]:
+        if not is_traced(leaf):
+            real_array(f"params{jax.tree_util.keystr(path)}", leaf)
 
 
 def _interp_scalar(x, xs, fs):
@@ -387,8 +407,8 @@ def equidistribution_error(x, weight, *, order: int = 8, subdivide: int = 32,
     cell): 0 for an equidistributed grid."""
     x = real_array("x", x)
     x = _check_nodes("x", x.reshape(-1) if x.ndim == 2 and x.shape[1] == 1 else x)  # (n, 1): LineMesh.points
-    order = count_arg("order", order, least=1)
-    subdivide = count_arg("subdivide", subdivide, least=1)
+    order = count_arg("order", order, least=1, most=1000)          # Gauss-Legendre points
+    subdivide = count_arg("subdivide", subdivide, least=1, most=10 ** 6)
     fn, params = _as_function(weight, x.size, x[0], x[-1], name="weight", params=params)
     t, gw = _gl(order)
     s = np.linspace(0.0, 1.0, subdivide + 1)
@@ -421,6 +441,9 @@ def de_boor_weight(x, u, eps, exponent=0.5):
     """The piecewise-constant weight of 2.3 on the cells of x: (|u_xx^h| + eps)^exponent,
     u_xx^h = D^2 u_1 on the first cell, (D^2 u_i + D^2 u_{i+1}) / 2 inside, D^2 u_{N-1}
     on the last (n-1,)."""
+    if not is_traced(eps, exponent):
+        eps = _check_scalar("eps", eps, nonneg=True, scalar=True)
+        exponent = _check_scalar("exponent", exponent, positive=True, scalar=True)
     D = second_differences(x, u)
     uxx = jnp.concatenate([D[:1], 0.5 * (D[1:] + D[:-1]), D[-1:]])
     return (jnp.abs(uxx) + eps) ** exponent
@@ -537,7 +560,7 @@ def line_mesh(x, b=None, n=None) -> LineMesh:
     if b is not None or n is not None:
         a, b = _check_interval(x, b)
         x = np.linspace(a, b, _check_n(n))
-    x = np.asarray(x, dtype=np.float64).reshape(-1)
+    x = real_array("x", x).reshape(-1)
     m = x.size
     return LineMesh(x[:, None], np.stack([np.arange(m - 1), np.arange(1, m)], 1))
 
@@ -545,6 +568,8 @@ def line_mesh(x, b=None, n=None) -> LineMesh:
 def points(res) -> np.ndarray:
     """The nodes (n,) of a 1D result or LineMesh."""
     m = getattr(res, "mesh", res)
+    if not isinstance(m, LineMesh):
+        raise ShapeError(f"points needs a 1D result or a LineMesh, got {type(res).__name__}")
     return np.asarray(m.points[:, 0])
 
 

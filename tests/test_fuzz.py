@@ -552,6 +552,39 @@ CLASS_4_AND_8 = {
                           r"assembled FEM system's values\[\d+\] is inf"),
     "fem.solve r 0": (lambda: gj.fem.solve(BASE, r=0.0), "16 x 16 sparse matrix is singular"),
     "problem_12 eps 1e308": (lambda: gj.fem.problem_12(1e308), "eps must be <= 1e150"),
+    # oned: functions given as values, params, counts and the weight's numbers
+    "equidistribute weight a string": (lambda: gj.oned.equidistribute("x", 5),
+                                       "weight .a callable, nodal values or samples. must"),
+    "harmonic_grid f a dict": (lambda: gj.oned.harmonic_grid({}, 5), "f .a callable, nodal"),
+    "params for f(x)": (lambda: gj.oned.equidistribution_error(
+        np.linspace(0, 1, 5), lambda x: 1 + 0 * x, params=2.5),
+        "params= needs weight to be a callable f.x, params.; <lambda> does not take two"),
+    "params a string": (lambda: gj.oned.equidistribute(lambda x, p: 1 + p * x, 5, params="x"),
+                        "params must be real numbers"),
+    "params 2**70": (lambda: gj.oned.de_boor(lambda x, p: p * x ** 2, 5, params=[2 ** 70]),
+                     r"params\[0\] must be real numbers"),
+    "equidistribution_error order 2**70": (lambda: gj.oned.equidistribution_error(
+        np.linspace(0, 1, 5), lambda x: 1 + 0 * x, order=2 ** 70), "order must be <= 1000"),
+    "equidistribution_error subdivide 2**70": (lambda: gj.oned.equidistribution_error(
+        np.linspace(0, 1, 5), lambda x: 1 + 0 * x, subdivide=2 ** 70), "subdivide must be <="),
+    "de_boor_weight eps 'x'": (lambda: gj.oned.de_boor_weight(
+        np.linspace(0, 1, 5), np.linspace(0, 1, 5) ** 2, "x"), "parameter eps must be a number"),
+    "de_boor_weight exponent an array": (lambda: gj.oned.de_boor_weight(
+        np.linspace(0, 1, 5), np.linspace(0, 1, 5) ** 2, 0.1, np.ones((2, 2))),
+        "exponent must be one number"),
+    "line_mesh of a string": (lambda: gj.oned.line_mesh("x"), "x must be real numbers"),
+    "oned.points of a string": (lambda: gj.oned.points("x"), "needs a 1D result or a LineMesh"),
+    # fd: the arrays of the step functions
+    "nodal_derivatives grid 'x'": (lambda: gj.fd.nodal_derivatives("x", np.ones((4, 4))),
+                                   "grid must be real numbers"),
+    "nodal_derivatives grid []": (lambda: gj.fd.nodal_derivatives([], np.ones((4, 4))),
+                                  r"grid must have shape \(i\*, j\*, 2\)"),
+    "winslow_step control a string": (lambda: gj.fd.winslow_step(
+        BASE.points.reshape(4, 4, 2), np.ones((4, 4), bool), control="x"),
+        "control must be None or a JAX callable"),
+    "winslow_step values 2.5": (lambda: gj.fd.winslow_step(
+        BASE.points.reshape(4, 4, 2), np.ones((4, 4), bool), values=2.5),
+        r"values must have shape \(4, 4\), got \(\)"),
 }
 
 
