@@ -585,7 +585,38 @@ CLASS_4_AND_8 = {
     "winslow_step values 2.5": (lambda: gj.fd.winslow_step(
         BASE.points.reshape(4, 4, 2), np.ones((4, 4), bool), values=2.5),
         r"values must have shape \(4, 4\), got \(\)"),
+    # apps: the lake's mesh and depth, a contour's NaN, points of the wrong shape
+    "lake wind_load of a string": (lambda: _apps("lake").wind_load(
+        "x", lambda x, y: 1 + 0 * x, (1.0, 0.0)), "needs the lake's gridjax QuadMesh, got str"),
+    "lake wind_load of a TriMesh": (lambda: _apps("lake").wind_load(
+        TRI, lambda x, y: 1 + 0 * x, (1.0, 0.0)), "QuadMesh, got TriMesh"),
+    "lake wind_load depth a string": (lambda: _apps("lake").wind_load(
+        BASE, "x", (1.0, 0.0)), "depth must be a callable"),
+    "lake compare depth a string": (lambda: _apps("lake").compare(
+        _LAKE_RUN(), _LAKE_RUN(), "x"), "depth must be a callable"),
+    "synthetic_bathymetry NaN contour": (lambda: _apps("bathymetry").synthetic_bathymetry(
+        np.array([[0, 0], [np.nan, 0], [1, 1], [0, 1.0]])), r"contour\[1, 0\] is nan"),
+    "inside_contour points 2.5": (lambda: _apps("bathymetry").inside_contour(
+        np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]]), 2.5), r"points must have shape \(p, 2\)"),
+    "shore_distance points (1, 4, 2)": (lambda: _apps("bathymetry").shore_distance(
+        np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]]), np.ones((1, 4, 2))), r"\(1, 4, 2\)"),
 }
+
+
+def _LAKE_RUN():
+    lake = _apps("lake")
+    return lake.circulation(BASE, lambda x, y: 1 + 0 * x, wind=(1.0, 0.0))
+
+
+def test_huge_integers_are_numbers():
+    """A Python int beyond int64 (2**70) given for a real parameter is the number
+    it is (it was a raw TypeError/OverflowError of NumPy or of a jitted kernel)."""
+    c = np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]])
+    bathy = _apps("bathymetry").synthetic_bathymetry(c, n=9, h_max=2 ** 70,
+                                                     tilt_direction=2 ** 70)
+    assert np.isfinite(bathy.depth).all()
+    load = _apps("lake").wind_load(BASE, lambda x, y: 1 + 0 * x, (1.0, 0.0), C_w=2 ** 70)
+    assert np.isfinite(load).all()
 
 
 @pytest.mark.parametrize("name", list(CLASS_4_AND_8))

@@ -145,7 +145,7 @@ def resample(mesh, values, *, n: int = 129) -> Raster:
 
 
 def _segments(contour):
-    c = real_array("contour", contour)
+    c = real_array("contour", contour, finite=True)
     if c.ndim != 2 or c.shape[1] != 2 or len(c) < 3:
         raise ShapeError(f"contour must be (k >= 3, 2), got shape {c.shape}")
     if not np.array_equal(c[0], c[-1]):
@@ -153,10 +153,17 @@ def _segments(contour):
     return c[:-1], c[1:]
 
 
+def _points(points):
+    p = real_array("points", points)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise ShapeError(f"points must have shape (p, 2), got {p.shape}")
+    return p
+
+
 def inside_contour(contour, points) -> np.ndarray:
     """Even-odd (crossing-number) test of ``points`` (p, 2) against a closed contour."""
     a, b = _segments(contour)
-    p = real_array("points", points)
+    p = _points(points)
     out = np.zeros(len(p), bool)
     for lo in range(0, len(p), 4096):          # chunks: (4096, segments) at a time
         q = p[lo:lo + 4096, None, :]
@@ -171,7 +178,7 @@ def inside_contour(contour, points) -> np.ndarray:
 def shore_distance(contour, points) -> np.ndarray:
     """Euclidean distance of ``points`` (p, 2) to the contour polyline."""
     a, b = _segments(contour)
-    p = real_array("points", points)
+    p = _points(points)
     ab = b - a
     L2 = np.where((ab ** 2).sum(1) == 0, 1.0, (ab ** 2).sum(1))
     out = np.empty(len(p))
@@ -196,9 +203,10 @@ def synthetic_bathymetry(contour, *, n: int = 129, h_shore: float = 1.0,
     The raster is square, ``n`` nodes along the longer side, with a margin of two
     steps around the contour.
     """
-    for k, v in (("h_shore", h_shore), ("h_max", h_max), ("width", width), ("tilt", tilt),
-                 ("tilt_direction", tilt_direction)):
-        real_arg(k, v, error=BathymetryError)
+    h_shore, h_max, width, tilt, tilt_direction = (
+        float(real_arg(k, v, error=BathymetryError)) for k, v in (
+            ("h_shore", h_shore), ("h_max", h_max), ("width", width), ("tilt", tilt),
+            ("tilt_direction", tilt_direction)))
     n = count_arg("n (raster nodes)", n, least=2, error=ShapeError, most=10 ** 5)
     if not (np.isfinite(h_shore) and np.isfinite(h_max) and 0 < h_shore <= h_max):
         raise BathymetryError(f"need 0 < h_shore <= h_max, got {h_shore}, {h_max}")

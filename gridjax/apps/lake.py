@@ -215,7 +215,8 @@ def wind_load(mesh, depth, wind, C_w=C_W):
     """(n,) load of the wind curl: int (tau_x/h) v_y - (tau_y/h) v_x for every
     nodal shape function v (the weak form of (tau_x/h)_y - (tau_y/h)_x with v = 0
     on the shore), by 2 x 2 Gauss points, h and W at those points."""
-    C_w = real_arg("C_w (wind stress coefficient)", C_w, nonneg=True, error=LakeError)
+    C_w = float(real_arg("C_w (wind stress coefficient)", C_w, nonneg=True, error=LakeError))
+    _check_mesh_depth(mesh, depth)
     cells, X, Y = _cells_xy(mesh)
     xi, eta, w = QUADRATURES["gauss"]
     N = _shape(xi, eta)[0]                                              # (G, 4)
@@ -229,14 +230,19 @@ def wind_load(mesh, depth, wind, C_w=C_W):
     return np.bincount(cells.ravel(), np.asarray(local).ravel(), minlength=mesh.n_nodes)
 
 
-def _centre_depth(mesh, depth):
-    """The cell centres x(1/2, 1/2) (m, 2) (the vertex mean of a bilinear cell) and
-    the depth there."""
-    if not isinstance(mesh, QuadMesh):
+def _check_mesh_depth(mesh, depth):
+    """LakeError unless ``mesh`` is a QuadMesh and ``depth`` a callable."""
+    if mesh is not None and not isinstance(mesh, QuadMesh):
         raise LakeError(f"needs the lake's gridjax QuadMesh, got {type(mesh).__name__}")
     if not callable(depth):
         raise LakeError(f"depth must be a callable depth(x, y) (e.g. a Bathymetry), got "
                         f"{type(depth).__name__}")
+
+
+def _centre_depth(mesh, depth):
+    """The cell centres x(1/2, 1/2) (m, 2) (the vertex mean of a bilinear cell) and
+    the depth there."""
+    _check_mesh_depth(mesh, depth)
     _, X, Y = _cells_xy(mesh)
     xc = np.stack([X.mean(1), Y.mean(1)], 1)
     return xc, np.asarray(depth(xc[:, 0], xc[:, 1]))
@@ -383,6 +389,7 @@ def compare(result: Circulation, reference: Circulation, depth):
 
     _check_result(result, "result")
     _check_result(reference, "reference")
+    _check_mesh_depth(None, depth)
     ref_mesh = reference.mesh
     x = result.mesh.points
     ref_psi = evaluate(ref_mesh, reference.psi, x)
