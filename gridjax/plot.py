@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from .cells import count_folded, folded_cells
-from .errors import ShapeError, flag_arg, real_arg, real_array
+from .errors import ShapeError, count_arg, flag_arg, real_arg, real_array
 from .mesh import Mesh
 
 __all__ = ["plot_mesh", "compare", "plot_history", "volume_faces", "FOLDED_GID",
@@ -54,6 +54,11 @@ def _save(fig, path, dpi):
     FreeType RuntimeError or an AttributeError)."""
     import os
     real_arg("dpi", dpi, positive=True, error=ShapeError)
+    with np.errstate(over="ignore"):
+        w, h = fig.get_size_inches() * float(dpi)
+    if not (dpi >= 10 and max(w, h) < 2 ** 16):      # FreeType's smallest text; Agg's size
+        raise ShapeError(f"dpi must be >= 10 and give fewer than 65536 pixels a side, got "
+                         f"dpi = {dpi!r:.12} ({w:.4g} x {h:.4g} pixels)")
     if isinstance(path, (str, os.PathLike)):
         ext = os.path.splitext(os.fspath(path))[1].lower().lstrip(".")
         supported = fig.canvas.get_supported_filetypes()
@@ -75,6 +80,54 @@ def _new_figure(figsize):
     fig = Figure(figsize=figsize, layout="constrained")
     FigureCanvasAgg(fig)
     return fig
+
+
+def _figsize(figsize):
+    """(width, height) in inches: two finite numbers > 0, else a ShapeError."""
+    f = real_array("figsize", figsize, finite=True)
+    if f.shape != (2,) or not (f > 0).all():
+        raise ShapeError(f"figsize must be (width, height) in inches, both > 0, got "
+                         f"{figsize!r:.60}")
+    return tuple(float(v) for v in f)
+
+
+def _colour(name, v):
+    """``v`` if matplotlib takes it as a colour, else a ShapeError naming ``name``."""
+    import matplotlib.colors as mc
+    if not mc.is_color_like(v):
+        raise ShapeError(f"{name} must be a matplotlib colour (a name, '#rrggbb', an RGB "
+                         f"tuple, ...), got {v!r:.60}")
+    return v
+
+
+def _colormap(cmap):
+    """A matplotlib Colormap from a name or a Colormap, else a ShapeError."""
+    import matplotlib as mpl
+    if isinstance(cmap, mpl.colors.Colormap):
+        return cmap
+    if isinstance(cmap, str) and cmap in mpl.colormaps:
+        return mpl.colormaps[cmap]
+    raise ShapeError(f"cmap must be a matplotlib colour map or its name (e.g. 'viridis'), "
+                     f"got {cmap!r:.60}")
+
+
+def _optional(name, v, check):
+    """None, or ``check(name, v)``."""
+    return None if v is None else check(name, v)
+
+
+def _check_ax(ax):
+    if ax is not None and not hasattr(ax, "add_collection"):
+        raise ShapeError(f"ax must be matplotlib axes, got {type(ax).__name__}")
+
+
+def _check_drawable(mesh, who):
+    """ShapeError unless ``mesh`` is a Mesh that :func:`plot_mesh` draws."""
+    if not isinstance(mesh, Mesh):
+        raise ShapeError(f"{who} expects a gridjax Mesh, got {type(mesh).__name__}")
+    if mesh.dim == 1 and not _is_surface(mesh):
+        raise ShapeError(f"{who} draws 2D and 3D meshes and grids on surfaces; a "
+                         "LineMesh's nodes are gridjax.oned.points(mesh)")
 
 
 def _polygons(mesh: Mesh) -> np.ndarray:
@@ -117,8 +170,7 @@ def _colour_by(pc, values, measure, cmap, bad_color, vmin, vmax, log):
     """Map ``values`` onto the faces of collection ``pc`` (non-finite: ``bad_color``;
     ``log`` default: the measures of _QUALITY_LOG spanning more than a decade)."""
     import matplotlib as mpl
-    cm = mpl.colormaps[cmap] if isinstance(cmap, str) else cmap
-    pc.set_cmap(cm.with_extremes(bad=bad_color))
+    pc.set_cmap(_colormap(cmap).with_extremes(bad=_colour("bad_color", bad_color)))
     pc.set_array(np.ma.masked_invalid(values))
     finite = values[np.isfinite(values)]
     if finite.size:
@@ -269,7 +321,7 @@ def volume_faces(mesh: Mesh, cut=None):
     the block clipped by the plane, the faces of the cells it crosses showing.
     Returns ``(faces (F, k) node ids, owner (F,) cell ids)``.
     """
-    if mesh.dim != 3:
+    if not isinstance(mesh, Mesh) or mesh.dim != 3:
         raise ShapeError(f"volume_faces needs a TetMesh or HexMesh, got a "
                          f"{type(mesh).__name__}")
     keep = _cut_cells(mesh, cut)
@@ -359,15 +411,14 @@ def plot_mesh(mesh: Mesh, ax=None, *, folded: bool = True, color="k", linewidth=
 
     Returns the axes.
     """
-    if not isinstance(mesh, Mesh):
-        raise ShapeError(f"plot_mesh expects a gridjax Mesh, got {type(mesh).__name__}")
-    if mesh.dim == 1 and not _is_surface(mesh):
-        raise ShapeError("plot_mesh draws 2D and 3D meshes and grids on surfaces; a "
-                         "LineMesh's nodes are gridjax.oned.points(mesh)")
-    if ax is not None and not hasattr(ax, "add_collection"):
-        raise ShapeError(f"ax must be matplotlib axes, got {type(ax).__name__}")
+    _check_drawable(mesh, "plot_mesh")
+    _check_ax(ax)
     for k, v in (("folded", folded), ("colorbar", colorbar)):
         flag_arg(k, v)
+    _colour("color", color)
+    _colour("folded_color", folded_color)
+    linewidth = _optional("linewidth", linewidth, lambda k, v: real_arg(k, v, nonneg=True,
+                                                                       error=ShapeError))
     style = dict(folded=folded, color=color, linewidth=linewidth, folded_color=folded_color,
                  title=title, measure=measure, cmap=cmap, colorbar=colorbar,
                  facecolor=facecolor)
@@ -417,9 +468,16 @@ def compare(before: Mesh, after: Mesh, path, titles=("before", "after"), suptitl
     """
     meshes = (before, after)
     for m in meshes:
-        if not isinstance(m, Mesh):
-            raise ShapeError(f"compare expects gridjax Meshes, got {type(m).__name__}")
-    three_d = any(m.dim == 3 or _is_surface(m) for m in meshes)
+        _check_drawable(m, "compare")
+    three_d = [m.dim == 3 or _is_surface(m) for m in meshes]
+    if three_d[0] != three_d[1]:
+        raise ShapeError(f"compare draws two planar meshes or two in space, got a "
+                         f"{type(before).__name__} and a {type(after).__name__}")
+    three_d = three_d[0]
+    if isinstance(titles, str) or not hasattr(titles, "__len__") or len(titles) != 2:
+        raise ShapeError(f"titles must be two titles (before, after), got {titles!r:.60}")
+    if figsize is not None:
+        figsize = _figsize(figsize)
     if figsize is None:
         figsize = (12.0, 6.0)
         if not three_d:   # fit the panels to the meshes' aspect ratio
@@ -562,6 +620,14 @@ def plot_quality(mesh: Mesh, measure="shape", ax=None, cmap="viridis", *, vmin=N
     from matplotlib.collections import PolyCollection
 
     from . import quality
+    _check_ax(ax)
+    _colormap(cmap)
+    _colour("bad_color", bad_color)
+    vmin, vmax = (_optional(k, v, lambda k, v: float(real_arg(k, v, error=ShapeError)))
+                  for k, v in (("vmin", vmin), ("vmax", vmax)))
+    log = _optional("log", log, flag_arg)
+    for k, v in (("edges", edges), ("colorbar", colorbar)):
+        flag_arg(k, v)
     if isinstance(mesh, Mesh) and mesh.dim == 3:    # a measure name is checked when taken
         draw = _plot_volume
     else:
@@ -614,7 +680,11 @@ def plot_quality_histogram(mesh: Mesh, measures=None, path=None, *, bins=40, dpi
         from .quality3d import IDEAL as ideal_of
     k = 0 if mesh.cell_type in ("quad", "hexahedron") else 1
     n = len(ms)
-    ncols = ncols or min(n, 4)
+    if n == 0:
+        raise ShapeError("measures must name at least one measure, got none")
+    bins = count_arg("bins", bins, least=1, most=10 ** 4, error=ShapeError)
+    ncols = min(n, 4) if ncols is None else count_arg("ncols", ncols, least=1, most=100,
+                                                       error=ShapeError)
     nrows = -(-n // ncols)
     fig = _new_figure((3.2 * ncols, 2.6 * nrows + 0.6))
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
@@ -627,7 +697,9 @@ def plot_quality_histogram(mesh: Mesh, measures=None, path=None, *, bins=40, dpi
                 ax.hist(f, bins=np.geomspace(lo, hi, bins + 1), color="tab:blue")
                 ax.set_xscale("log")
             else:
-                ax.hist(f, bins=bins, range=(lo, hi) if hi > lo else (lo - 0.5, lo + 0.5),
+                # values equal up to rounding (a uniform grid): one bin around them
+                flat = not hi - lo > 1e-9 * max(abs(lo), abs(hi))
+                ax.hist(f, bins=bins, range=(lo - 0.5, lo + 0.5) if flat else (lo, hi),
                         color="tab:blue")
         ideals = ideal_of.get(name, (None, None))
         ideals = set(ideals) if mesh.cell_type == "mixed" else {ideals[k]}
@@ -669,6 +741,14 @@ def fig42_mesh():
     return QuadMesh.structured(g)
 
 
+def _check_node(mesh, node):
+    node = count_arg("node", node, least=0, error=ShapeError)
+    if not 0 <= node < mesh.n_nodes:
+        raise ShapeError(f"node {node} does not exist (the mesh has nodes "
+                         f"0..{mesh.n_nodes - 1})")
+    return node
+
+
 def barrier_values(mesh: Mesh, node: int, xs, ys, functional=None) -> np.ndarray:
     """The discrete functional I^h with node ``node`` moved to every (xs[i], ys[j]):
     an (len(ys), len(xs)) array (rows = y), +inf where the grid is folded (the
@@ -683,14 +763,11 @@ def barrier_values(mesh: Mesh, node: int, xs, ys, functional=None) -> np.ndarray
         raise ShapeError(f"barrier_values expects a gridjax Mesh, got {type(mesh).__name__}")
     if mesh.dim != 2:
         raise ShapeError(f"barrier_values needs a 2D mesh, got dim {mesh.dim}")
-    node = int(node)
-    if not 0 <= node < mesh.n_nodes:
-        raise ShapeError(f"node {node} does not exist (the mesh has nodes "
-                         f"0..{mesh.n_nodes - 1})")
-    functional = F.harmonic() if functional is None else functional
-    prob, spec = asm.build(mesh, functional)
-    xs = np.asarray(xs, np.float64).reshape(-1)
-    ys = np.asarray(ys, np.float64).reshape(-1)
+    node = _check_node(mesh, node)
+    from .solvers.api import resolve_functional
+    prob, spec = asm.build(mesh, resolve_functional(functional))
+    xs = real_array("xs", xs, finite=True).reshape(-1)
+    ys = real_array("ys", ys, finite=True).reshape(-1)
     X, Y = np.meshgrid(xs, ys)
     P = jnp.asarray(np.stack([X.ravel(), Y.ravel()], 1))
     x0 = jnp.asarray(mesh.points)
@@ -726,21 +803,33 @@ def barrier_surface(mesh: Mesh | None = None, node: int | None = None, functiona
         mesh = fig42_mesh()
         if extent is None:            # D = the unit square, and a margin outside it
             extent = (-0.06, 1.06, -0.06, 1.06)
-    if not isinstance(mesh, Mesh):
-        raise ShapeError(f"barrier_surface expects a gridjax Mesh, got {type(mesh).__name__}")
+    if not isinstance(mesh, Mesh) or mesh.dim != 2:
+        raise ShapeError(f"barrier_surface needs a 2D gridjax Mesh, got {type(mesh).__name__}"
+                         + (f" in {mesh.dim}D" if isinstance(mesh, Mesh) else ""))
+    n = count_arg("n", n, least=2, most=2000, error=ShapeError)
+    levels = count_arg("levels", levels, least=1, most=1000, error=ShapeError)
+    if zmax is not None:
+        zmax = float(real_arg("zmax", zmax, error=ShapeError))
+    if extent is not None:
+        e = real_array("extent", extent, finite=True)
+        if e.shape != (4,) or not (e[0] < e[1] and e[2] < e[3]):
+            raise ShapeError(f"extent must be (xmin, xmax, ymin, ymax) with xmin < xmax and "
+                             f"ymin < ymax, got {extent!r:.80}")
+        extent = tuple(float(v) for v in e)
     if node is None:
         mov = np.flatnonzero(mesh.movable)
         if mov.size != 1:
             raise ShapeError(f"the mesh has {mov.size} movable nodes: pass node=")
         node = int(mov[0])
+    node = _check_node(mesh, node)
     poly = _polygons(mesh)
     around = np.unique(poly[(poly == node).any(axis=1)])
     if extent is None:
         lo, hi = mesh.points[around].min(0), mesh.points[around].max(0)
         pad = 0.02 * float((hi - lo).max())
         extent = (lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad)
-    xs = np.linspace(extent[0], extent[1], int(n))
-    ys = np.linspace(extent[2], extent[3], int(n))
+    xs = np.linspace(extent[0], extent[1], n)
+    ys = np.linspace(extent[2], extent[3], n)
     E = barrier_values(mesh, node, xs, ys, functional)
     inside = np.isfinite(E)
     X, Y = np.meshgrid(xs, ys)
@@ -755,8 +844,9 @@ def barrier_surface(mesh: Mesh | None = None, node: int | None = None, functiona
                            norm=mpl.colors.LogNorm(emin, max(emax, emin * (1 + 1e-12))))
         qm.set_gid(BARRIER_GID)
         fig.colorbar(qm, ax=ax, label="I^h (4.12)")
-        lv = np.geomspace(emin * 1.0005, min(emax, 8 * emin), levels)
-        ax.contour(X, Y, Zm, levels=lv, colors="w", linewidths=0.6)
+        if min(emax, 8 * emin) > emin * 1.0005:       # not a flat set of values
+            lv = np.geomspace(emin * 1.0005, min(emax, 8 * emin), levels)
+            ax.contour(X, Y, Zm, levels=lv, colors="w", linewidths=0.6)
         ax.contour(X, Y, inside.astype(float), levels=[0.5], colors="r", linewidths=1.5)
         k = np.unravel_index(np.argmin(np.where(inside, E, np.inf)), E.shape)
         ax.plot(X[k], Y[k], "w+", ms=10, label="minimum")
@@ -768,7 +858,9 @@ def barrier_surface(mesh: Mesh | None = None, node: int | None = None, functiona
                  "convex grids D (barrier)", fontsize=9)
     ax3 = fig.add_subplot(1, 2, 2, projection="3d")
     if inside.any():
-        cap = 4.0 * emin if zmax is None else float(zmax)
+        cap = 4.0 * emin if zmax is None else zmax
+        if not cap > emin:
+            raise ShapeError(f"zmax = {zmax!r} must be above the minimum {emin:.6g} of I^h")
         Zs = np.where(inside, np.minimum(E, cap), np.nan)
         ax3.plot_surface(X, Y, Zs, cmap="viridis", rstride=1, cstride=1,
                          linewidth=0, antialiased=False, vmin=emin, vmax=cap)

@@ -600,12 +600,70 @@ CLASS_4_AND_8 = {
         np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]]), 2.5), r"points must have shape \(p, 2\)"),
     "shore_distance points (1, 4, 2)": (lambda: _apps("bathymetry").shore_distance(
         np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]]), np.ones((1, 4, 2))), r"\(1, 4, 2\)"),
+    # plot options (were matplotlib's own errors: FreeType, colour parsing, ...)
+    "plot dpi 2.5": (lambda: gj.plot.plot_history({"energy": [1.0, 0.5]}, "/tmp/h.png",
+                                                  dpi=2.5), "dpi must be >= 10"),
+    "plot dpi 2**70": (lambda: gj.plot.plot_history({"energy": [1.0, 0.5]}, "/tmp/h.png",
+                                                    dpi=2 ** 70), "65536 pixels a side"),
+    "compare figsize 'x'": (lambda: gj.plot.compare(BASE, BASE, "/tmp/c.png", figsize="x"),
+                            "figsize must be real numbers"),
+    "compare titles 2.5": (lambda: gj.plot.compare(BASE, BASE, "/tmp/c.png", titles=2.5),
+                           "titles must be two titles"),
+    "compare of a LineMesh": (lambda: gj.plot.compare(gj.LineMesh.uniform(0, 1, 3), BASE,
+                                                      "/tmp/c.png"), "compare draws 2D and 3D"),
+    "compare HexMesh with QuadMesh": (lambda: gj.plot.compare(
+        gj.domains.structured("cube", (3, 3, 3)), BASE, "/tmp/c.png"),
+        "two planar meshes or two in space, got a HexMesh and a QuadMesh"),
+    "volume_faces of a string": (lambda: gj.plot.volume_faces("x"), "needs a TetMesh or HexMesh"),
+    "histogram measures []": (lambda: gj.plot.plot_quality_histogram(BASE, []),
+                              "at least one measure"),
+    "histogram bins 'x'": (lambda: gj.plot.plot_quality_histogram(BASE, bins="x"),
+                           "bins must be an integer"),
+    "histogram ncols an array": (lambda: gj.plot.plot_quality_histogram(
+        BASE, ncols=np.ones((2, 2))), "ncols must be an integer"),
+    "barrier_values node 'x'": (lambda: gj.plot.barrier_values(BASE, "x", [0.5], [0.5]),
+                                "node must be an integer"),
+    "barrier_values xs 'x'": (lambda: gj.plot.barrier_values(BASE, 5, "x", [0.5]),
+                              "xs must be real numbers"),
+    "barrier_values functional 'x'": (lambda: gj.plot.barrier_values(
+        BASE, 5, [0.5], [0.5], functional="x"), "unknown functional 'x'"),
+    "barrier_surface of a LineMesh": (lambda: gj.plot.barrier_surface(
+        gj.LineMesh.uniform(0, 1, 3)), "needs a 2D gridjax Mesh, got LineMesh"),
+    "barrier_surface node 'x'": (lambda: gj.plot.barrier_surface(node="x"),
+                                 "node must be an integer"),
+    "barrier_surface extent 'x'": (lambda: gj.plot.barrier_surface(n=5, extent="x"),
+                                   "extent must be real numbers"),
+    "barrier_surface levels None": (lambda: gj.plot.barrier_surface(n=5, levels=None),
+                                    "levels must be an integer"),
+    "barrier_surface zmax -1": (lambda: gj.plot.barrier_surface(n=5, zmax=-1),
+                                "zmax = -1.0 must be above the minimum"),
+    "plot_mesh color 'x'": (lambda: gj.plot.plot_mesh(BASE, color="x"),
+                            "color must be a matplotlib colour"),
+    "plot_mesh linewidth 'x'": (lambda: gj.plot.plot_mesh(BASE, linewidth="x"),
+                                "linewidth must be a real number"),
+    "plot_quality ax 'x'": (lambda: gj.plot.plot_quality(BASE, ax="x"),
+                            "ax must be matplotlib axes"),
+    "plot_quality cmap 'x'": (lambda: gj.plot.plot_quality(BASE, cmap="x"),
+                              "cmap must be a matplotlib colour map"),
+    "plot_quality vmin 'x'": (lambda: gj.plot.plot_quality(BASE, vmin="x"),
+                              "vmin must be a real number"),
+    "plot_quality log an array": (lambda: gj.plot.plot_quality(BASE, log=np.ones((2, 2))),
+                                  "log must be True or False"),
+    "plot_quality bad_color 'x'": (lambda: gj.plot.plot_quality(BASE, bad_color="x"),
+                                   "bad_color must be a matplotlib colour"),
 }
 
 
 def _LAKE_RUN():
     lake = _apps("lake")
     return lake.circulation(BASE, lambda x, y: 1 + 0 * x, wind=(1.0, 0.0))
+
+
+def test_histogram_of_equal_values():
+    """A measure whose values are equal up to rounding (the triangles of a
+    uniform grid) is one bin around them (NumPy could not make the bins)."""
+    fig = gj.plot.plot_quality_histogram(TRI, bins=5)
+    assert len(fig.axes) >= 1
 
 
 def test_huge_integers_are_numbers():
