@@ -365,7 +365,7 @@ def winslow_step(grid, movable, *, tau=0.5, control=None, values=None, c_a=1.0):
     an (i*, j*[, k*]) array (used when ``control`` is None).
     """
     if not is_traced(grid):
-        g = real_array("grid", grid)
+        g = real_array("grid", grid, finite=True)
         if g.ndim not in (3, 4) or g.shape[-1] != g.ndim - 1 or min(g.shape[:-1]) < 3:
             raise ShapeError(f"grid must be (i*, j*, 2) or (i*, j*, k*, 3) with every size "
                              f">= 3, got {g.shape}")
@@ -376,6 +376,8 @@ def winslow_step(grid, movable, *, tau=0.5, control=None, values=None, c_a=1.0):
                              f"got {m.dtype} {m.shape}")
     if not is_traced(tau):
         tau, _ = check_iteration(tau, 0)
+    if not is_traced(c_a):
+        real_arg("c_a", c_a, error=ShapeError)
     if control is not None and not callable(control):
         raise ShapeError(f"control must be None or a JAX callable of (n, d) points, got "
                          f"{type(control).__name__}")

@@ -249,6 +249,9 @@ def with_derivative(f):
     1 + c_1^2 f_x^2 + c_2^2 f_xx^2 and the Euler equation
     x_xi sqrt(1 + c_1^2 f_x^2 + c_2^2 f_xx^2) = const (end of 2.4).
     """
+    if not callable(f):
+        raise ShapeError(f"with_derivative needs a callable f(x), got {type(f).__name__}")
+
     def vec(x):
         v, dv = jax.jvp(f, (x,), (jnp.ones_like(x),))
         return jnp.stack([v, dv], axis=1)
@@ -560,7 +563,10 @@ def line_mesh(x, b=None, n=None) -> LineMesh:
     if b is not None or n is not None:
         a, b = _check_interval(x, b)
         x = np.linspace(a, b, _check_n(n))
-    x = real_array("x", x).reshape(-1)
+    x = real_array("x", x)
+    if not (x.ndim == 1 or (x.ndim == 2 and x.shape[1] == 1)):
+        raise ShapeError(f"x must be nodes (n,) or (n, 1), got shape {x.shape}")
+    x = x.reshape(-1)
     m = x.size
     return LineMesh(x[:, None], np.stack([np.arange(m - 1), np.arange(1, m)], 1))
 

@@ -651,6 +651,25 @@ CLASS_4_AND_8 = {
                                   "log must be True or False"),
     "plot_quality bad_color 'x'": (lambda: gj.plot.plot_quality(BASE, bad_color="x"),
                                    "bad_color must be a matplotlib colour"),
+    # accepted silently before: ignored (c_a without a control, a lake_grid
+    # control without adapt), flattened (line_mesh of (n, 2)), cut to its real
+    # part (a complex wind), or kept for a later failure (a mapping that is not
+    # callable, a NaN grid)
+    "winslow_step c_a 'x'": (lambda: gj.fd.winslow_step(
+        BASE.points.reshape(4, 4, 2), np.ones((4, 4), bool), c_a="x"), "c_a must be a real"),
+    "winslow_step NaN grid": (lambda: gj.fd.winslow_step(
+        np.where(np.arange(32).reshape(4, 4, 2) == 5, np.nan, BASE.points.reshape(4, 4, 2)),
+        np.ones((4, 4), bool)), r"grid\[0, 2, 1\] is nan"),
+    "line_mesh of (n, 2)": (lambda: gj.oned.line_mesh(np.ones((5, 2))),
+                            r"x must be nodes \(n,\) or \(n, 1\)"),
+    "with_derivative of a string": (lambda: gj.oned.with_derivative("x"), "needs a callable"),
+    "lake wind complex": (lambda: _apps("lake").wind_load(
+        BASE, lambda x, y: 1 + 0 * x, np.array([1.0 + 1j, 0.0])), "wind must be"),
+    "lake_grid control a string": (lambda: _apps("lake").lake_grid(
+        np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]]), control="x"), "control must be None or"),
+    "Domain mapping a string": (lambda: gj.domains.Domain(
+        "d", *(getattr(gj.domains.get("square"), k) for k in ("bottom", "right", "top", "left")),
+        mapping="x"), "mapping must be None or a callable"),
 }
 
 

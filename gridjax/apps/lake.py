@@ -138,6 +138,9 @@ def lake_grid(contour, shape=(33, 33), *, adapt: bool = False, control=None,
     from ..solvers.sparse_newton import backends
 
     flag_arg("adapt", adapt)
+    if control is not None and not callable(control):
+        raise LakeError(f"control must be None or a JAX callable of the points (e.g. a "
+                        f"Raster), got {type(control).__name__}")
     real_arg("c_a", c_a, nonneg=True, error=LakeError)
     real_arg("d0", d0, positive=True, error=LakeError)
     count_arg("layers", layers, least=1, error=LakeError)
@@ -196,8 +199,8 @@ def _wind_at(wind, x, y):
         Wx, Wy = (jnp.broadcast_to(jnp.asarray(w, jnp.float64), jnp.shape(x)) for w in W)
     else:
         try:
-            w = np.asarray(wind, np.float64)
-        except (TypeError, ValueError):
+            w = real_array("wind", wind)
+        except ShapeError:                            # strings, complex: the message below
             w = np.full(0, np.nan)
         if w.shape != (2,) or not np.isfinite(w).all():
             raise LakeError(f"wind must be (W_x, W_y) in m/s or a callable of (x, y), "

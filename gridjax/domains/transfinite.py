@@ -78,6 +78,9 @@ class Domain:
         for s in SIDES:
             object.__setattr__(self, s, _as_side(getattr(self, s)))
         choice_arg("Domain.spacing", self.spacing, ("arc", "native"), error=GridError)
+        if self.mapping is not None and not callable(self.mapping):
+            raise GridError(f"domain {self.name!r}: mapping must be None or a callable "
+                            f"(xi, eta) -> points, got {type(self.mapping).__name__}")
         pts = np.concatenate([getattr(self, s).vertices() for s in SIDES])
         scale = float(np.ptp(pts, axis=0).max())
         if not scale > 0:

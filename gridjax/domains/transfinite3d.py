@@ -157,6 +157,9 @@ class Block:
         for f in FACES3:
             if not callable(getattr(self, f)):
                 raise GridError(f"block {self.name!r}: face {f!r} is not callable")
+        if self.mapping is not None and not callable(self.mapping):
+            raise GridError(f"block {self.name!r}: mapping must be None or a callable "
+                            f"(u, v, w) -> points, got {type(self.mapping).__name__}")
         nodes = face_nodes(self, (9, 9, 9), check=False)
         scale = float(np.ptp(np.concatenate([n.reshape(-1, 3) for n in nodes.values()]),
                              axis=0).max())
