@@ -859,8 +859,9 @@ def barrier_surface(mesh: Mesh | None = None, node: int | None = None, functiona
     ax3 = fig.add_subplot(1, 2, 2, projection="3d")
     if inside.any():
         cap = 4.0 * emin if zmax is None else zmax
-        if not cap > emin:
-            raise ShapeError(f"zmax = {zmax!r} must be above the minimum {emin:.6g} of I^h")
+        if not emin < cap <= 1e12 * emin:        # beyond, matplotlib cannot tick the axis
+            raise ShapeError(f"zmax = {zmax!r} must be above the minimum {emin:.6g} of I^h "
+                             f"and at most 1e12 times it")
         Zs = np.where(inside, np.minimum(E, cap), np.nan)
         ax3.plot_surface(X, Y, Zs, cmap="viridis", rstride=1, cstride=1,
                          linewidth=0, antialiased=False, vmin=emin, vmax=cap)

@@ -670,6 +670,13 @@ CLASS_4_AND_8 = {
     "Domain mapping a string": (lambda: gj.domains.Domain(
         "d", *(getattr(gj.domains.get("square"), k) for k in ("bottom", "right", "top", "left")),
         mapping="x"), "mapping must be None or a callable"),
+    "lake wind_load of None": (lambda: _apps("lake").wind_load(
+        None, lambda x, y: 1 + 0 * x, (1.0, 0.0)), "QuadMesh, got NoneType"),
+    "lake cell_velocities of None": (lambda: _apps("lake").cell_velocities(
+        None, np.zeros(16), lambda x, y: 1 + 0 * x), "QuadMesh, got NoneType"),
+    "fem.solve r the int 0": (lambda: gj.fem.solve(BASE, r=0), "sparse matrix is singular"),
+    "barrier_surface zmax 1e308": (lambda: gj.plot.barrier_surface(n=5, zmax=1e308),
+                                   "at most 1e12 times it"),
 }
 
 

@@ -235,8 +235,12 @@ def wind_load(mesh, depth, wind, C_w=C_W):
 
 def _check_mesh_depth(mesh, depth):
     """LakeError unless ``mesh`` is a QuadMesh and ``depth`` a callable."""
-    if mesh is not None and not isinstance(mesh, QuadMesh):
+    if not isinstance(mesh, QuadMesh):
         raise LakeError(f"needs the lake's gridjax QuadMesh, got {type(mesh).__name__}")
+    _check_depth(depth)
+
+
+def _check_depth(depth):
     if not callable(depth):
         raise LakeError(f"depth must be a callable depth(x, y) (e.g. a Bathymetry), got "
                         f"{type(depth).__name__}")
@@ -392,7 +396,7 @@ def compare(result: Circulation, reference: Circulation, depth):
 
     _check_result(result, "result")
     _check_result(reference, "reference")
-    _check_mesh_depth(None, depth)
+    _check_depth(depth)
     ref_mesh = reference.mesh
     x = result.mesh.points
     ref_psi = evaluate(ref_mesh, reference.psi, x)

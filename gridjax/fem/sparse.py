@@ -92,8 +92,8 @@ def refuse_singular(solve, n, vals, rhs):
         return solve()
     try:
         return jax.block_until_ready(solve())
-    except jax.errors.JaxRuntimeError as e:
-        if "singular" not in str(e):
+    except (jax.errors.JaxRuntimeError, ValueError) as e:   # JAX raises either, by path
+        if "CpuCallback error" not in str(e) or "singular" not in str(e):
             raise
         raise GridError(f"the {n} x {n} sparse matrix is singular (SciPy's splu: factor is "
                         f"exactly singular)") from None
