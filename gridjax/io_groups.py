@@ -52,6 +52,11 @@ class PhysicalGroups:
                 isinstance(k, str) and np.shape(v) == (2,) for k, v in self.names.items()):
             raise ShapeError(f"PhysicalGroups names must be a dict name -> (tag, dim), got "
                              f"{self.names!r:.60}")
+        if not isinstance(self.blocks, (tuple, list)) or not all(
+                isinstance(b, (tuple, list)) and len(b) == 3 and isinstance(b[0], str)
+                for b in self.blocks):
+            raise ShapeError(f"PhysicalGroups blocks must be a tuple of (cell type, cells, "
+                             f"tags), got {self.blocks!r:.60}")
 
     def group(self, name):
         """(cell type, cells) of the elements of the named group (lower-dimensional

@@ -677,6 +677,8 @@ CLASS_4_AND_8 = {
     "fem.solve r the int 0": (lambda: gj.fem.solve(BASE, r=0), "sparse matrix is singular"),
     "barrier_surface zmax 1e308": (lambda: gj.plot.barrier_surface(n=5, zmax=1e308),
                                    "at most 1e12 times it"),
+    "PhysicalGroups blocks 'x'": (lambda: gj.io.PhysicalGroups(np.zeros(9, int), "x"),
+                                  "blocks must be a tuple of .cell type, cells, tags."),
 }
 
 
