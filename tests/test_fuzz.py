@@ -523,6 +523,8 @@ CLASS_4_AND_8 = {
         np.ones(16)).control_values(np.ones((2, 2))), "n_nodes must be an integer"),
     "target_references simp 'x'": (lambda: gj.functionals.target_references(BASE, "x", None),
                                    "needs the mesh's Simplices"),
+    "target_references mesh 'x'": (lambda: gj.functionals.target_references(
+        "x", gj.simplices(BASE), None), "target_references needs a gridjax Mesh, got str"),
     "quad_warping of '0.3'": (lambda: gj.quality3d.quad_warping("0.3"), "Q must be real"),
     "quad_warping of []": (lambda: gj.quality3d.quad_warping([]), r"Q must be quadrilaterals"),
     "metric_conformality of 2.5": (lambda: gj.quality3d.metric_conformality(2.5),

@@ -361,6 +361,8 @@ def target_references(mesh, simp: Simplices, target):
     """
     import jax.numpy as jnp
     from ..mesh import Mesh, is_traced
+    if not isinstance(mesh, Mesh):
+        raise ShapeError(f"target_references needs a gridjax Mesh, got {type(mesh).__name__}")
     if not isinstance(simp, Simplices):
         raise ShapeError(f"target_references needs the mesh's Simplices (gridjax.simplices"
                          f"(mesh)), got {type(simp).__name__}")
