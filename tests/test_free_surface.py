@@ -157,6 +157,54 @@ def test_weir_discharge_within_five_percent_of_critical_depth_theory():
     assert qout_b[-1] - qin_b[-1] > 0.1 * qc
 
 
+def test_roller_gate_bed_and_start():
+    """The roller-gate channel of 14.1: the crest one radius (1.55 m) above the
+    axis and one diameter above the sill, the bed continuous with a continuous
+    slope where the leaf meets the roller (tangent) and where the tangent leaves
+    it, the inlet 10 m upstream of the axis at the headwater level; the start
+    carries the critical discharge of the head (the approach velocity's head
+    is 0.1 % of h here) through the inlet and the crest."""
+    tank, state = F.roller_gate(0.3, shape=(41, 5))
+    g = state.mesh.grid()
+    x, z = g[:, 0, 0], g[:, 0, 1]
+    assert x[0] == -10.0 and z.max() == pytest.approx(1.55, abs=2e-3)
+    assert z.min() == pytest.approx(-1.55, rel=1e-12)
+    assert g[0, -1, 1] == tank.inlet_level == pytest.approx(1.85, rel=1e-12)
+    R, phi, rel = 1.55, np.radians(45.0), np.radians(40.0)
+    np.testing.assert_array_equal(z, F._roller_bed(x, R, phi, rel))
+    q = F.critical_depth_discharge(0.3)
+    for column in (0, int(np.argmax(z))):
+        assert F.discharge(tank, state, column) == pytest.approx(q, rel=5e-3)
+    # the bed itself, sampled finely: continuous slope at both joints
+    xf = np.array([-R * np.sin(phi), R * np.sin(rel)])
+    zf = [F._roller_bed(xf + d, R, phi, rel) for d in (-1e-6, 1e-6)]
+    np.testing.assert_allclose(zf[0], zf[1], atol=1e-5)
+    slope = [(F._roller_bed(xf + d + 1e-7, R, phi, rel)
+              - F._roller_bed(xf + d, R, phi, rel)) / 1e-7 for d in (-1e-5, 1e-5)]
+    np.testing.assert_allclose(slope[0], slope[1], atol=1e-3)
+    np.testing.assert_allclose(slope[0], [np.tan(phi), -np.tan(rel)], rtol=1e-3)
+
+
+@pytest.mark.parametrize("call,says", [
+    (lambda: F.overflow_channel([0, 1], [0, 0], 1.0), "length >= 3"),
+    (lambda: F.overflow_channel([0, 2, 1], [0, 0, 0], 1.0), r"x must increase: x\[2\]"),
+    (lambda: F.overflow_channel([0, 1, 2], [0, np.nan, 0], 1.0), r"bed\[1\] is not finite"),
+    (lambda: F.overflow_channel([0, 1, 2], [0, 1, 0], 0.5), "level 0.5 must be above"),
+    (lambda: F.overflow_channel([0, 1, 2], [0, 0.5, 0], 1.0, rows=2), "rows must be >= 3"),
+    (lambda: F.overflow_channel([0, 1, 2], [0, 0.5, 0], 1.0, kinematics="exact"),
+     "kinematics must be one of"),
+    (lambda: F.broad_crested_weir(drop=0.5), "drop < crest_height"),
+    (lambda: F.roller_gate(-0.1), "head must be > 0"),
+    (lambda: F.roller_gate(0.3, leaf_angle=90), "leaf_angle must be 5 ... 85"),
+    (lambda: F.critical_depth_discharge(float("nan")), "head must be finite"),
+    (lambda: F.linear_sloshing_period([], 0.5), "length must be > 0"),      # was a TypeError
+    (lambda: F.linear_sloshing_period(1.0, 0.5, mode=[]), "mode must be > 0"),
+])
+def test_bad_channels_are_named(call, says):
+    with pytest.raises(gj.GridError, match=says):
+        call()
+
+
 @pytest.mark.parametrize("kw,says", [(dict(length=-1.0), "length must be > 0"),
                                      (dict(depth=float("nan")), "depth must be finite"),
                                      (dict(mode=1.5), "mode must be an integer"),

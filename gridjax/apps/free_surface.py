@@ -69,14 +69,18 @@ COS_LIMIT = 0.01
 
 def linear_sloshing_period(length, depth, mode=1, g=G):
     """Linear theory: omega^2 = g k tanh(k H), k = mode pi / L; the period 2 pi/omega."""
+    args = {}
     for name, v in (("length", length), ("depth", depth), ("g", g), ("mode", mode)):
         a = real_array(f"the tank's {name}", v)        # arrays: element-wise
-        if isinstance(v, (bool, np.bool_)) or not (np.isfinite(a) & (a > 0)).all():
-            raise GridError(f"the tank's {name} must be > 0 and finite, got {v!r}")
-    if not np.array_equal(np.asarray(mode), np.round(mode)):
-        raise GridError(f"mode must be an integer >= 1, got {mode!r}")
-    k = mode * np.pi / length
-    return 2 * np.pi / np.sqrt(g * k * np.tanh(k * depth))
+        if isinstance(v, (bool, np.bool_)) or a.size == 0 or \
+                not (np.isfinite(a) & (a > 0)).all():
+            raise GridError(f"the tank's {name} must be > 0 and finite, got {v!r:.80}")
+        args[name] = a
+    if not np.array_equal(args["mode"], np.round(args["mode"])):
+        raise GridError(f"mode must be an integer >= 1, got {mode!r:.80}")
+    k = args["mode"] * np.pi / args["length"]
+    T = 2 * np.pi / np.sqrt(args["g"] * k * np.tanh(k * args["depth"]))
+    return float(T) if T.ndim == 0 else T
 
 
 @dataclasses.dataclass
@@ -96,7 +100,9 @@ class Tank:
     """A tank between the walls x = x0 and x = x1 over the bottom row j = 1 of a
     structured grid; its top row j = j* is the free surface.  ``spacing``: the
     initial relative arc-length positions of the surface nodes (0 ... 1), and
-    ``wall``: the initial relative heights of the wall nodes."""
+    ``wall``: the initial relative heights of the wall nodes.  With
+    ``inlet_level`` and ``outlet`` the ends are an inflow and an outflow
+    boundary instead of walls (a channel, :func:`overflow_channel`)."""
     shape: tuple
     x0: float
     x1: float
@@ -115,6 +121,9 @@ class Tank:
     #: divergence of its share of the fluid, so that the discrete continuity
     #: holds at the surface nodes too and a steady surface leaks no mass
     kinematics: str = "weak"
+    #: the surface nodes' x (a channel: above the bed's nodes), or None: the
+    #: relative arc lengths ``spacing``
+    columns: np.ndarray | None = None
 
 
 def _kinematics(kinematics):
@@ -135,6 +144,7 @@ def sloshing_tank(length=1.0, depth=0.5, amplitude=0.005, shape=(41, 21), mode=1
     real_arg("amplitude", amplitude, error=GridError)
     if not (0 < abs(amplitude) < depth):
         raise GridError(f"need 0 < |amplitude| < depth, got {amplitude}, {depth}")
+    length, depth, amplitude = float(length), float(depth), float(amplitude)
     x = np.linspace(0.0, length, ni)
     eta = amplitude * np.cos(mode * np.pi * x / length)
     s = np.linspace(0.0, 1.0, nj)
@@ -217,12 +227,13 @@ def overflow_channel(x, bed, level, *, rows=9, start=1.0, tau=0.005, kinematics=
     s = np.linspace(0.0, 1.0, nj)
     grid = np.stack([np.broadcast_to(x[:, None], (ni, nj)),
                      z[:, None] + y[:, None] * s[None, :]], -1)
+    grid[0, -1, 1] = level                       # exactly, as each step keeps it
     mesh = QuadMesh.structured(grid)
     from .. import optimize
     mesh = optimize(mesh, solver="newton", tol=1e-10, max_iter=100).mesh
     tank = Tank((ni, nj), float(x[0]), float(x[-1]), _arc(mesh.grid()[:, -1]),
                 np.linspace(0.0, 1.0, nj), inlet_level=float(level), outlet=True,
-                kinematics=kinematics)
+                kinematics=kinematics, columns=x.copy())
     g = mesh.grid()
     c = 0.25 * (g[:-1, :-1] + g[1:, :-1] + g[:-1, 1:] + g[1:, 1:])   # (ni-1, nj-1, 2)
     ym = 0.5 * (y[:-1] + y[1:])
@@ -317,18 +328,25 @@ def roller_gate(head, *, diameter=3.1, upstream=10.0, leaf_angle=45.0, release_a
         raise GridError(f"need crest_columns < 1 and upstream > the diameter, got "
                         f"{crest_columns}, {upstream}")
     phi, rel = np.radians(leaf_angle), np.radians(release_angle)
-    x_leaf = -R * np.sin(phi) - R * (1 + np.cos(phi)) / np.tan(phi)   # the leaf meets the sill
-    x_rel = R * np.sin(rel)
-    x_end = x_rel + drop / np.tan(rel)
+    x_end = R * np.sin(rel) + drop / np.tan(rel)
     nc = max(int(round(crest_columns * (ni - 1))), 2)
     xc = np.linspace(-R, x_end, nc + 1)
     xu = _stretched(-float(upstream), -R, ni - 1 - nc, xc[1] - xc[0])[::-1]
     x = np.r_[xu[:-1], xc]
+    return overflow_channel(x, _roller_bed(x, R, phi, rel), R + float(head), rows=nj,
+                            **options)
+
+
+def _roller_bed(x, R, phi, rel):
+    """The bed of :func:`roller_gate` (the roller's axis at the origin): the
+    sill y = -R, the leaf tangent to the roller at ``phi`` before the crest,
+    the arc, and the tangent at ``rel`` past the crest."""
+    x_leaf = -R * np.sin(phi) - R * (1 + np.cos(phi)) / np.tan(phi)   # the leaf meets the sill
+    x_rel = R * np.sin(rel)
     arc = np.sqrt(np.maximum(R * R - x * x, 0.0))
-    z = np.select([x <= x_leaf, x < -R * np.sin(phi), x <= x_rel],
-                  [-R, R * np.cos(phi) + np.tan(phi) * (x + R * np.sin(phi)), arc],
-                  R * np.cos(rel) - np.tan(rel) * (x - x_rel))
-    return overflow_channel(x, z, R + float(head), rows=nj, **options)
+    return np.select([x <= x_leaf, x < -R * np.sin(phi), x <= x_rel],
+                     [np.full_like(x, -R), R * np.cos(phi) + np.tan(phi) * (x + R * np.sin(phi)),
+                      arc], R * np.cos(rel) - np.tan(rel) * (x - x_rel))
 
 
 def _arc(poly):
@@ -368,9 +386,9 @@ def _new_surface(tank, state, tau):
     P = mesh.points[nodes]
     d = np.diff(P, axis=0)
     nds = np.stack([-d[:, 1], d[:, 0]], 1)                           # up: outward, times |e|
+    n = nds / np.hypot(*d.T)[:, None]
+    vn = (state.velocity[cells] * n).sum(1)[:, None] * n             # normal velocity vectors
     if tank.kinematics == "book":
-        n = nds / np.hypot(*d.T)[:, None]
-        vn = (state.velocity[cells] * n).sum(1)[:, None] * n         # normal velocity vectors
         V = np.zeros_like(P)
         V[:-1] += 0.5 * vn
         V[1:] += 0.5 * vn
@@ -382,11 +400,19 @@ def _new_surface(tank, state, tau):
         N[[0, -1], 0] = 0.0                      # the ends move along x = x0, x1
         r = _weak_divergence(tank, mesh, state.velocity)[nodes]
         V = (r / (N * N).sum(1))[:, None] * N
+        if tank.outlet:                          # the outflow's flux is not the surface's:
+            V[-1] = vn[-1]                       # the book's end node (14.5)
     Q = P + tau * V
     Q[0, 0], Q[-1, 0] = tank.x0, tank.x1         # the ends stay on the walls
     if tank.inlet_level is not None:             # (14.2b): the level prescribed
         Q[0, 1] = tank.inlet_level
-    Q = _limit_angles(_resample(Q, tank.spacing))
+    if tank.columns is not None and (np.diff(Q[:, 0]) > 0).all():
+        # over a thin jet an arc-length shift of the surface nodes shears the
+        # cells beneath them: keep each surface node above its bed node
+        Q = np.stack([tank.columns, np.interp(tank.columns, Q[:, 0], Q[:, 1])], 1)
+    else:
+        Q = _resample(Q, tank.spacing)
+    Q = _limit_angles(Q)
     Q[0, 0], Q[-1, 0] = tank.x0, tank.x1
     return Q
 
