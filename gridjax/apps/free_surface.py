@@ -164,8 +164,8 @@ def critical_depth_discharge(head, g=G):
     width q = sqrt(g) (2 H / 3)^{3/2} for the head H above the crest (the
     depth on the crest is critical, y_c = 2 H / 3, where the specific energy
     H = y + q^2 / (2 g y^2) is least)."""
-    for name, v in (("head", head), ("g", g)):
-        real_arg(name, v, positive=True, error=GridError)
+    head, g = (float(real_arg(name, v, positive=True, error=GridError))
+               for name, v in (("head", head), ("g", g)))
     return float(np.sqrt(g) * (2.0 * head / 3.0) ** 1.5)
 
 
@@ -206,7 +206,7 @@ def overflow_channel(x, bed, level, *, rows=9, start=1.0, tau=0.005, kinematics=
     if not (np.diff(x) > 0).all():
         raise GridError(f"x must increase: x[{int(np.flatnonzero(np.diff(x) <= 0)[0]) + 1}] "
                         "does not")
-    nj = count_arg("rows", rows, least=3, error=ShapeError)
+    nj = count_arg("rows", rows, least=3, most=100_000, error=ShapeError)
     level = real_arg("level", level, error=GridError)
     for name, v in (("start", start), ("tau", tau)):
         real_arg(name, v, positive=True, error=GridError)

@@ -127,6 +127,10 @@ def tank():
     return FS.sloshing_tank(shape=(5, 5))
 
 
+def weir():
+    return FS.broad_crested_weir(shape=(9, 3))
+
+
 B = {}
 
 
@@ -391,6 +395,11 @@ E("free_surface.sloshing_tank", lambda: (FS.sloshing_tank, [1.0, 0.5, 0.005, (5,
 E("free_surface.step", lambda: (FS.step, [tank()[0], tank()[1], 0.01], {}))
 E("free_surface.run", lambda: (FS.run, [tank()[0], tank()[1], 0.01, 1], dict(probe=0)))
 E("free_surface.linear_sloshing_period", lambda: (FS.linear_sloshing_period, [1.0, 0.5], dict(mode=1, g=9.81)))
+E("free_surface.critical_depth_discharge", lambda: (FS.critical_depth_discharge, [0.1], dict(g=9.81)))
+E("free_surface.overflow_channel", lambda: (FS.overflow_channel, [np.linspace(0, 2, 9), 0.3 * np.exp(-(np.linspace(0, 2, 9) - 1) ** 2), 0.5], dict(rows=3, start=1.0, tau=0.01, kinematics="weak")))
+E("free_surface.broad_crested_weir", lambda: (FS.broad_crested_weir, [0.1, 0.3, 0.8], dict(drop=0.1, shape=(9, 3))))
+E("free_surface.roller_gate", lambda: (FS.roller_gate, [0.3], dict(diameter=3.1, upstream=10.0, leaf_angle=45.0, release_angle=40.0, drop=1.0, shape=(11, 3), crest_columns=0.6)))
+E("free_surface.discharge", lambda: (FS.discharge, [*weir(), 0], {}))
 E("free_surface.measured_period", lambda: (FS.measured_period, [np.linspace(0, 10, 201), np.sin(np.linspace(0, 10, 201) * 2 * np.pi / 2.0)], {}))
 
 # ---------------------------------------------------------------- apps.bathymetry
