@@ -32,6 +32,9 @@ import gridjax as gj
 from gridjax.apps import free_surface as F
 
 
+GRID = {}     # options of every step's grid solve (--grid-tol)
+
+
 def steady(tank, state, tau, seconds):
     """Step to ``seconds``; returns (state, mean discharge of the last quarter
     through the inlet, the same through every column (array), the iterations
@@ -42,7 +45,7 @@ def steady(tank, state, tau, seconds):
     cols = np.zeros(ni)
     folded = 0
     for k in range(steps):
-        state = F.step(tank, state, tau)
+        state = F.step(tank, state, tau, **GRID)
         folded += gj.count_folded(state.mesh)
         if k >= steps - tail:
             cols += [F.discharge(tank, state, i) for i in range(ni)]
@@ -116,9 +119,12 @@ def main(argv=None):
     ap.add_argument("--roller-tau", type=float, default=0.0025,
                     help="the roller's time step (the thin jet below the crest folds the "
                          "grid at 0.005 s for h = 0.15 m)")
+    ap.add_argument("--grid-tol", type=float, default=1e-9,
+                    help="tolerance of every step's barrier Newton solve")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", type=Path, default=None, help="folder for the pictures")
     a = ap.parse_args(argv)
+    GRID["tol"] = a.grid_tol
     if a.quick:
         a.heads, a.weir_shape, a.roller_shape, a.seconds = [0.5], [41, 7], [61, 7], 2.0
     rows = []

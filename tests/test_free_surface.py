@@ -237,3 +237,22 @@ def test_bad_time_steps_are_named():
     np.testing.assert_allclose(F.linear_sloshing_period(np.array([1.0, 2.0]), 0.5),
                                [F.linear_sloshing_period(1.0, 0.5),
                                 F.linear_sloshing_period(2.0, 0.5)])    # element-wise
+
+
+@pytest.mark.slow
+def test_free_surface_example_quick(tmp_path):
+    """examples/free_surface.py --quick (weir 41 x 7 and the roller at h = 0.5 m on
+    61 x 7, 2 s each): no grid folds, the pictures are written, and even this
+    short run is near the steady numbers (weir 0.98 of critical-depth theory,
+    roller 0.89 of Table 14.1 at 101 x 9, 12 s)."""
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[1] / "examples" / "free_surface.py"
+    spec = importlib.util.spec_from_file_location("free_surface_example", path)
+    ex = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ex)
+    weir, roller = ex.main(["--quick", "--out", str(tmp_path)])
+    assert weir["folded"] == roller["folded"] == 0
+    assert 0.9 < weir["ratio"] < 1.05
+    assert 0.8 < roller["ratio"] < 1.0
+    assert (tmp_path / "roller_50cm.png").stat().st_size > 10_000

@@ -537,13 +537,15 @@ def _check_tank(tank, state):
 
 
 def step(tank: Tank, state: TankState, tau: float, **grid_options) -> TankState:
-    """One time step (module docstring); returns the new state."""
+    """One time step (module docstring); returns the new state.  ``grid_options``
+    go to :func:`gridjax.moving.move_boundary` (default: Newton to tol 1e-9)."""
     from ..moving import move_boundary
     _check_tank(tank, state)
     real_arg("the time step tau", tau, positive=True, error=GridError)
     surface = _new_surface(tank, state, tau)
     target = _boundary(tank, state.mesh, surface)
-    moved = move_boundary(state.mesh, target, solver="newton", tol=1e-9, **grid_options)
+    moved = move_boundary(state.mesh, target, **{"solver": "newton", "tol": 1e-9,
+                                                 **grid_options})
     mesh = moved.mesh
     ut = _transport(state.mesh, mesh, state.velocity, tau)
     ut[:, 1] -= tau * tank.g
