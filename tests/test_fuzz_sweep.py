@@ -30,8 +30,9 @@ def test_no_public_entry_point_lets_a_raw_exception_escape(tmp_path):
         swept += len(re.findall(r"^\S+: [0-9.]+s$", out, re.M))   # one line per entry point
     records = [json.loads(line) for f in sorted(tmp_path.glob("results_*.jsonl"))
                for line in f.read_text().splitlines()]
-    baselines = (SWEEP.parent / "baselines.py").read_text()
-    assert swept == len(re.findall(r"^E\(", baselines, re.M))   # every entry point swept
+    labels = subprocess.run([sys.executable, "-c", "import baselines; print(len(baselines.B))"],
+                            cwd=SWEEP.parent, capture_output=True, text=True, check=True)
+    assert swept == int(labels.stdout)          # every entry point swept
     raw = [f"{r['entry']}({r['param']}={r['bad']}): {r['exc']}: {r['msg'][:80]}"
            for r in records if r["kind"] == "raw-exception"]
     assert not raw, "\n".join(raw)
