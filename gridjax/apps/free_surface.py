@@ -126,6 +126,14 @@ class Tank:
     columns: np.ndarray | None = None
 
 
+def _shape_arg(shape):
+    """(i*, j*): columns and rows of a structured grid, each at least 3."""
+    if not isinstance(shape, (tuple, list)) or len(shape) != 2:
+        raise ShapeError(f"shape must be (i*, j*), got {shape!r:.80}")
+    return tuple(count_arg(f"shape[{k}]", v, least=3, error=ShapeError)
+                 for k, v in enumerate(shape))
+
+
 def _kinematics(kinematics):
     return choice_arg("kinematics", kinematics, ("book", "weak"), error=GridError)
 
@@ -134,10 +142,7 @@ def sloshing_tank(length=1.0, depth=0.5, amplitude=0.005, shape=(41, 21), mode=1
                   kinematics="weak"):
     """The tank [0, L] x [-H, eta] with the surface eta = a cos(mode pi x / L) at
     rest, on a barrier grid; returns (Tank, TankState)."""
-    if not isinstance(shape, (tuple, list)) or len(shape) != 2:
-        raise ShapeError(f"shape must be (i*, j*), got {shape!r}")
-    ni, nj = (count_arg(f"shape[{k}]", v, least=3, error=ShapeError)
-              for k, v in enumerate(shape))
+    ni, nj = _shape_arg(shape)
     for name, v in (("length", length), ("depth", depth)):
         real_arg(f"the tank's {name}", v, positive=True, error=GridError)
     count_arg("mode", mode, least=1, error=GridError)
@@ -255,10 +260,7 @@ def broad_crested_weir(head=0.1, crest_height=0.3, crest_length=0.8, *, drop=0.1
     falls by ``drop`` over 2 ``drop`` and runs flat for 3 ``crest_height`` to the
     outlet; the inlet is 4 (``crest_height`` + ``head``) upstream of the ramp;
     ``shape`` = (columns, rows), the columns evenly spaced."""
-    if not isinstance(shape, (tuple, list)) or len(shape) != 2:
-        raise ShapeError(f"shape must be (i*, j*), got {shape!r}")
-    ni, nj = (count_arg(f"shape[{k}]", v, least=3, error=ShapeError)
-              for k, v in enumerate(shape))
+    ni, nj = _shape_arg(shape)
     for name, v in (("head", head), ("crest_height", crest_height),
                     ("crest_length", crest_length)):
         real_arg(name, v, positive=True, error=GridError)
@@ -319,17 +321,14 @@ def roller_gate(head, *, diameter=3.1, upstream=10.0, leaf_angle=45.0, release_a
         real_arg(name, v, error=GridError)
         if not 5.0 <= v <= 85.0:
             raise GridError(f"{name} must be 5 ... 85 degrees, got {v}")
-    if not isinstance(shape, (tuple, list)) or len(shape) != 2:
-        raise ShapeError(f"shape must be (i*, j*), got {shape!r}")
-    ni, nj = (count_arg(f"shape[{k}]", v, least=3, error=ShapeError)
-              for k, v in enumerate(shape))
+    ni, nj = _shape_arg(shape)
     R = 0.5 * float(diameter)
     if not (crest_columns < 1 and upstream > 2 * R):
         raise GridError(f"need crest_columns < 1 and upstream > the diameter, got "
                         f"{crest_columns}, {upstream}")
     phi, rel = np.radians(leaf_angle), np.radians(release_angle)
     x_end = R * np.sin(rel) + drop / np.tan(rel)
-    nc = max(int(round(crest_columns * (ni - 1))), 2)
+    nc = min(max(int(round(crest_columns * (ni - 1))), 2), ni - 2)   # >= 1 upstream gap
     xc = np.linspace(-R, x_end, nc + 1)
     xu = _stretched(-float(upstream), -R, ni - 1 - nc, xc[1] - xc[0])[::-1]
     x = np.r_[xu[:-1], xc]
