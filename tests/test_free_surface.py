@@ -192,7 +192,7 @@ def test_roller_gate_bed_and_start():
 @pytest.mark.parametrize("call,says", [
     (lambda: F.overflow_channel([0, 1], [0, 0], 1.0), "length >= 3"),
     (lambda: F.overflow_channel([0, 2, 1], [0, 0, 0], 1.0), r"x must increase: x\[2\]"),
-    (lambda: F.overflow_channel([0, 1, 2], [0, np.nan, 0], 1.0), r"bed\[1\] is not finite"),
+    (lambda: F.overflow_channel([0, 1, 2], [0, np.nan, 0], 1.0), r"bed\[1\] is nan \(not finite\)"),
     (lambda: F.overflow_channel([0, 1, 2], [0, 1, 0], 0.5), "level 0.5 must be above"),
     (lambda: F.overflow_channel([0, 1, 2], [0, 0.5, 0], 1.0, rows=2), "rows must be >= 3"),
     (lambda: F.overflow_channel([0, 1, 2], [0, 0.5, 0], 1.0, kinematics="exact"),

@@ -202,12 +202,9 @@ def overflow_channel(x, bed, level, *, rows=9, start=1.0, tau=0.005, kinematics=
     slow), tilted with the bed and surface slopes and made divergence-free by
     one projection (stages 2-3 with the time step ``tau``); the interior grid
     optimised (harmonic, barrier Newton).  Returns (Tank, TankState)."""
-    x, z = real_array("x", x), real_array("bed", bed)
+    x, z = real_array("x", x, finite=True), real_array("bed", bed, finite=True)
     if x.ndim != 1 or x.shape != z.shape or len(x) < 3:
         raise ShapeError(f"x and bed must be 1-D of one length >= 3, got {x.shape}, {z.shape}")
-    for name, v in (("x", x), ("bed", z)):
-        if not np.isfinite(v).all():
-            raise GridError(f"{name}[{int(np.flatnonzero(~np.isfinite(v))[0])}] is not finite")
     if not (np.diff(x) > 0).all():
         raise GridError(f"x must increase: x[{int(np.flatnonzero(np.diff(x) <= 0)[0]) + 1}] "
                         "does not")
