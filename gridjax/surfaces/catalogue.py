@@ -21,14 +21,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import NonFiniteError, ParameterError, ShapeError, count_arg, real_arg
-
-#: node counts: the mesh's ids are int32 (gridjax.mesh.MAX_NODES); an octant
-#: block side n gives 3 n^2 nodes
-_MOST_NODES = 2 ** 31 - 1
-_MOST_SIDE = 2 ** 15
-from ..mesh import Mesh, QuadMesh, _check_shape, is_traced
+from ..mesh import MAX_NODES, Mesh, QuadMesh, _check_shape, is_traced
 from .mesh import CurveMesh, SurfaceMesh
 from .surface import Curve, Surface, _check_uv
+
+#: node counts: a mesh holds fewer than MAX_NODES (int32 ids); an octant block
+#: side n gives 3 n^2 nodes
+_MOST_NODES = MAX_NODES - 1
+_MOST_SIDE = 2 ** 15
 
 
 def _stack(*c):
